@@ -1,0 +1,1 @@
+"""slamscope's command line, viewer and exports."""

@@ -1,0 +1,140 @@
+"""The `slamscope` command line: thin entry points over slam/."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from slam.errors import InputError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit code 2
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="write a simulated TUM-format RGB-D sequence")
+    p.add_argument("--world", default="paper-room", help="built-in world name, a world .json, or 'around' "
+                   "(objects placed around the trajectory)")
+    p.add_argument("--trajectory", default="loop", help="loop or random")
+    p.add_argument("--trajectory-from", metavar="FILE", help="a TUM ground truth to drive along instead")
+    p.add_argument("--frames", type=int, default=900, help="frames at 30 Hz (with --trajectory-from: at most)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--wheel-radius-error", type=float, help="systematic odometry error (fraction)")
+    p.add_argument("--wheelbase-error", type=float, help="systematic odometry error (fraction)")
+    p.add_argument("--out", required=True, type=Path)
+    p.set_defaults(func=cmd_simulate)
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run semantic SLAM over a sequence")
+    p.add_argument("sequence", type=Path)
+    p.add_argument("--out", required=True, type=Path, help="run folder to write")
+    p.add_argument("--assoc-threshold", type=float, help="metres (default 1.0)")
+    p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
+    p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
+    p.add_argument("--miss-rate", type=float, help="simulated detector: probability of missing an object")
+    p.add_argument("--box-jitter", type=float, help="simulated detector: box edge sigma, pixels")
+    p.add_argument("--cluster-tolerance", type=float, help="metres between points of one cluster")
+    p.add_argument("--align", choices=("none", "se2", "se3"), help="alignment for the ATE in metrics.json")
+    p.add_argument("--cache-dir", type=Path, help="front-end cache (default ~/.cache/slamscope)")
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the front-end cache")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_run)
+
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="ATE and RPE of an estimate against ground truth (TUM files)")
+    p.add_argument("ground_truth", type=Path)
+    p.add_argument("estimate", type=Path)
+    p.add_argument("--align", choices=("none", "se2", "se3"), default="none")
+    p.add_argument("--t-max-diff", type=float, default=0.02, help="seconds for timestamp association")
+    p.add_argument("--rpe-delta", type=int, default=1, help="frames between the poses of an RPE pair")
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.set_defaults(func=cmd_evaluate)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from slam.sim.simulate import SimulationSettings, simulate
+
+    settings = SimulationSettings(world=args.world, trajectory=args.trajectory, trajectory_from=args.trajectory_from,
+                                  frames=args.frames, seed=args.seed)
+    if args.wheel_radius_error is not None:
+        settings.odometry_noise.wheel_radius_error = args.wheel_radius_error
+    if args.wheelbase_error is not None:
+        settings.odometry_noise.wheelbase_error = args.wheelbase_error
+    out = simulate(settings, args.out)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from slam.run import RunSettings, run
+
+    s = RunSettings(align=args.align)
+    if args.assoc_threshold is not None:
+        s.association.threshold = args.assoc_threshold
+    s.association.mahalanobis = args.mahalanobis
+    if args.robust:
+        s.backend.robust = args.robust
+    if args.miss_rate is not None:
+        s.detector.miss_rate = args.miss_rate
+    if args.box_jitter is not None:
+        s.detector.box_jitter = args.box_jitter
+    if args.cluster_tolerance is not None:
+        s.segmentation.cluster_tolerance = args.cluster_tolerance
+    metrics, errors = run(args.sequence, args.out, s, cache_dir=args.cache_dir, use_cache=not args.no_cache,
+                          progress=not args.quiet)
+    print(f"{metrics['frames']} frames, {metrics['landmarks']} landmarks, {metrics['observations']} observations "
+          f"(front-end {metrics['timing']['frontend_s']} s, back-end {metrics['timing']['backend_s']} s)")
+    for name, err in errors.items():
+        print(f"\n[{name}]\n{err.table()}")
+    if "landmark_error" in metrics:
+        lm = metrics["landmark_error"]
+        print(f"\nlandmarks vs true objects: mean {lm['mean']:.3f} m, median {lm['median']:.3f} m "
+              f"({lm['landmarks_scored']} landmarks seen 3+ times, {lm['true_objects']} objects)")
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from slam.fileio import read_tum_trajectory
+    from slam.metrics import ate, rpe
+
+    gt, est = read_tum_trajectory(args.ground_truth), read_tum_trajectory(args.estimate)
+    try:
+        a = ate(gt.stamps, gt.xyz, est.stamps, est.xyz, args.align, args.t_max_diff)
+        r = rpe(gt.stamps, gt.xyz, gt.quat, est.stamps, est.xyz, est.quat, args.rpe_delta, args.t_max_diff)
+    except ValueError as e:
+        raise InputError(f"{args.ground_truth} vs {args.estimate}: {e}") from None
+    if args.json:
+        print(json.dumps({"ate": a.summary(), "rpe": {"delta_frames": args.rpe_delta, **r.summary()},
+                          "t_max_diff": args.t_max_diff}, indent=1))
+    else:
+        print(f"{a.pairs} pose pairs matched within {args.t_max_diff} s\n\n{a.table()}\n\n{r.table()} (delta {args.rpe_delta} frame)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _Parser(prog="slamscope", description="Object-based semantic SLAM, inspected.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_simulate(sub)
+    _add_run(sub)
+    _add_evaluate(sub)
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as e:
+        sys.stderr.write(f"slamscope: error: {e}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("slamscope: interrupted; nothing was written\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Error reduction for semantic SLAM trajectories (stacked LSTM and baselines); see issue 4."""

@@ -1,0 +1,86 @@
+"""Data association as in the paper: same label, nearest landmark within a distance threshold,
+otherwise a new landmark. Mahalanobis gating (chi-square) is an option."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from slam.types import Association, Observation
+
+CHI2_2DOF_99 = 9.21
+
+
+@dataclass
+class LandmarkMap:
+    """The back-end's current landmarks: ids, labels, positions (K,2), covariances (K,2,2) or None."""
+
+    ids: list[int] = field(default_factory=list)
+    labels: list[str] = field(default_factory=list)
+    positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    covariances: np.ndarray | None = None
+
+
+class Associator(Protocol):
+    def associate(self, observations: list[Observation], pose: np.ndarray, landmarks: LandmarkMap,
+                  next_id: int) -> list[Association]: ...
+    def settings_dict(self) -> dict: ...
+
+
+@dataclass
+class AssociationSettings:
+    threshold: float = 1.0  # metres between the observed point and the landmark
+    mahalanobis: bool = False  # gate by Mahalanobis distance (needs landmark covariances)
+    gate: float = CHI2_2DOF_99
+
+
+def observation_covariance(obs: Observation, pose: np.ndarray) -> np.ndarray:
+    """2x2 covariance of the observed point in the world (range and bearing errors rotated)."""
+    a = pose[2] + obs.bearing
+    c, s = np.cos(a), np.sin(a)
+    rot = np.array([[c, -s], [s, c]])
+    local = np.diag([obs.sigma_range**2, (obs.range * obs.sigma_bearing) ** 2])
+    return rot @ local @ rot.T
+
+
+class NearestNeighbourAssociator:
+    def __init__(self, settings: AssociationSettings | None = None) -> None:
+        self.settings = settings or AssociationSettings()
+
+    def settings_dict(self) -> dict:
+        return {"name": "nearest", **asdict(self.settings)}
+
+    def associate(self, observations: list[Observation], pose: np.ndarray, landmarks: LandmarkMap,
+                  next_id: int) -> list[Association]:
+        """Greedy nearest-first matching, one landmark per observation per frame."""
+        s = self.settings
+        candidates: list[tuple[float, int, int]] = []
+        labels = np.array(landmarks.labels) if landmarks.labels else np.array([], dtype=str)
+        for oi, obs in enumerate(observations):
+            same = np.nonzero(labels == obs.label)[0]
+            if len(same) == 0:
+                continue
+            point = obs.point_in(pose)
+            diff = landmarks.positions[same] - point
+            dist = np.linalg.norm(diff, axis=1)
+            if s.mahalanobis and landmarks.covariances is not None:
+                cov = landmarks.covariances[same] + observation_covariance(obs, pose)
+                score = np.einsum("ki,kij,kj->k", diff, np.linalg.inv(cov), diff)
+                ok = score <= s.gate
+            else:
+                score, ok = dist, dist <= s.threshold
+            candidates += [(float(score[k]), oi, int(same[k])) for k in np.nonzero(ok)[0]]
+        out: dict[int, Association] = {}
+        taken: set[int] = set()
+        for score, oi, k in sorted(candidates):
+            if oi in out or k in taken:
+                continue
+            out[oi] = Association(oi, landmarks.ids[k], False, score)
+            taken.add(k)
+        for oi in range(len(observations)):
+            if oi not in out:
+                out[oi] = Association(oi, next_id, True, float("nan"))
+                next_id += 1
+        return [out[oi] for oi in range(len(observations))]

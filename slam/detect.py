@@ -1,0 +1,84 @@
+"""Detectors: `Detector.detect(frame) -> [Detection]`.
+
+SimulatedDetector reads a simulated sequence's instance ids and behaves like YOLO: the box
+covers only the visible part of an object (so a half-hidden object gives a biased centroid,
+the paper's main error source), with misses, box jitter, false positives and label confusion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Protocol
+
+import numpy as np
+
+from slam.errors import InputError
+from slam.sources import Frame
+
+
+class Detector(Protocol):
+    name: str
+
+    def detect(self, frame: Frame) -> list: ...
+    def settings_dict(self) -> dict: ...
+
+
+@dataclass
+class SimulatedDetectorSettings:
+    miss_rate: float = 0.05  # probability that a visible object is not reported
+    box_jitter: float = 3.0  # pixels, sigma of each box edge
+    false_positive_rate: float = 0.02  # expected false boxes per frame
+    label_confusion: float = 0.01  # probability of reporting another label
+    min_pixels: int = 150  # smaller visible parts are not detected
+    min_confidence: float = 0.25
+    seed: int = 0
+
+
+class SimulatedDetector:
+    name = "simulated"
+
+    def __init__(self, labels: dict[int, str], settings: SimulatedDetectorSettings | None = None) -> None:
+        self.labels = labels
+        self.settings = settings or SimulatedDetectorSettings()
+        self.label_names = sorted(set(labels.values()))
+
+    def settings_dict(self) -> dict:
+        return {"name": self.name, **asdict(self.settings)}
+
+    def detect(self, frame: Frame) -> list:
+        from slam.types import Detection
+
+        instances = frame.instances()
+        if instances is None:
+            raise InputError(f"{frame.depth_path.parent.parent}: the simulated detector needs the instances/ folder "
+                             "of a simulated sequence; use a real detector for real data")
+        s = self.settings
+        # Seeded per frame, so a frame's detections do not depend on which frames ran before.
+        rng = np.random.default_rng([s.seed, 3, frame.index])
+        h, w = instances.shape
+        ids, counts = np.unique(instances, return_counts=True)
+        out: list[Detection] = []
+        for obj, count in zip(ids, counts, strict=True):
+            obj = int(obj)
+            if obj == 0 or count < s.min_pixels or obj not in self.labels:
+                continue
+            if rng.random() < s.miss_rate:
+                continue
+            rows = np.nonzero(np.any(instances == obj, axis=1))[0]
+            cols = np.nonzero(np.any(instances == obj, axis=0))[0]
+            box = np.array([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], float)
+            box += rng.normal(0.0, s.box_jitter, 4)
+            x0, y0 = int(np.clip(round(box[0]), 0, w - 1)), int(np.clip(round(box[1]), 0, h - 1))
+            x1, y1 = int(np.clip(round(box[2]), x0 + 1, w)), int(np.clip(round(box[3]), y0 + 1, h))
+            label = self.labels[obj]
+            if rng.random() < s.label_confusion and len(self.label_names) > 1:
+                label = str(rng.choice([n for n in self.label_names if n != label]))
+            # Confidence grows with the visible area, as a real detector's tends to.
+            score = float(np.clip(0.5 + 0.5 * np.tanh(count / 3000.0) + rng.normal(0, 0.05), s.min_confidence, 0.99))
+            out.append(Detection((x0, y0, x1, y1), label, score, obj))
+        for _ in range(rng.poisson(s.false_positive_rate)):
+            bw, bh = int(rng.integers(20, 160)), int(rng.integers(20, 160))
+            x0, y0 = int(rng.integers(0, w - bw)), int(rng.integers(0, h - bh))
+            out.append(Detection((x0, y0, x0 + bw, y0 + bh), str(rng.choice(self.label_names)),
+                                 float(rng.uniform(s.min_confidence, 0.6)), -1))
+        return [d for d in out if d.score >= s.min_confidence]

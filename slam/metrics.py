@@ -1,0 +1,171 @@
+"""Trajectory metrics as pure functions on arrays, matching evo's definitions.
+
+ATE is evo's APE on the translation part; RPE is evo's RPE on the translation part with a
+delta of one frame. Association, Umeyama alignment and the statistics follow evo so that the
+same files and options give the same numbers (checked against evo in the tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slam.geometry import quat_to_matrix
+
+ALIGNMENTS = ("none", "se2", "se3")
+STAT_NAMES = ("max", "mean", "median", "min", "rmse", "sse", "std")
+
+
+def associate(stamps_ref: np.ndarray, stamps_est: np.ndarray, max_diff: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (i_ref, i_est) of pairs of poses whose timestamps differ by at most max_diff.
+
+    As evo: each pose of the shorter trajectory is matched to the nearest stamp of the longer.
+    """
+    second_longer = len(stamps_est) > len(stamps_ref)
+    short, long_ = (stamps_ref, stamps_est) if second_longer else (stamps_est, stamps_ref)
+    idx = np.clip(np.searchsorted(long_, short, side="right"), 0, len(long_) - 1)
+    diff_ub = long_[idx] - short
+    prev = np.clip(idx - 1, 0, len(long_) - 1)
+    diff_lb = np.where(idx > 0, short - long_[prev], np.inf)
+    take_ub = (diff_ub <= max_diff) & (diff_ub < diff_lb)
+    take_lb = ~take_ub & (diff_lb <= max_diff) & (diff_lb <= diff_ub)
+    in_range = (short >= long_[0] - max_diff) & (short <= long_[-1] + max_diff)
+    keep = (take_ub | take_lb) & in_range
+    i_short = np.nonzero(keep)[0]
+    i_long = np.where(take_ub, idx, prev)[keep]
+    return (i_short, i_long) if second_longer else (i_long, i_short)
+
+
+def umeyama(x: np.ndarray, y: np.ndarray, dims: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid transform (R, t) minimising |y - (R x + t)|^2 over points (N,3).
+
+    dims=3: full SE(3) (Umeyama 1991, as evo). dims=2: SE(2), a rotation about z and a
+    translation in x-y only, for planar robots.
+    """
+    r_full, t_full = np.eye(3), np.zeros(3)
+    xs, ys = x[:, :dims].T, y[:, :dims].T
+    mean_x, mean_y = xs.mean(axis=1), ys.mean(axis=1)
+    cov = (ys - mean_y[:, None]) @ (xs - mean_x[:, None]).T / xs.shape[1]
+    u, d, v = np.linalg.svd(cov)
+    if np.count_nonzero(d > np.finfo(d.dtype).eps) < dims - 1:
+        raise ValueError("degenerate point set: the alignment is not possible")
+    s = np.eye(dims)
+    if np.linalg.det(u) * np.linalg.det(v) < 0.0:
+        s[-1, -1] = -1
+    r = u @ s @ v
+    r_full[:dims, :dims] = r
+    t_full[:dims] = mean_y - r @ mean_x
+    return r_full, t_full
+
+
+@dataclass
+class Stats:
+    max: float
+    mean: float
+    median: float
+    min: float
+    rmse: float
+    sse: float
+    std: float
+
+    @classmethod
+    def of(cls, errors: np.ndarray) -> Stats:
+        e = np.asarray(errors, dtype=float)
+        return cls(
+            max=float(np.max(e)),
+            mean=float(np.mean(e)),
+            median=float(np.median(e)),
+            min=float(np.min(e)),
+            rmse=float(np.sqrt(np.mean(e**2))),
+            sse=float(np.sum(e**2)),
+            std=float(np.std(e)),
+        )
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in STAT_NAMES}
+
+
+@dataclass
+class TrajectoryError:
+    """Per-pose errors and their statistics, with what was compared and how."""
+
+    name: str
+    alignment: str
+    stats: Stats
+    errors: np.ndarray
+    stamps: np.ndarray
+    pairs: int
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    translation: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def table(self) -> str:
+        """evo-style table."""
+        aligned = {"none": "(not aligned)", "se2": "(with SE(2) Umeyama alignment)", "se3": "(with SE(3) Umeyama alignment)"}
+        lines = [f"{self.name} w.r.t. translation part (m)", aligned[self.alignment], ""]
+        lines += [f"{k:>10}\t{v:.6f}" for k, v in self.stats.as_dict().items()]
+        return "\n".join(lines)
+
+    def summary(self) -> dict:
+        return {"alignment": self.alignment, "pairs": self.pairs, **self.stats.as_dict()}
+
+
+def _check_alignment(align: str) -> None:
+    if align not in ALIGNMENTS:
+        raise ValueError(f"alignment must be one of {', '.join(ALIGNMENTS)}, not {align!r}")
+
+
+def ate(
+    stamps_ref: np.ndarray,
+    xyz_ref: np.ndarray,
+    stamps_est: np.ndarray,
+    xyz_est: np.ndarray,
+    align: str = "none",
+    max_diff: float = 0.02,
+) -> TrajectoryError:
+    """Absolute trajectory error (evo's APE, translation part) after association and alignment."""
+    _check_alignment(align)
+    i_ref, i_est = associate(stamps_ref, stamps_est, max_diff)
+    if len(i_ref) == 0:
+        raise ValueError(f"no timestamps match within {max_diff} s")
+    ref, est = xyz_ref[i_ref], xyz_est[i_est]
+    r, t = np.eye(3), np.zeros(3)
+    if align != "none":
+        r, t = umeyama(est, ref, dims=2 if align == "se2" else 3)
+        est = est @ r.T + t
+    errors = np.linalg.norm(ref - est, axis=1)
+    return TrajectoryError("APE", align, Stats.of(errors), errors, stamps_est[i_est], len(i_ref), r, t)
+
+
+def _se3(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    t = np.tile(np.eye(4), (len(xyz), 1, 1))
+    t[:, :3, :3] = quat_to_matrix(quat)
+    t[:, :3, 3] = xyz
+    return t
+
+
+def rpe(
+    stamps_ref: np.ndarray,
+    xyz_ref: np.ndarray,
+    quat_ref: np.ndarray,
+    stamps_est: np.ndarray,
+    xyz_est: np.ndarray,
+    quat_est: np.ndarray,
+    delta: int = 1,
+    max_diff: float = 0.02,
+) -> TrajectoryError:
+    """Relative pose error (evo's RPE, translation part) over pose pairs `delta` frames apart.
+
+    RPE is invariant to a global rigid alignment, so none is applied.
+    """
+    i_ref, i_est = associate(stamps_ref, stamps_est, max_diff)
+    if len(i_ref) <= delta:
+        raise ValueError(f"need more than {delta} matched poses for RPE, found {len(i_ref)}")
+    q = _se3(xyz_ref[i_ref], quat_ref[i_ref])
+    p = _se3(xyz_est[i_est], quat_est[i_est])
+    a, b = np.arange(0, len(q) - delta, delta), np.arange(delta, len(q), delta)
+    rel_q = np.linalg.inv(q[a]) @ q[b]
+    rel_p = np.linalg.inv(p[a]) @ p[b]
+    e = np.linalg.inv(rel_q) @ rel_p
+    errors = np.linalg.norm(e[:, :3, 3], axis=1)
+    return TrajectoryError("RPE", "none", Stats.of(errors), errors, stamps_est[i_est][b], len(errors))

@@ -1,0 +1,195 @@
+"""The pipeline: a front-end pass (detect, segment, observe) that is cached per sequence and
+settings, and a back-end pass (associate, iSAM2) that re-solves cheaply from that cache."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator
+from slam.backend import BackendSettings, ISAM2Backend
+from slam.detect import Detector
+from slam.geometry import between, compose
+from slam.segment import ObservationSettings, Segmenter, observe
+from slam.sources import Sequence
+from slam.types import Cluster, Detection, FrameRecord, Observation
+
+FRONTEND_VERSION = 1
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("SLAMSCOPE_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "slamscope")
+    return Path(base)
+
+
+@dataclass
+class FrontEnd:
+    """The front-end's result for a whole sequence: one record per frame with detections,
+    clusters and observations (no associations or estimates yet)."""
+
+    records: list[FrameRecord]
+    settings: dict
+    key: str
+
+
+def frontend_key(sequence: Sequence, settings: dict) -> str:
+    blob = json.dumps({"version": FRONTEND_VERSION, "sequence": sequence.fingerprint(), **settings}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, observation: ObservationSettings,
+                 cache_dir: Path | None = None, progress: bool = True) -> FrontEnd:
+    """Detect, segment and observe every frame, or load the cached result of an identical pass."""
+    settings = {"detector": detector.settings_dict(), "segmenter": segmenter.settings_dict(),
+                "observation": asdict(observation)}
+    key = frontend_key(sequence, settings)
+    folder = cache_dir / f"frontend-{key}" if cache_dir else None
+    if folder is not None and (folder / "frames.jsonl").exists():
+        try:
+            return FrontEnd(load_records(folder), settings, key)
+        except (OSError, ValueError, KeyError):
+            pass  # a damaged cache is recomputed
+    odometry = sequence.odometry
+    gt = sequence.ground_truth
+    records = []
+    for i in tqdm(range(len(sequence)), desc="front-end", unit="frame", disable=not progress):
+        frame = sequence.frame(i)
+        depth = frame.depth()
+        detections = detector.detect(frame)
+        clusters = [segmenter.segment(depth, d) for d in detections]
+        observations = [observe(c, k, detections[k].label, observation) for k, c in enumerate(clusters) if c is not None]
+        records.append(FrameRecord(i, frame.stamp, odometry[i].copy(), detections, clusters, observations,
+                                   ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy()))
+    if folder is not None:
+        save_records(records, folder)
+    return FrontEnd(records, settings, key)
+
+
+def save_records(records: list[FrameRecord], folder: Path) -> None:
+    """frames.jsonl (one FrameRecord a line) and clusters.npz (every cluster's points), atomically."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
+    try:
+        points, offsets = [], [0]
+        with open(tmp / "frames.jsonl", "w") as f:
+            for r in records:
+                f.write(json.dumps(r.as_dict()) + "\n")
+                for c in r.clusters:
+                    if c is not None:
+                        points.append(c.points)
+                        offsets.append(offsets[-1] + len(c.points))
+        np.savez(tmp / "clusters.npz", points=np.concatenate(points) if points else np.zeros((0, 3), np.float32),
+                 offsets=np.array(offsets))
+        if folder.exists():
+            shutil.rmtree(folder)
+        os.replace(tmp, folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def load_records(folder: Path) -> list[FrameRecord]:
+    """Read what save_records wrote (a front-end cache or a run's records)."""
+    with np.load(folder / "clusters.npz") as z:
+        points, offsets = z["points"], z["offsets"]
+    records, k = [], 0
+    with open(folder / "frames.jsonl") as f:
+        for line in f:
+            d = json.loads(line)
+            clusters: list[Cluster | None] = []
+            for c in d["clusters"]:
+                if c is None:
+                    clusters.append(None)
+                    continue
+                clusters.append(Cluster(points[offsets[k]:offsets[k + 1]], np.array(c["centroid"]), c["size"], c["candidates"]))
+                k += 1
+
+            def vec(v: list | None) -> np.ndarray | None:
+                return None if v is None else np.array(v)
+
+            from slam.types import Association
+
+            records.append(FrameRecord(
+                d["index"], d["stamp"], np.array(d["odometry"]), [Detection.from_dict(x) for x in d["detections"]],
+                clusters, [Observation.from_dict(x) for x in d["observations"]],
+                [Association(a["observation"], a["landmark"], a["new"], np.nan if a["distance"] is None else a["distance"])
+                 for a in d["associations"]],
+                vec(d["estimate"]), vec(d["ground_truth"])))
+    return records
+
+
+@dataclass
+class Landmark:
+    id: int
+    label: str
+    position: np.ndarray
+    covariance: np.ndarray
+    observations: int
+    first_frame: int
+
+    def as_dict(self) -> dict:
+        return {"id": self.id, "label": self.label, "position": [round(float(v), 6) for v in self.position],
+                "covariance": [[round(float(v), 9) for v in row] for row in self.covariance],
+                "observations": self.observations, "first_frame": self.first_frame}
+
+
+@dataclass
+class Solution:
+    records: list[FrameRecord]  # the front-end's records with associations and online estimates
+    trajectory: np.ndarray  # (N,3) smoothed estimate after the last frame
+    landmarks: list[Landmark]
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def odometry(self) -> np.ndarray:
+        return np.array([r.odometry for r in self.records])
+
+    @property
+    def stamps(self) -> np.ndarray:
+        return np.array([r.stamp for r in self.records])
+
+
+def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
+          backend: BackendSettings | None = None, progress: bool = False) -> Solution:
+    """Associate and solve frame by frame with iSAM2 over the front-end's records."""
+    associator = NearestNeighbourAssociator(association)
+    isam = ISAM2Backend(backend)
+    landmarks = LandmarkMap()
+    counts: dict[int, int] = {}
+    first: dict[int, int] = {}
+    out: list[FrameRecord] = []
+    estimate = None
+    next_id = 0
+    for r in tqdm(frontend.records, desc="back-end", unit="frame", disable=not progress):
+        if estimate is None:
+            delta, guess = None, r.odometry
+        else:
+            delta = between(out[-1].odometry, r.odometry)[0]
+            guess = compose(estimate, delta)[0]
+        if associator.settings.mahalanobis and landmarks.ids:
+            landmarks.covariances = isam.landmark_covariances()
+        assocs = associator.associate(r.observations, guess, landmarks, next_id)
+        estimate = isam.add_frame(delta, guess, r.observations, assocs)
+        for a in assocs:
+            counts[a.landmark] = counts.get(a.landmark, 0) + 1
+            if a.new:
+                first[a.landmark] = r.index
+                landmarks.ids.append(a.landmark)
+                landmarks.labels.append(r.observations[a.observation].label)
+                next_id = a.landmark + 1
+        if assocs:
+            landmarks.positions = isam.landmark_positions()
+        out.append(replace(r, associations=assocs, estimate=estimate))
+    positions, covs = isam.landmark_positions(), isam.landmark_covariances()
+    final = [Landmark(k, landmarks.labels[j], positions[j], covs[j], counts[k], first[k]) for j, k in enumerate(landmarks.ids)]
+    settings = {"associator": associator.settings_dict(), "backend": isam.settings_dict()}
+    return Solution(out, isam.trajectory(), final, settings)

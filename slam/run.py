@@ -1,0 +1,128 @@
+"""`slamscope run`: the whole pipeline over a sequence, written to a run folder atomically."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from slam.associate import AssociationSettings
+from slam.backend import BackendSettings
+from slam.detect import SimulatedDetector, SimulatedDetectorSettings
+from slam.errors import InputError
+from slam.fileio import TumTrajectory, atomic_directory, format_tum_trajectory, to_json
+from slam.geometry import yaw_quat
+from slam.metrics import TrajectoryError, ate
+from slam.pipeline import FrontEnd, Solution, default_cache_dir, run_frontend, save_records, solve
+from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
+from slam.sources import Sequence, open_sequence
+
+
+@dataclass
+class RunSettings:
+    detector: SimulatedDetectorSettings = field(default_factory=SimulatedDetectorSettings)
+    segmentation: SegmentationSettings = field(default_factory=SegmentationSettings)
+    observation: ObservationSettings = field(default_factory=ObservationSettings)
+    association: AssociationSettings = field(default_factory=AssociationSettings)
+    backend: BackendSettings = field(default_factory=BackendSettings)
+    align: str | None = None  # None: "none" for simulated sequences (known start), else "se2"
+
+
+def frontend_for(sequence: Sequence, settings: RunSettings, cache_dir: Path | None, progress: bool) -> FrontEnd:
+    if sequence.odometry is None:
+        raise InputError(f"{sequence.name}: the sequence has no odometry (odometry.txt); expected wheel odometry")
+    if sequence.world is None:
+        raise InputError(f"{sequence.name}: no world.json, so the simulated detector has no labels; "
+                         "the real detector comes with issue 3")
+    labels = {int(o["id"]): str(o["label"]) for o in sequence.world["objects"]}
+    detector = SimulatedDetector(labels, settings.detector)
+    segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
+    return run_frontend(sequence, detector, segmenter, settings.observation, cache_dir, progress)
+
+
+def planar_tum(stamps: np.ndarray, poses: np.ndarray) -> TumTrajectory:
+    return TumTrajectory(stamps, np.column_stack([poses[:, :2], np.zeros(len(poses))]), yaw_quat(poses[:, 2]))
+
+
+def trajectory_errors(solution: Solution, align: str) -> dict[str, TrajectoryError]:
+    """ATE of odometry and SLAM against ground truth (base frame, x-y), where there is ground truth."""
+    gt_rows = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
+    if not gt_rows:
+        return {}
+    gt_stamps = np.array([t for t, _ in gt_rows])
+    gt_xyz = np.column_stack([np.array([g[:2] for _, g in gt_rows]), np.zeros(len(gt_rows))])
+    out = {}
+    for name, poses in (("odometry", solution.odometry), ("slam", solution.trajectory)):
+        xyz = np.column_stack([poses[:, :2], np.zeros(len(poses))])
+        out[name] = ate(gt_stamps, gt_xyz, solution.stamps, xyz, align)
+    return out
+
+
+def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
+    """Simulated sequences: each landmark's distance to the nearest true object of its label."""
+    if not world or not solution.landmarks:
+        return None
+    objs = world["objects"]
+    dists = []
+    for lm in solution.landmarks:
+        same = [np.hypot(o["x"] - lm.position[0], o["y"] - lm.position[1]) for o in objs if o["label"] == lm.label]
+        if same and lm.observations >= 3:
+            dists.append(min(same))
+    if not dists:
+        return None
+    d = np.array(dists)
+    return {"landmarks_scored": len(d), "mean": float(d.mean()), "median": float(np.median(d)), "max": float(d.max()),
+            "true_objects": len(objs)}
+
+
+def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict) -> dict:
+    align = settings.align or ("none" if sequence.world is not None else "se2")
+    errors = trajectory_errors(solution, align)
+    metrics: dict = {"frames": len(solution.records), "landmarks": len(solution.landmarks),
+                     "observations": sum(len(r.observations) for r in solution.records),
+                     "new_landmarks_per_frame": len(solution.landmarks) / max(1, len(solution.records)),
+                     "alignment": align, "frame": "robot base, x-y plane"}
+    for name, err in errors.items():
+        metrics[name] = {"ate_mean": err.stats.mean, "ate_rmse": err.stats.rmse, **err.summary()}
+    lm_err = landmark_errors(solution, sequence.world)
+    if lm_err:
+        metrics["landmark_error"] = lm_err
+    metrics["timing"] = timing
+    with atomic_directory(out) as tmp:
+        stamps = solution.stamps
+        (tmp / "estimate.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.trajectory),
+                                                                "slamscope iSAM2 estimate: robot base in the world"))
+        (tmp / "odometry.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.odometry),
+                                                                "odometry used by the run: robot base"))
+        gt = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
+        if gt:
+            (tmp / "groundtruth.txt").write_text(format_tum_trajectory(
+                planar_tum(np.array([t for t, _ in gt]), np.array([g for _, g in gt])),
+                "ground truth at the frames: robot base in the world"))
+        (tmp / "landmarks.json").write_text(to_json({"landmarks": [lm.as_dict() for lm in solution.landmarks]}))
+        save_records(solution.records, tmp / "records")
+        (tmp / "settings.json").write_text(to_json({"sequence": str(getattr(sequence, "path", sequence.name)),
+                                                    **asdict(settings), **solution.settings}))
+        (tmp / "metrics.json").write_text(to_json(metrics))
+    return metrics
+
+
+def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None = None,
+        cache_dir: Path | None = None, use_cache: bool = True,
+        progress: bool = True) -> tuple[dict, dict[str, TrajectoryError]]:
+    """Front-end (cached unless use_cache is False), back-end, outputs; returns metrics and ATEs."""
+    settings = settings or RunSettings()
+    sequence = open_sequence(sequence_path)
+    cache_dir = (cache_dir or default_cache_dir()) if use_cache else None
+    t0 = time.perf_counter()
+    frontend = frontend_for(sequence, settings, cache_dir, progress)
+    t1 = time.perf_counter()
+    solution = solve(frontend, settings.association, settings.backend, progress)
+    t2 = time.perf_counter()
+    timing = {"frontend_s": round(t1 - t0, 3), "backend_s": round(t2 - t1, 3)}
+    metrics = write_run(solution, sequence, settings, Path(out), timing)
+    return metrics, trajectory_errors(solution, metrics["alignment"])
+
+

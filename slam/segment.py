@@ -1,0 +1,108 @@
+"""Segmentation and observation: the depth inside a box to a point cloud in the base frame,
+kd-tree Euclidean clustering (open3d), the object's cluster, its centroid, and the
+(range, bearing) observation with sigmas set from the object's size."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Protocol
+
+import numpy as np
+import open3d as o3d
+
+from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM
+from slam.types import Camera, Cluster, Detection, Observation
+
+
+class Segmenter(Protocol):
+    def segment(self, depth: np.ndarray, detection: Detection) -> Cluster | None: ...
+    def settings_dict(self) -> dict: ...
+
+
+@dataclass
+class SegmentationSettings:
+    stride: int = 3  # use every stride-th pixel of the box in each direction
+    cluster_tolerance: float = 0.08  # metres between neighbours of one cluster
+    min_cluster_points: int = 8
+    floor_height: float = 0.04  # points lower than this (base z) are floor
+    # Depth beyond this is ignored: a Kinect reads to ~5 m, and what it reads near that limit is
+    # mostly the far wall showing around an object that is itself out of range.
+    max_range: float = 4.5
+    min_central_share: float = 0.2  # of the box's central points, for a cluster to be the object
+    min_fill: float = 0.2  # the object's cluster must cover this share of the box's pixels
+    min_central_valid: float = 0.5  # share of the box's central pixels that must have depth
+
+
+class EuclideanClusterSegmenter:
+    """Euclidean clustering is DBSCAN with a neighbour radius over open3d's kd-tree; the object's
+    cluster is the one that fills most of the box's central half (the background is at its edges)."""
+
+    def __init__(self, camera: Camera, settings: SegmentationSettings | None = None) -> None:
+        self.camera = camera
+        self.settings = settings or SegmentationSettings()
+
+    def settings_dict(self) -> dict:
+        return {"name": "euclidean", **asdict(self.settings)}
+
+    def segment(self, depth: np.ndarray, detection: Detection) -> Cluster | None:
+        s, cam = self.settings, self.camera
+        x0, y0, x1, y1 = detection.box
+        v, u = np.mgrid[y0:y1:s.stride, x0:x1:s.stride]
+        z = depth[v, u]
+        z_samples = z.size
+        valid = (z > 0) & (z < s.max_range)
+        if valid.sum() < s.min_cluster_points:
+            return None
+        # No depth at the box's centre: the object itself is unmeasured (beyond the sensor's range,
+        # dark or shiny), and whatever has depth around it is background.
+        bw, bh = x1 - x0, y1 - y0
+        central = (np.abs(u - (x0 + x1) / 2) < bw / 4) & (np.abs(v - (y0 + y1) / 2) < bh / 4)
+        if central.any() and valid[central].mean() < s.min_central_valid:
+            return None
+        u, v, z, central = u[valid], v[valid], z[valid], central[valid]
+        cam_pts = np.stack([(u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z], axis=1)
+        pts = cam_pts @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
+        keep = pts[:, 2] > s.floor_height
+        pts, central = pts[keep], central[keep]
+        if len(pts) < s.min_cluster_points:
+            return None
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        labels = np.asarray(cloud.cluster_dbscan(eps=s.cluster_tolerance, min_points=3))
+        found = labels.max() + 1
+        if found == 0:
+            return None
+        counts = np.bincount(labels[labels >= 0], minlength=found)
+        central_counts = np.bincount(labels[(labels >= 0) & central], minlength=found)
+        # The object stands in front of its background: of the clusters that hold a fair share of
+        # the box's central points, take the nearest (a wall behind a monitor often holds more).
+        share = central_counts / max(1, central_counts.sum())
+        ranges = np.array([np.median(np.hypot(pts[labels == k, 0], pts[labels == k, 1])) for k in range(found)])
+        eligible = share >= s.min_central_share
+        if not eligible.any():
+            return None
+        best = int(np.argmin(np.where(eligible, ranges, np.inf)))
+        members = pts[labels == best]
+        # Too few of the box's pixels: the object itself has no depth (e.g. beyond the Kinect's
+        # range) and the cluster is something else that shows through.
+        if len(members) < max(s.min_cluster_points, s.min_fill * z_samples):
+            return None
+        extent = members[:, :2].max(axis=0) - members[:, :2].min(axis=0)
+        return Cluster(members.astype(np.float32), members.mean(axis=0), float(extent.max()), int(found))
+
+
+@dataclass
+class ObservationSettings:
+    sigma_range_base: float = 0.05  # metres
+    sigma_range_per_size: float = 0.25  # added per metre of the object's size
+    sigma_lateral_base: float = 0.03  # metres across the line of sight
+    sigma_lateral_per_size: float = 0.2
+
+
+def observe(cluster: Cluster, detection_index: int, label: str, settings: ObservationSettings) -> Observation:
+    """Range and bearing of the centroid from the base origin; larger objects get larger sigmas
+    (their visible-surface centroid moves more with the viewpoint)."""
+    x, y = float(cluster.centroid[0]), float(cluster.centroid[1])
+    rng = float(np.hypot(x, y))
+    sigma_r = settings.sigma_range_base + settings.sigma_range_per_size * cluster.size
+    sigma_lat = settings.sigma_lateral_base + settings.sigma_lateral_per_size * cluster.size
+    return Observation(detection_index, label, rng, float(np.arctan2(y, x)), sigma_r, float(np.arctan2(sigma_lat, max(rng, 0.1))))

@@ -1,0 +1,1 @@
+"""The RGB-D simulator: worlds, trajectories, ray-cast rendering, odometry noise."""

@@ -1,0 +1,89 @@
+"""`slamscope simulate`: write a TUM-format RGB-D sequence of a world along a trajectory."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from slam.errors import InputError
+from slam.fileio import TumTrajectory, atomic_directory, format_file_list, format_tum_trajectory, to_json
+from slam.geometry import camera_poses_from_base, yaw_quat
+from slam.sim.odometry import OdometryNoise, noisy_odometry
+from slam.sim.render import DepthNoise, Renderer
+from slam.sim.trajectory import CAMERA_RATE, TRAJECTORY_KINDS, loop_trajectory, random_trajectory, trajectory_from_tum
+from slam.sim.world import World, generate_world_around, load_world
+from slam.types import FREIBURG2
+
+DEPTH_SCALE = 5000.0  # TUM: 16-bit PNG, 5000 units per metre
+PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+
+
+@dataclass
+class SimulationSettings:
+    world: str = "paper-room"
+    trajectory: str = "loop"
+    trajectory_from: str | None = None
+    frames: int = 900
+    seed: int = 0
+    start_time: float = 0.0
+    depth_noise: DepthNoise = field(default_factory=DepthNoise)
+    odometry_noise: OdometryNoise = field(default_factory=OdometryNoise)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def make_trajectory(settings: SimulationSettings, world: World | None) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps, base poses) for the settings; `world` is None when it is to be generated around."""
+    if settings.trajectory_from:
+        stamps, poses = trajectory_from_tum(settings.trajectory_from)
+        if settings.frames:
+            stamps, poses = stamps[: settings.frames], poses[: settings.frames]
+        return stamps, poses
+    if settings.trajectory not in TRAJECTORY_KINDS:
+        raise InputError(f"unknown trajectory {settings.trajectory!r}; expected one of {', '.join(TRAJECTORY_KINDS)} or --trajectory-from FILE")
+    if world is None:
+        raise InputError("--world around needs --trajectory-from FILE (the objects are placed around a given path)")
+    make = loop_trajectory if settings.trajectory == "loop" else random_trajectory
+    poses = make(world, settings.frames, settings.seed)
+    return settings.start_time + np.arange(len(poses)) / CAMERA_RATE, poses
+
+
+def simulate(settings: SimulationSettings, out: str | Path, progress: bool = True) -> Path:
+    """Write the sequence folder atomically; the same settings give the same files."""
+    if settings.frames < 2 and not settings.trajectory_from:
+        raise InputError(f"--frames must be at least 2, found {settings.frames}")
+    world = None if settings.world == "around" else load_world(settings.world)
+    stamps, poses = make_trajectory(settings, world)
+    if world is None:
+        world = generate_world_around(poses[:, :2], settings.seed)
+    camera = FREIBURG2
+    renderer = Renderer(world, camera, settings.depth_noise)
+    odometry = noisy_odometry(poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
+    names = [f"{t:.6f}.png" for t in stamps]
+    with atomic_directory(out) as tmp:
+        for sub in ("rgb", "depth", "instances"):
+            (tmp / sub).mkdir()
+        for i in tqdm(range(len(poses)), desc="simulate", unit="frame", disable=not progress):
+            rgb, depth, instances = renderer.render(poses[i], np.random.default_rng([settings.seed, 1, i]))
+            cv2.imwrite(str(tmp / "rgb" / names[i]), rgb[:, :, ::-1], PNG_FAST)
+            cv2.imwrite(str(tmp / "depth" / names[i]), np.rint(depth * DEPTH_SCALE).astype(np.uint16), PNG_FAST)
+            cv2.imwrite(str(tmp / "instances" / names[i]), instances, PNG_FAST)
+        (tmp / "rgb.txt").write_text(format_file_list(stamps, [f"rgb/{n}" for n in names], "color images"))
+        (tmp / "depth.txt").write_text(format_file_list(stamps, [f"depth/{n}" for n in names], "depth maps"))
+        xyz, quat = camera_poses_from_base(poses)
+        (tmp / "groundtruth.txt").write_text(format_tum_trajectory(
+            TumTrajectory(stamps, xyz, quat), "ground truth: camera optical frame in the world (TUM convention)"))
+        odo_xyz = np.column_stack([odometry[:, :2], np.zeros(len(odometry))])
+        (tmp / "odometry.txt").write_text(format_tum_trajectory(
+            TumTrajectory(stamps, odo_xyz, yaw_quat(odometry[:, 2])),
+            "wheel odometry: robot base in the odom frame (which starts at the true first pose)"))
+        (tmp / "world.json").write_text(to_json(world.as_dict()))
+        (tmp / "camera.json").write_text(to_json(camera.as_dict()))
+        (tmp / "simulation.json").write_text(to_json({"generator": "slamscope simulate", **settings.as_dict(),
+                                                      "camera": camera.as_dict(), "rate_hz": CAMERA_RATE}))
+    return Path(out)

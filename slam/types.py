@@ -1,0 +1,142 @@
+"""Plain data types shared by every stage, the viewer, the exports and the tests."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole intrinsics (pixels) and the image size."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = ()
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Camera:
+        return cls(
+            int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]),
+            tuple(float(x) for x in d.get("distortion", ())),
+        )
+
+
+# TUM RGB-D freiburg2 (the Pioneer sequences); the simulator renders with these too.
+FREIBURG2 = Camera(640, 480, 520.9, 521.0, 325.1, 249.7, (0.2312, -0.7849, -0.0033, -0.0001, 0.9172))
+
+
+@dataclass
+class Detection:
+    """A detector's box in pixels (x0, y0, x1, y1; x1, y1 exclusive), label and confidence.
+
+    `instance` is the simulated object's id when the detector knows it (-1: a false positive
+    or a real detector)."""
+
+    box: tuple[int, int, int, int]
+    label: str
+    score: float
+    instance: int = -1
+
+    def as_dict(self) -> dict:
+        return {"box": list(self.box), "label": self.label, "score": round(self.score, 4), "instance": self.instance}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Detection:
+        return cls(tuple(int(v) for v in d["box"]), d["label"], float(d["score"]), int(d.get("instance", -1)))
+
+
+@dataclass
+class Cluster:
+    """The object's cluster of points, in the base frame (metres)."""
+
+    points: np.ndarray  # (M,3) float32
+    centroid: np.ndarray  # (3,)
+    size: float  # largest horizontal extent, metres
+    candidates: int  # how many clusters the box held
+
+    def summary(self) -> dict:
+        return {"centroid": [round(float(v), 5) for v in self.centroid], "size": round(self.size, 4),
+                "points": len(self.points), "candidates": self.candidates}
+
+
+@dataclass
+class Observation:
+    """Range and bearing of an object's centroid in the base frame, with its sigmas."""
+
+    detection: int  # index into the frame's detections
+    label: str
+    range: float
+    bearing: float
+    sigma_range: float
+    sigma_bearing: float
+
+    def as_dict(self) -> dict:
+        return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Observation:
+        return cls(int(d["detection"]), d["label"], float(d["range"]), float(d["bearing"]),
+                   float(d["sigma_range"]), float(d["sigma_bearing"]))
+
+    def point_in(self, pose: np.ndarray) -> np.ndarray:
+        """The observed point in the world, seen from planar pose (x, y, theta)."""
+        a = pose[2] + self.bearing
+        return np.array([pose[0] + self.range * np.cos(a), pose[1] + self.range * np.sin(a)])
+
+
+@dataclass
+class Association:
+    """What the associator decided for one observation."""
+
+    observation: int
+    landmark: int
+    new: bool
+    distance: float  # to the matched landmark (metres, or Mahalanobis), nan for a new one
+
+    def as_dict(self) -> dict:
+        return {"observation": self.observation, "landmark": self.landmark, "new": self.new,
+                "distance": None if np.isnan(self.distance) else round(self.distance, 5)}
+
+
+@dataclass
+class FrameRecord:
+    """What happened at one frame: the one record the viewer, exports and tests read."""
+
+    index: int
+    stamp: float
+    odometry: np.ndarray  # planar (x, y, theta) from the odometry source
+    detections: list[Detection]
+    clusters: list[Cluster | None]  # one per detection
+    observations: list[Observation]
+    associations: list[Association] = field(default_factory=list)
+    estimate: np.ndarray | None = None  # the iSAM2 pose estimate right after this frame's update
+    ground_truth: np.ndarray | None = None
+
+    def as_dict(self) -> dict:
+        def vec(v: np.ndarray | None) -> list[float] | None:
+            return None if v is None else [round(float(x), 6) for x in v]
+
+        return {
+            "index": self.index,
+            "stamp": self.stamp,
+            "odometry": vec(self.odometry),
+            "estimate": vec(self.estimate),
+            "ground_truth": vec(self.ground_truth),
+            "detections": [d.as_dict() for d in self.detections],
+            "clusters": [None if c is None else c.summary() for c in self.clusters],
+            "observations": [o.as_dict() for o in self.observations],
+            "associations": [a.as_dict() for a in self.associations],
+        }
