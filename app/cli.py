@@ -115,7 +115,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(json.dumps({"ate": a.summary(), "rpe": {"delta_frames": args.rpe_delta, **r.summary()},
                           "t_max_diff": args.t_max_diff}, indent=1))
     else:
-        print(f"{a.pairs} pose pairs matched within {args.t_max_diff} s\n\n{a.table()}\n\n{r.table()} (delta {args.rpe_delta} frame)")
+        print(f"{a.pairs} pose pairs matched within {args.t_max_diff} s\n\n{a.table()}\n")
+        print(f"{r.table()}\n(delta {args.rpe_delta} frame)")
     return 0
 
 

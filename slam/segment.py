@@ -24,18 +24,19 @@ class SegmentationSettings:
     stride: int = 3  # use every stride-th pixel of the box in each direction
     cluster_tolerance: float = 0.08  # metres between neighbours of one cluster
     min_cluster_points: int = 8
+    border_margin: int = 4  # pixels; boxes this close to the left/right edge are skipped (-1: keep)
     floor_height: float = 0.04  # points lower than this (base z) are floor
     # Depth beyond this is ignored: a Kinect reads to ~5 m, and what it reads near that limit is
     # mostly the far wall showing around an object that is itself out of range.
     max_range: float = 4.5
-    min_central_share: float = 0.2  # of the box's central points, for a cluster to be the object
+    min_box_iou: float = 0.5  # overlap of a cluster's pixel extent with the box, to be the object
     min_fill: float = 0.2  # the object's cluster must cover this share of the box's pixels
     min_central_valid: float = 0.5  # share of the box's central pixels that must have depth
 
 
 class EuclideanClusterSegmenter:
     """Euclidean clustering is DBSCAN with a neighbour radius over open3d's kd-tree; the object's
-    cluster is the one that fills most of the box's central half (the background is at its edges)."""
+    cluster is the nearest one whose pixel extent matches the box."""
 
     def __init__(self, camera: Camera, settings: SegmentationSettings | None = None) -> None:
         self.camera = camera
@@ -47,6 +48,10 @@ class EuclideanClusterSegmenter:
     def segment(self, depth: np.ndarray, detection: Detection) -> Cluster | None:
         s, cam = self.settings, self.camera
         x0, y0, x1, y1 = detection.box
+        # A box cut by the image's left or right edge holds part of the object: its centroid
+        # would sit off the object's centre, so it is not observed.
+        if s.border_margin >= 0 and (x0 <= s.border_margin or x1 >= cam.width - s.border_margin):
+            return None
         v, u = np.mgrid[y0:y1:s.stride, x0:x1:s.stride]
         z = depth[v, u]
         z_samples = z.size
@@ -59,11 +64,11 @@ class EuclideanClusterSegmenter:
         central = (np.abs(u - (x0 + x1) / 2) < bw / 4) & (np.abs(v - (y0 + y1) / 2) < bh / 4)
         if central.any() and valid[central].mean() < s.min_central_valid:
             return None
-        u, v, z, central = u[valid], v[valid], z[valid], central[valid]
+        u, v, z = u[valid], v[valid], z[valid]
         cam_pts = np.stack([(u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z], axis=1)
         pts = cam_pts @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
         keep = pts[:, 2] > s.floor_height
-        pts, central = pts[keep], central[keep]
+        pts, u, v = pts[keep], u[keep], v[keep]
         if len(pts) < s.min_cluster_points:
             return None
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
@@ -71,16 +76,22 @@ class EuclideanClusterSegmenter:
         found = labels.max() + 1
         if found == 0:
             return None
-        counts = np.bincount(labels[labels >= 0], minlength=found)
-        central_counts = np.bincount(labels[(labels >= 0) & central], minlength=found)
-        # The object stands in front of its background: of the clusters that hold a fair share of
-        # the box's central points, take the nearest (a wall behind a monitor often holds more).
-        share = central_counts / max(1, central_counts.sum())
-        ranges = np.array([np.median(np.hypot(pts[labels == k, 0], pts[labels == k, 1])) for k in range(found)])
-        eligible = share >= s.min_central_share
-        if not eligible.any():
+        # The box is tight on the object's visible part, so the object's cluster spans the box:
+        # of the clusters whose pixel extent overlaps the box well, take the nearest (the wall
+        # behind also spans the box; a thinner thing in front of the object does not).
+        box_area = float((x1 - x0) * (y1 - y0))
+        best, best_range = -1, np.inf
+        for k in range(found):
+            mine = labels == k
+            cu, cv = u[mine], v[mine]
+            cx0, cx1, cy0, cy1 = cu.min(), cu.max() + s.stride, cv.min(), cv.max() + s.stride
+            inter = max(0, min(cx1, x1) - max(cx0, x0)) * max(0, min(cy1, y1) - max(cy0, y0))
+            iou = inter / (box_area + (cx1 - cx0) * (cy1 - cy0) - inter)
+            distance = float(np.median(np.hypot(pts[mine, 0], pts[mine, 1])))
+            if iou >= s.min_box_iou and distance < best_range:
+                best, best_range = k, distance
+        if best < 0:
             return None
-        best = int(np.argmin(np.where(eligible, ranges, np.inf)))
         members = pts[labels == best]
         # Too few of the box's pixels: the object itself has no depth (e.g. beyond the Kinect's
         # range) and the cluster is something else that shows through.

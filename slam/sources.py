@@ -130,7 +130,9 @@ class TumFolder:
         self.odometry = _planar_at(odo, self.stamps, "odometry", camera_frame=False) if odo.exists() else None
         if self.odometry is not None and np.isnan(self.odometry).any():
             bad = int(np.argmax(np.isnan(self.odometry[:, 0])))
-            raise InputError(f"{odo}: no odometry at frame {bad} (t = {self.stamps[bad]:.6f}); expected odometry covering every frame")
+            raise InputError(
+                f"{odo}: no odometry at frame {bad} (t = {self.stamps[bad]:.6f}); expected odometry covering every frame"
+            )
 
     def __len__(self) -> int:
         return len(self.stamps)

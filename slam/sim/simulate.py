@@ -45,7 +45,8 @@ def make_trajectory(settings: SimulationSettings, world: World | None) -> tuple[
             stamps, poses = stamps[: settings.frames], poses[: settings.frames]
         return stamps, poses
     if settings.trajectory not in TRAJECTORY_KINDS:
-        raise InputError(f"unknown trajectory {settings.trajectory!r}; expected one of {', '.join(TRAJECTORY_KINDS)} or --trajectory-from FILE")
+        kinds = ", ".join(TRAJECTORY_KINDS)
+        raise InputError(f"unknown trajectory {settings.trajectory!r}; expected one of {kinds} or --trajectory-from FILE")
     if world is None:
         raise InputError("--world around needs --trajectory-from FILE (the objects are placed around a given path)")
     make = loop_trajectory if settings.trajectory == "loop" else random_trajectory

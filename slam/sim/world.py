@@ -94,7 +94,9 @@ def world_from_dict(d: dict, source: str) -> World:
         world = World(str(d["name"]), tuple(float(b) for b in d["bounds"]), objects,
                       float(d.get("wall_height", 2.5)), d.get("routes") or {})
     except (KeyError, TypeError, ValueError) as e:
-        raise InputError(f"{source}: not a world file (expected name, bounds and objects with id, label, x, y, size): {e}") from None
+        raise InputError(
+            f"{source}: not a world file (expected name, bounds and objects with id, label, x, y, size): {e}"
+        ) from None
     for o in world.objects:
         if o.label not in LABEL_COLOURS:
             raise InputError(f"{source}: object {o.id} has unknown label {o.label!r}; expected one of {', '.join(LABEL_COLOURS)}")
