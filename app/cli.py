@@ -58,6 +58,30 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_evaluate)
 
 
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="simulate the built-in paper-room demo (cached), run SLAM on it, print the ATE")
+    p.add_argument("--frames", type=int, default=900)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--out", type=Path, help="run folder (default: in the cache)")
+    p.set_defaults(func=cmd_demo)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from slam.pipeline import default_cache_dir
+    from slam.sim.simulate import SimulationSettings, simulate
+
+    root = default_cache_dir() / "demo"
+    sequence = root / f"paper-room-loop-seed{args.seed}-{args.frames}"
+    if not (sequence / "simulation.json").exists():
+        print(f"simulating the demo sequence into {sequence} (once; later runs reuse it)")
+        simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=args.frames, seed=args.seed), sequence)
+    run_args = argparse.Namespace(
+        sequence=sequence, out=args.out or root / f"run-seed{args.seed}-{args.frames}", assoc_threshold=None,
+        mahalanobis=False, robust=None, miss_rate=None, box_jitter=None, cluster_tolerance=None, align=None,
+        cache_dir=None, no_cache=False, quiet=False)
+    return cmd_run(run_args)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from slam.sim.simulate import SimulationSettings, simulate
 
@@ -126,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_simulate(sub)
     _add_run(sub)
     _add_evaluate(sub)
+    _add_demo(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Installs slamscope into ./.venv on a fresh machine (Python 3.11+, pip, gcc).
+# Usage: bash scripts/setup.sh [test]   ("test" adds the test-only packages)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+extras=${1:-}
+python=${PYTHON:-python3}
+
+# open3d links the system library libusb-1.0 at import time.
+if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+  if command -v apt-get >/dev/null 2>&1; then
+    sudo=""
+    [ "$(id -u)" = 0 ] || sudo="sudo"
+    echo "setup: installing libusb-1.0-0 (open3d needs it)"
+    $sudo apt-get update -qq >/dev/null
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq libusb-1.0-0 >/dev/null
+  else
+    echo "setup: open3d needs the system library libusb-1.0; install it with your package manager" >&2
+    exit 1
+  fi
+fi
+
+[ -x .venv/bin/python ] || "$python" -m venv .venv
+spec="."
+[ "$extras" = "test" ] && spec=".[test]"
+# Reinstall only when the project's requirements changed.
+stamp=".venv/.installed-$(sha256sum pyproject.toml | cut -c1-16)-${extras:-main}"
+if [ ! -f "$stamp" ]; then
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e "$spec"
+  touch "$stamp"
+fi

@@ -1,0 +1,107 @@
+"""Detector, segmentation and observation on rendered frames (real open3d ray casting and clustering)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slam.detect import SimulatedDetector, SimulatedDetectorSettings
+from slam.errors import InputError
+from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings, observe
+from slam.sources import open_sequence
+from slam.types import Detection
+
+
+def _objects(seq) -> dict[int, dict]:
+    return {int(o["id"]): o for o in seq.world["objects"]}
+
+
+def test_simulated_detector_boxes_cover_the_visible_part(short_sequence: Path) -> None:
+    seq = open_sequence(short_sequence)
+    labels = {k: o["label"] for k, o in _objects(seq).items()}
+    exact = SimulatedDetector(labels, SimulatedDetectorSettings(miss_rate=0, box_jitter=0, false_positive_rate=0,
+                                                                label_confusion=0))
+    found = 0
+    for i in range(0, len(seq), 10):
+        frame = seq.frame(i)
+        instances = frame.instances()
+        for d in exact.detect(frame):
+            rows, cols = np.nonzero(instances == d.instance)
+            assert d.box == (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
+            assert d.label == labels[d.instance]
+            found += 1
+    assert found > 10
+
+
+def test_detector_is_seeded_per_frame_and_its_noise_acts(short_sequence: Path) -> None:
+    seq = open_sequence(short_sequence)
+    labels = {k: o["label"] for k, o in _objects(seq).items()}
+    noisy = SimulatedDetectorSettings(miss_rate=0.5, box_jitter=8, false_positive_rate=3.0)
+    a = SimulatedDetector(labels, noisy).detect(seq.frame(40))
+    b = SimulatedDetector(labels, noisy).detect(seq.frame(40))
+    assert [d.as_dict() for d in a] == [d.as_dict() for d in b]
+    false = sum(d.instance == -1 for i in range(0, 60, 5) for d in SimulatedDetector(labels, noisy).detect(seq.frame(i)))
+    assert false > 10
+    never = SimulatedDetectorSettings(miss_rate=1.0, false_positive_rate=0.0)
+    assert SimulatedDetector(labels, never).detect(seq.frame(40)) == []
+
+
+def test_cluster_centroid_lies_on_the_object(short_sequence: Path) -> None:
+    seq = open_sequence(short_sequence)
+    objects = _objects(seq)
+    labels = {k: o["label"] for k, o in objects.items()}
+    detector = SimulatedDetector(labels, SimulatedDetectorSettings(miss_rate=0, box_jitter=0, false_positive_rate=0,
+                                                                   label_confusion=0))
+    segmenter = EuclideanClusterSegmenter(seq.camera)
+    errors = {"bottle": [], "tvmonitor": []}
+    for i in range(0, len(seq), 4):
+        frame = seq.frame(i)
+        depth, gt = frame.depth(), seq.ground_truth[i]
+        for d in detector.detect(frame):
+            cluster = segmenter.segment(depth, d)
+            if cluster is None:
+                continue
+            obs = observe(cluster, 0, d.label, ObservationSettings())
+            o = objects[d.instance]
+            errors[d.label].append(np.hypot(*(obs.point_in(gt) - [o["x"], o["y"]])))
+            assert obs.sigma_range > 0 and obs.sigma_bearing > 0
+    # A bottle's visible surface is its near half: centroid within a few cm of its axis.
+    assert len(errors["bottle"]) > 5 and np.median(errors["bottle"]) < 0.06
+    assert len(errors["tvmonitor"]) > 5 and np.median(errors["tvmonitor"]) < 0.15
+
+
+def test_no_observation_where_the_box_has_no_depth() -> None:
+    from slam.types import FREIBURG2
+
+    segmenter = EuclideanClusterSegmenter(FREIBURG2, SegmentationSettings())
+    depth = np.zeros((480, 640), np.float32)
+    assert segmenter.segment(depth, Detection((200, 200, 300, 300), "bottle", 0.9)) is None
+    depth[150:350, 150:350] = 2.0  # a flat patch 2 m ahead, well inside the box's centre
+    cluster = segmenter.segment(depth, Detection((200, 200, 300, 300), "bottle", 0.9))
+    assert cluster is not None and cluster.centroid[0] == pytest.approx(2.1, abs=1e-3)  # 0.1 m mount offset
+    # Cut by the image's edge: skipped.
+    assert segmenter.segment(depth, Detection((0, 200, 300, 300), "bottle", 0.9)) is None
+
+
+def test_nearest_cluster_that_spans_the_box_wins() -> None:
+    from slam.types import FREIBURG2
+
+    segmenter = EuclideanClusterSegmenter(FREIBURG2)
+    depth = np.full((480, 640), 4.0, np.float32)  # a wall behind
+    depth[200:300, 200:300] = 2.0  # the object, filling its box
+    depth[200:300, 240:250] = 1.0  # a thin pole in front of it
+    cluster = segmenter.segment(depth, Detection((200, 200, 300, 300), "tvmonitor", 0.9))
+    assert cluster is not None and cluster.centroid[0] == pytest.approx(2.1, abs=0.02)
+
+
+def test_detector_refuses_a_sequence_without_instances(tmp_path: Path, short_sequence: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "no-instances"
+    shutil.copytree(short_sequence, copy)
+    shutil.rmtree(copy / "instances")
+    seq = open_sequence(copy)
+    with pytest.raises(InputError, match="instances"):
+        SimulatedDetector({1: "bottle"}).detect(seq.frame(0))
