@@ -61,14 +61,17 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
     odometry = sequence.odometry
     gt = sequence.ground_truth
     records = []
-    for i in tqdm(range(len(sequence)), desc="front-end", unit="frame", disable=not progress):
-        frame = sequence.frame(i)
-        depth = frame.depth()
-        detections = detector.detect(frame)
-        clusters = [segmenter.segment(depth, d) for d in detections]
-        observations = [observe(c, k, detections[k].label, observation) for k, c in enumerate(clusters) if c is not None]
-        records.append(FrameRecord(i, frame.stamp, odometry[i].copy(), detections, clusters, observations,
-                                   ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy()))
+    # The context closes the bar on an error, so the error prints on a line of its own.
+    with tqdm(total=len(sequence), desc="front-end", unit="frame", disable=not progress) as bar:
+        for i in range(len(sequence)):
+            frame = sequence.frame(i)
+            depth = frame.depth()
+            detections = detector.detect(frame)
+            clusters = [segmenter.segment(depth, d) for d in detections]
+            observations = [observe(c, k, detections[k].label, observation) for k, c in enumerate(clusters) if c is not None]
+            records.append(FrameRecord(i, frame.stamp, odometry[i].copy(), detections, clusters, observations,
+                                       ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy()))
+            bar.update()
     if folder is not None:
         save_records(records, folder)
     return FrontEnd(records, settings, key)

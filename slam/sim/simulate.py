@@ -69,11 +69,13 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: bool = Tru
     with atomic_directory(out) as tmp:
         for sub in ("rgb", "depth", "instances"):
             (tmp / sub).mkdir()
-        for i in tqdm(range(len(poses)), desc="simulate", unit="frame", disable=not progress):
-            rgb, depth, instances = renderer.render(poses[i], np.random.default_rng([settings.seed, 1, i]))
-            cv2.imwrite(str(tmp / "rgb" / names[i]), rgb[:, :, ::-1], PNG_FAST)
-            cv2.imwrite(str(tmp / "depth" / names[i]), np.rint(depth * DEPTH_SCALE).astype(np.uint16), PNG_FAST)
-            cv2.imwrite(str(tmp / "instances" / names[i]), instances, PNG_FAST)
+        with tqdm(total=len(poses), desc="simulate", unit="frame", disable=not progress) as bar:
+            for i in range(len(poses)):
+                rgb, depth, instances = renderer.render(poses[i], np.random.default_rng([settings.seed, 1, i]))
+                cv2.imwrite(str(tmp / "rgb" / names[i]), rgb[:, :, ::-1], PNG_FAST)
+                cv2.imwrite(str(tmp / "depth" / names[i]), np.rint(depth * DEPTH_SCALE).astype(np.uint16), PNG_FAST)
+                cv2.imwrite(str(tmp / "instances" / names[i]), instances, PNG_FAST)
+                bar.update()
         (tmp / "rgb.txt").write_text(format_file_list(stamps, [f"rgb/{n}" for n in names], "color images"))
         (tmp / "depth.txt").write_text(format_file_list(stamps, [f"depth/{n}" for n in names], "depth maps"))
         xyz, quat = camera_poses_from_base(poses)
