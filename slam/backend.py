@@ -99,3 +99,39 @@ class ISAM2Backend:
     def pose_covariances(self, step: int = 1) -> np.ndarray:
         """Marginal covariances (3x3, x y theta) of every `step`-th pose."""
         return np.array([self.isam.marginalCovariance(X(i)) for i in range(0, self.frames, step)])
+
+
+def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, observations: list[list[Observation]],
+                associations: list[list[Association]], landmark_guess: dict[int, np.ndarray],
+                settings: BackendSettings | None = None, max_iterations: int = 20,
+                covariances: bool = False) -> tuple[np.ndarray, dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """The same factor graph as ISAM2Backend, solved in one Levenberg-Marquardt batch from `initial`.
+
+    deltas[i] is the odometry from frame i to i+1. Returns the poses (N,3), landmark positions and,
+    when asked, landmark marginal covariances.
+    """
+    helper = ISAM2Backend.__new__(ISAM2Backend)
+    helper.settings = s = settings or BackendSettings()
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([s.prior_sigma_xy, s.prior_sigma_xy, s.prior_sigma_theta]))
+    graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*first), prior))
+    for i, p in enumerate(initial):
+        values.insert(X(i), gtsam.Pose2(*p))
+    for i, d in enumerate(deltas):
+        graph.add(gtsam.BetweenFactorPose2(X(i), X(i + 1), gtsam.Pose2(*d), helper._odometry_noise(d)))
+    for k, p in landmark_guess.items():
+        values.insert(L(k), gtsam.Point2(*p))
+    for i, (obs, assocs) in enumerate(zip(observations, associations, strict=True)):
+        for a in assocs:
+            o = obs[a.observation]
+            graph.add(gtsam.BearingRangeFactor2D(X(i), L(a.landmark), gtsam.Rot2.fromAngle(o.bearing), o.range,
+                                                 helper._measurement_noise(o)))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    poses = np.array([[q.x(), q.y(), q.theta()] for q in (result.atPose2(X(i)) for i in range(len(initial)))])
+    covs: dict[int, np.ndarray] = {}
+    if covariances and landmark_guess:
+        marginals = gtsam.Marginals(graph, result)
+        covs = {k: marginals.marginalCovariance(L(k)) for k in landmark_guess}
+    return poses, {k: np.asarray(result.atPoint2(L(k))) for k in landmark_guess}, covs

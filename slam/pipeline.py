@@ -15,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator
-from slam.backend import BackendSettings, ISAM2Backend
+from slam.backend import BackendSettings, ISAM2Backend, batch_solve
 from slam.detect import Detector
 from slam.geometry import between, compose
 from slam.segment import ObservationSettings, Segmenter, observe
@@ -196,3 +196,49 @@ def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
     final = [Landmark(k, landmarks.labels[j], positions[j], covs[j], counts[k], first[k]) for j, k in enumerate(landmarks.ids)]
     settings = {"associator": associator.settings_dict(), "backend": isam.settings_dict()}
     return Solution(out, isam.trajectory(), final, settings)
+
+
+def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
+            backend: BackendSettings | None = None, covariances: bool = False) -> Solution:
+    """Fast re-solve for live tuning: re-associate every frame seen from `poses` (a previous
+    solution's trajectory), then solve the whole graph in one batch.
+
+    Landmark positions during association are running means of their observed points. This is an
+    approximation of `solve` (which re-associates against iSAM2's estimate as it goes); the tests
+    check that both give close ATEs. Each record's `estimate` is the batch pose.
+    """
+    associator = NearestNeighbourAssociator(association)
+    records = frontend.records
+    odometry = np.array([r.odometry for r in records])
+    landmarks = LandmarkMap()
+    sums: dict[int, np.ndarray] = {}
+    counts: dict[int, int] = {}
+    first: dict[int, int] = {}
+    all_assocs: list[list] = []
+    next_id = 0
+    for r, pose in zip(records, poses, strict=True):
+        assocs = associator.associate(r.observations, pose, landmarks, next_id)
+        for a in assocs:
+            point = r.observations[a.observation].point_in(pose)
+            if a.new:
+                landmarks.ids.append(a.landmark)
+                landmarks.labels.append(r.observations[a.observation].label)
+                sums[a.landmark], counts[a.landmark], first[a.landmark] = point, 1, r.index
+                next_id = a.landmark + 1
+            else:
+                sums[a.landmark] = sums[a.landmark] + point
+                counts[a.landmark] += 1
+        if assocs:
+            landmarks.positions = np.array([sums[k] / counts[k] for k in landmarks.ids])
+        all_assocs.append(assocs)
+    guess = {k: sums[k] / counts[k] for k in landmarks.ids}
+    settings = backend or BackendSettings()
+    trajectory, positions, covs = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], poses,
+                                              [r.observations for r in records], all_assocs, guess, settings,
+                                              covariances=covariances)
+    out = [replace(r, associations=a, estimate=trajectory[i]) for i, (r, a) in enumerate(zip(records, all_assocs, strict=True))]
+    nan = np.full((2, 2), np.nan)
+    final = [Landmark(k, landmarks.labels[j], positions[k], covs.get(k, nan), counts[k], first[k])
+             for j, k in enumerate(landmarks.ids)]
+    return Solution(out, trajectory, final, {"associator": associator.settings_dict(),
+                                             "backend": {"name": "batch-lm", **asdict(settings)}})

@@ -84,3 +84,22 @@ def test_cache_skips_the_front_end_and_resolve_changes_associations(drift_sequen
     settings.detector.miss_rate = 0.3
     other = frontend_for(seq, settings, tmp_path, progress=False)
     assert other.key != first.key
+
+
+def test_fast_resolve_tracks_the_incremental_solution(drift_sequence: Path, tmp_path: Path) -> None:
+    from slam.pipeline import resolve
+    from slam.run import trajectory_errors
+
+    seq = open_sequence(drift_sequence)
+    frontend = frontend_for(seq, RunSettings(), tmp_path, progress=False)
+    exact = solve(frontend)
+    online = np.array([r.estimate for r in exact.records])
+    for threshold in (0.5, 1.0, 2.0):
+        settings = AssociationSettings(threshold=threshold)
+        fast = resolve(frontend, online, settings, covariances=True)
+        reference = solve(frontend, settings)
+        fast_ate = trajectory_errors(fast, "none")["slam"].stats.mean
+        exact_ate = trajectory_errors(reference, "none")["slam"].stats.mean
+        assert fast_ate == pytest.approx(exact_ate, abs=0.03 + 0.2 * exact_ate)
+        assert abs(len(fast.landmarks) - len(reference.landmarks)) <= max(3, 0.2 * len(reference.landmarks))
+        assert all(np.all(np.linalg.eigvalsh(lm.covariance) > 0) for lm in fast.landmarks)
