@@ -39,6 +39,9 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
     p.add_argument("--miss-rate", type=float, help="simulated detector: probability of missing an object")
     p.add_argument("--box-jitter", type=float, help="simulated detector: box edge sigma, pixels")
+    p.add_argument("--false-positives", type=float, help="simulated detector: expected false boxes per frame")
+    p.add_argument("--label-confusion", type=float, help="simulated detector: probability of a wrong label")
+    p.add_argument("--detector-seed", type=int, help="simulated detector: seed of its noise")
     p.add_argument("--cluster-tolerance", type=float, help="metres between points of one cluster")
     p.add_argument("--align", choices=("none", "se2", "se3"), help="alignment for the ATE in metrics.json")
     p.add_argument("--cache-dir", type=Path, help="front-end cache (default ~/.cache/slamscope)")
@@ -75,11 +78,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if not (sequence / "simulation.json").exists():
         print(f"simulating the demo sequence into {sequence} (once; later runs reuse it)")
         simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=args.frames, seed=args.seed), sequence)
-    run_args = argparse.Namespace(
-        sequence=sequence, out=args.out or root / f"run-seed{args.seed}-{args.frames}", assoc_threshold=None,
-        mahalanobis=False, robust=None, miss_rate=None, box_jitter=None, cluster_tolerance=None, align=None,
-        cache_dir=None, no_cache=False, quiet=False)
-    return cmd_run(run_args)
+    out = args.out or root / f"run-seed{args.seed}-{args.frames}"
+    return main(["run", str(sequence), "--out", str(out)])
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -109,6 +109,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         s.detector.miss_rate = args.miss_rate
     if args.box_jitter is not None:
         s.detector.box_jitter = args.box_jitter
+    if args.false_positives is not None:
+        s.detector.false_positive_rate = args.false_positives
+    if args.label_confusion is not None:
+        s.detector.label_confusion = args.label_confusion
+    if args.detector_seed is not None:
+        s.detector.seed = args.detector_seed
     if args.cluster_tolerance is not None:
         s.segmentation.cluster_tolerance = args.cluster_tolerance
     metrics, errors = run(args.sequence, args.out, s, cache_dir=args.cache_dir, use_cache=not args.no_cache,

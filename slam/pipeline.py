@@ -126,7 +126,8 @@ def load_records(folder: Path) -> list[FrameRecord]:
                 clusters, [Observation.from_dict(x) for x in d["observations"]],
                 [Association(a["observation"], a["landmark"], a["new"], np.nan if a["distance"] is None else a["distance"])
                  for a in d["associations"]],
-                vec(d["estimate"]), vec(d["ground_truth"])))
+                vec(d["estimate"]), vec(d["ground_truth"]),
+                {int(k): np.array(v) for k, v in d.get("landmarks", {}).items()}))
     return records
 
 
@@ -151,6 +152,7 @@ class Solution:
     trajectory: np.ndarray  # (N,3) smoothed estimate after the last frame
     landmarks: list[Landmark]
     settings: dict = field(default_factory=dict)
+    pose_covariances: np.ndarray | None = None  # (N,3,3) marginals of x, y, theta after the last frame
 
     @property
     def odometry(self) -> np.ndarray:
@@ -189,13 +191,16 @@ def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
                 landmarks.ids.append(a.landmark)
                 landmarks.labels.append(r.observations[a.observation].label)
                 next_id = a.landmark + 1
+        seen: dict[int, np.ndarray] = {}
         if assocs:
             landmarks.positions = isam.landmark_positions()
-        out.append(replace(r, associations=assocs, estimate=estimate))
+            index = {k: j for j, k in enumerate(landmarks.ids)}
+            seen = {a.landmark: landmarks.positions[index[a.landmark]].copy() for a in assocs}
+        out.append(replace(r, associations=assocs, estimate=estimate, landmarks=seen))
     positions, covs = isam.landmark_positions(), isam.landmark_covariances()
     final = [Landmark(k, landmarks.labels[j], positions[j], covs[j], counts[k], first[k]) for j, k in enumerate(landmarks.ids)]
     settings = {"associator": associator.settings_dict(), "backend": isam.settings_dict()}
-    return Solution(out, isam.trajectory(), final, settings)
+    return Solution(out, isam.trajectory(), final, settings, isam.pose_covariances())
 
 
 def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
@@ -236,7 +241,8 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
     trajectory, positions, covs = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], poses,
                                               [r.observations for r in records], all_assocs, guess, settings,
                                               covariances=covariances)
-    out = [replace(r, associations=a, estimate=trajectory[i]) for i, (r, a) in enumerate(zip(records, all_assocs, strict=True))]
+    out = [replace(r, associations=a, estimate=trajectory[i], landmarks={x.landmark: positions[x.landmark] for x in a})
+           for i, (r, a) in enumerate(zip(records, all_assocs, strict=True))]
     nan = np.full((2, 2), np.nan)
     final = [Landmark(k, landmarks.labels[j], positions[k], covs.get(k, nan), counts[k], first[k])
              for j, k in enumerate(landmarks.ids)]

@@ -14,7 +14,7 @@ from slam.detect import SimulatedDetector, SimulatedDetectorSettings
 from slam.errors import InputError
 from slam.fileio import TumTrajectory, atomic_directory, format_tum_trajectory, to_json
 from slam.geometry import yaw_quat
-from slam.metrics import TrajectoryError, ate
+from slam.metrics import TrajectoryError, ate, rpe
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, run_frontend, save_records, solve
 from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.sources import Sequence, open_sequence
@@ -60,6 +60,19 @@ def trajectory_errors(solution: Solution, align: str) -> dict[str, TrajectoryErr
     return out
 
 
+def relative_errors(solution: Solution) -> dict[str, TrajectoryError]:
+    """RPE (translation, one frame apart) of odometry and SLAM against ground truth."""
+    rows = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
+    if len(rows) < 2:
+        return {}
+    gt = planar_tum(np.array([t for t, _ in rows]), np.array([g for _, g in rows]))
+    out = {}
+    for name, poses in (("odometry", solution.odometry), ("slam", solution.trajectory)):
+        est = planar_tum(solution.stamps, poses)
+        out[name] = rpe(gt.stamps, gt.xyz, gt.quat, est.stamps, est.xyz, est.quat)
+    return out
+
+
 def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
     """Simulated sequences: each landmark's distance to the nearest true object of its label."""
     if not world or not solution.landmarks:
@@ -86,6 +99,8 @@ def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out
                      "alignment": align, "frame": "robot base, x-y plane"}
     for name, err in errors.items():
         metrics[name] = {"ate_mean": err.stats.mean, "ate_rmse": err.stats.rmse, **err.summary()}
+    for name, err in relative_errors(solution).items():
+        metrics[name]["rpe"] = {"delta_frames": 1, **err.stats.as_dict()}
     lm_err = landmark_errors(solution, sequence.world)
     if lm_err:
         metrics["landmark_error"] = lm_err
@@ -103,6 +118,8 @@ def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out
                 "ground truth at the frames: robot base in the world"))
         (tmp / "landmarks.json").write_text(to_json({"landmarks": [lm.as_dict() for lm in solution.landmarks]}))
         save_records(solution.records, tmp / "records")
+        if solution.pose_covariances is not None:
+            np.save(tmp / "pose_covariances.npy", solution.pose_covariances)
         (tmp / "settings.json").write_text(to_json({"sequence": str(getattr(sequence, "path", sequence.name)),
                                                     **asdict(settings), **solution.settings}))
         (tmp / "metrics.json").write_text(to_json(metrics))

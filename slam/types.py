@@ -124,6 +124,8 @@ class FrameRecord:
     associations: list[Association] = field(default_factory=list)
     estimate: np.ndarray | None = None  # the iSAM2 pose estimate right after this frame's update
     ground_truth: np.ndarray | None = None
+    # Positions (x, y) of the landmarks observed in this frame, right after its update.
+    landmarks: dict[int, np.ndarray] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         def vec(v: np.ndarray | None) -> list[float] | None:
@@ -139,4 +141,5 @@ class FrameRecord:
             "clusters": [None if c is None else c.summary() for c in self.clusters],
             "observations": [o.as_dict() for o in self.observations],
             "associations": [a.as_dict() for a in self.associations],
+            "landmarks": {str(k): vec(v) for k, v in self.landmarks.items()},
         }

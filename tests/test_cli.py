@@ -115,3 +115,12 @@ def test_evaluate_without_overlap(tmp_path: Path) -> None:
     a.write_text("0.0 0 0 0 0 0 0 1\n1.0 1 0 0 0 0 0 1\n")
     b.write_text("5.0 0 0 0 0 0 0 1\n6.0 1 0 0 0 0 0 1\n")
     assert_clean_error(slamscope("evaluate", str(a), str(b)), "a.txt", "no timestamps match")
+
+
+def test_demo_simulates_once_then_reuses(tmp_path: Path) -> None:
+    first = slamscope("demo", "--frames", "40", cache=tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert "simulating the demo sequence" in first.stdout and "[slam]" in first.stdout
+    second = slamscope("demo", "--frames", "40", cache=tmp_path)
+    assert second.returncode == 0 and "simulating" not in second.stdout
+    assert (tmp_path / "demo" / "run-seed7-40" / "metrics.json").is_file()
