@@ -124,3 +124,11 @@ def test_demo_simulates_once_then_reuses(tmp_path: Path) -> None:
     second = slamscope("demo", "--frames", "40", cache=tmp_path)
     assert second.returncode == 0 and "simulating" not in second.stdout
     assert (tmp_path / "demo" / "run-seed7-40" / "metrics.json").is_file()
+
+
+def test_fetch_weights_refuses_a_bad_checksum(tmp_path: Path) -> None:
+    folder = tmp_path / "weights" / "yolov3-tiny"
+    folder.mkdir(parents=True)
+    for name in ("yolov3-tiny.weights", "yolov3-tiny.cfg", "coco.names"):
+        (folder / name).write_bytes(b"x")
+    assert_clean_error(slamscope("fetch-weights", "--cache-dir", str(tmp_path)), "yolov3-tiny.weights", "md5")
