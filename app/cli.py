@@ -34,6 +34,14 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run semantic SLAM over a sequence")
     p.add_argument("sequence", type=Path)
     p.add_argument("--out", required=True, type=Path, help="run folder to write")
+    p.add_argument("--detector", default="auto", help="auto (simulated for simulated sequences, else yolo), simulated, "
+                   "yolo (YOLOv3-tiny) or onnx:PATH (a YOLOv5/YOLOv8 export; give --classes)")
+    p.add_argument("--classes", help="class names of an ONNX detector, one a line")
+    p.add_argument("--yolo-size", type=int, help="YOLO input size in pixels (default 416; ONNX 640)")
+    p.add_argument("--confidence", type=float, help="detection confidence threshold (default 0.25)")
+    p.add_argument("--camera", type=Path, help="intrinsics file (JSON, or TUM's 'fx fy cx cy d0..d4')")
+    p.add_argument("--topic", action="append", default=[], metavar="ROLE=TOPIC",
+                   help="ROS bag topic for a role: rgb, depth, camera_info, odometry, tf (repeatable)")
     p.add_argument("--assoc-threshold", type=float, help="metres (default 1.0)")
     p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
     p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
@@ -115,7 +123,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from slam.run import RunSettings, run
 
-    s = RunSettings(align=args.align)
+    topics = {}
+    for item in args.topic:
+        role, sep, topic = item.partition("=")
+        if not sep or not topic:
+            raise InputError(f"--topic {item!r}: expected ROLE=TOPIC, e.g. rgb=/camera/rgb/image_color")
+        topics[role] = topic
+    s = RunSettings(align=args.align, detector_name=args.detector, classes=args.classes, camera_file=args.camera,
+                    topics=topics or None)
+    if args.yolo_size is not None:
+        s.yolo.input_size = args.yolo_size
+    if args.confidence is not None:
+        s.yolo.confidence = args.confidence
+        s.detector.min_confidence = args.confidence
     if args.assoc_threshold is not None:
         s.association.threshold = args.assoc_threshold
     s.association.mahalanobis = args.mahalanobis
@@ -135,6 +155,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         s.segmentation.cluster_tolerance = args.cluster_tolerance
     metrics, errors = run(args.sequence, args.out, s, cache_dir=args.cache_dir, use_cache=not args.no_cache,
                           progress=not args.quiet)
+    if metrics["odometry_source"] != "wheel":
+        print(f"odometry: {metrics['odometry_source']} (the sequence has no wheel odometry)")
     print(f"{metrics['frames']} frames, {metrics['landmarks']} landmarks, {metrics['observations']} observations "
           f"(front-end {metrics['timing']['frontend_s']} s, back-end {metrics['timing']['backend_s']} s)")
     for name, err in errors.items():

@@ -16,7 +16,7 @@ import numpy as np
 from slam.pipeline import default_cache_dir
 from slam.sim.render import Renderer
 from slam.sim.world import load_world
-from slam.types import FREIBURG2
+from slam.types import SIMULATED
 from slam.weights import fetch_weights
 from slam.yolo import YoloDetector, YoloSettings
 
@@ -25,7 +25,7 @@ def main() -> None:
     if len(sys.argv) > 1:
         rgb = cv2.imread(sys.argv[1])[:, :, ::-1].copy()
     else:
-        rgb = Renderer(load_world("paper-room"), FREIBURG2).render(np.array([-3.0, -3.0, 0.3]), np.random.default_rng(0))[0]
+        rgb = Renderer(load_world("paper-room"), SIMULATED).render(np.array([-3.0, -3.0, 0.3]), np.random.default_rng(0))[0]
     folder = fetch_weights(default_cache_dir())
     for size in (320, 416, 608):
         detector = YoloDetector(folder, YoloSettings(input_size=size))

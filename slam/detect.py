@@ -50,8 +50,8 @@ class SimulatedDetector:
 
         instances = frame.instances()
         if instances is None:
-            raise InputError(f"{frame.depth_path.parent.parent}: the simulated detector needs the instances/ folder "
-                             "of a simulated sequence; use a real detector for real data")
+            raise InputError(f"{frame.source}: the simulated detector needs the instance ids of a simulated "
+                             "sequence; use --detector yolo for real data")
         s = self.settings
         # Seeded per frame, so a frame's detections do not depend on which frames ran before.
         rng = np.random.default_rng([s.seed, 3, frame.index])

@@ -29,9 +29,11 @@ class TumTrajectory:
         return len(self.stamps)
 
 
-def _data_lines(path: Path) -> Iterator[tuple[int, list[str]]]:
+def _data_lines(path: Path, text: str | None = None) -> Iterator[tuple[int, list[str]]]:
+    """Numbered, split data lines of a file (or of `text`, with `path` naming where it came from)."""
     try:
-        text = path.read_text()
+        if text is None:
+            text = path.read_text()
     except FileNotFoundError:
         raise InputError(f"{path}: file not found") from None
     except IsADirectoryError:
@@ -54,11 +56,11 @@ def _check_increasing(path: Path, stamps: list[float], numbers: list[int]) -> No
             )
 
 
-def read_tum_trajectory(path: str | Path) -> TumTrajectory:
+def read_tum_trajectory(path: str | Path, text: str | None = None) -> TumTrajectory:
     """Read `timestamp tx ty tz qx qy qz qw` lines; '#' lines are comments."""
     path = Path(path)
     rows, numbers = [], []
-    for number, fields in _data_lines(path):
+    for number, fields in _data_lines(path, text):
         if len(fields) != 8:
             raise InputError(
                 f"{path}:{number}: expected 8 numbers 'timestamp tx ty tz qx qy qz qw', found {len(fields)} fields"
@@ -89,11 +91,11 @@ def format_tum_trajectory(traj: TumTrajectory, header: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def read_file_list(path: str | Path) -> tuple[np.ndarray, list[str]]:
+def read_file_list(path: str | Path, text: str | None = None) -> tuple[np.ndarray, list[str]]:
     """Read a TUM file list (`timestamp filename` lines, e.g. rgb.txt)."""
     path = Path(path)
     stamps, names, numbers = [], [], []
-    for number, fields in _data_lines(path):
+    for number, fields in _data_lines(path, text):
         if len(fields) < 2:
             raise InputError(f"{path}:{number}: expected 'timestamp filename', found {' '.join(fields)!r}")
         try:

@@ -40,6 +40,10 @@ class FrontEnd:
     settings: dict
     key: str
 
+    @property
+    def odometry_source(self) -> str:
+        return "visual (open3d RGB-D odometry)" if "visual_odometry" in self.settings else "wheel"
+
 
 def frontend_key(sequence: Sequence, settings: dict) -> str:
     blob = json.dumps({"version": FRONTEND_VERSION, "sequence": sequence.fingerprint(), **settings}, sort_keys=True)
@@ -51,6 +55,13 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
     """Detect, segment and observe every frame, or load the cached result of an identical pass."""
     settings = {"detector": detector.settings_dict(), "segmenter": segmenter.settings_dict(),
                 "observation": asdict(observation)}
+    vo = None
+    if sequence.odometry is None:
+        # No wheel odometry (TUM folders have none): visual odometry, never the ground truth.
+        from slam.visual_odometry import RgbdOdometry
+
+        vo = RgbdOdometry(sequence.camera)
+        settings["visual_odometry"] = vo.settings_dict()
     key = frontend_key(sequence, settings)
     folder = cache_dir / f"frontend-{key}" if cache_dir else None
     if folder is not None and (folder / "frames.jsonl").exists():
@@ -60,16 +71,20 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
             pass  # a damaged cache is recomputed
     odometry = sequence.odometry
     gt = sequence.ground_truth
+    pose = np.zeros(3)
     records = []
     # The context closes the bar on an error, so the error prints on a line of its own.
     with tqdm(total=len(sequence), desc="front-end", unit="frame", disable=not progress) as bar:
         for i in range(len(sequence)):
             frame = sequence.frame(i)
             depth = frame.depth()
+            if vo is not None:
+                pose = compose(pose, vo.step(frame.rgb(), depth))[0]
             detections = detector.detect(frame)
             clusters = [segmenter.segment(depth, d) for d in detections]
             observations = [observe(c, k, detections[k].label, observation) for k, c in enumerate(clusters) if c is not None]
-            records.append(FrameRecord(i, frame.stamp, odometry[i].copy(), detections, clusters, observations,
+            odo = pose.copy() if odometry is None else odometry[i].copy()
+            records.append(FrameRecord(i, frame.stamp, odo, detections, clusters, observations,
                                        ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy()))
             bar.update()
     if folder is not None:

@@ -10,7 +10,7 @@ import numpy as np
 
 from slam.associate import AssociationSettings
 from slam.backend import BackendSettings
-from slam.detect import SimulatedDetector, SimulatedDetectorSettings
+from slam.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
 from slam.errors import InputError
 from slam.fileio import TumTrajectory, atomic_directory, format_tum_trajectory, to_json
 from slam.geometry import yaw_quat
@@ -18,6 +18,7 @@ from slam.metrics import TrajectoryError, ate, rpe
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, run_frontend, save_records, solve
 from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.sources import Sequence, open_sequence
+from slam.yolo import YoloSettings
 
 
 @dataclass
@@ -28,16 +29,39 @@ class RunSettings:
     association: AssociationSettings = field(default_factory=AssociationSettings)
     backend: BackendSettings = field(default_factory=BackendSettings)
     align: str | None = None  # None: "none" for simulated sequences (known start), else "se2"
+    detector_name: str = "auto"
+    yolo: YoloSettings = field(default_factory=YoloSettings)
+    classes: str | None = None  # class names file for an ONNX detector
+    camera_file: Path | None = None  # intrinsics that override the sequence's
+    topics: dict[str, str] | None = None  # ROS bag topic names that override the TUM ones
+
+
+def make_detector(sequence: Sequence, settings: RunSettings, cache_dir: Path | None) -> Detector:
+    """The detector by name: 'simulated' (needs a simulated sequence), 'yolo' (YOLOv3-tiny),
+    'onnx:PATH' (a YOLOv5/YOLOv8 ONNX export, with --classes), or 'auto' (simulated where the
+    sequence has its world, else yolo)."""
+    name = settings.detector_name
+    if name == "auto":
+        name = "simulated" if sequence.world is not None else "yolo"
+    if name == "simulated":
+        if sequence.world is None:
+            raise InputError(f"{sequence.name}: the simulated detector needs a simulated sequence (world.json); "
+                             "use --detector yolo")
+        labels = {int(o["id"]): str(o["label"]) for o in sequence.world["objects"]}
+        return SimulatedDetector(labels, settings.detector)
+    from slam.yolo import YoloDetector
+
+    if name == "yolo":
+        from slam.weights import weights_dir
+
+        return YoloDetector(weights_dir(cache_dir or default_cache_dir()), settings.yolo)
+    if name.startswith("onnx:"):
+        return YoloDetector.from_onnx(Path(name[5:]), settings.classes, settings.yolo)
+    raise InputError(f"unknown detector {name!r}; expected auto, simulated, yolo or onnx:PATH")
 
 
 def frontend_for(sequence: Sequence, settings: RunSettings, cache_dir: Path | None, progress: bool) -> FrontEnd:
-    if sequence.odometry is None:
-        raise InputError(f"{sequence.name}: the sequence has no odometry (odometry.txt); expected wheel odometry")
-    if sequence.world is None:
-        raise InputError(f"{sequence.name}: no world.json, so the simulated detector has no labels; "
-                         "the real detector comes with issue 3")
-    labels = {int(o["id"]): str(o["label"]) for o in sequence.world["objects"]}
-    detector = SimulatedDetector(labels, settings.detector)
+    detector = make_detector(sequence, settings, cache_dir)
     segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
     return run_frontend(sequence, detector, segmenter, settings.observation, cache_dir, progress)
 
@@ -90,18 +114,22 @@ def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
             "true_objects": len(objs)}
 
 
-def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict) -> dict:
-    align = settings.align or ("none" if sequence.world is not None else "se2")
+def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict,
+              odometry_source: str = "wheel") -> dict:
+    # Simulated wheel odometry starts at the true first pose, so the run lives in the world frame;
+    # anything else (visual odometry, a real robot's odom frame) is aligned in the plane first.
+    known_start = sequence.world is not None and odometry_source == "wheel"
+    align = settings.align or ("none" if known_start else "se2")
     errors = trajectory_errors(solution, align)
     metrics: dict = {"frames": len(solution.records), "landmarks": len(solution.landmarks),
                      "observations": sum(len(r.observations) for r in solution.records),
                      "new_landmarks_per_frame": len(solution.landmarks) / max(1, len(solution.records)),
-                     "alignment": align, "frame": "robot base, x-y plane"}
+                     "alignment": align, "frame": "robot base, x-y plane", "odometry_source": odometry_source}
     for name, err in errors.items():
         metrics[name] = {"ate_mean": err.stats.mean, "ate_rmse": err.stats.rmse, **err.summary()}
     for name, err in relative_errors(solution).items():
         metrics[name]["rpe"] = {"delta_frames": 1, **err.stats.as_dict()}
-    lm_err = landmark_errors(solution, sequence.world)
+    lm_err = landmark_errors(solution, sequence.world) if align == "none" else None
     if lm_err:
         metrics["landmark_error"] = lm_err
     metrics["timing"] = timing
@@ -131,7 +159,7 @@ def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None
         progress: bool = True) -> tuple[dict, dict[str, TrajectoryError]]:
     """Front-end (cached unless use_cache is False), back-end, outputs; returns metrics and ATEs."""
     settings = settings or RunSettings()
-    sequence = open_sequence(sequence_path)
+    sequence = open_sequence(sequence_path, settings.camera_file, settings.topics)
     cache_dir = (cache_dir or default_cache_dir()) if use_cache else None
     t0 = time.perf_counter()
     frontend = frontend_for(sequence, settings, cache_dir, progress)
@@ -139,7 +167,7 @@ def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None
     solution = solve(frontend, settings.association, settings.backend, progress)
     t2 = time.perf_counter()
     timing = {"frontend_s": round(t1 - t0, 3), "backend_s": round(t2 - t1, 3)}
-    metrics = write_run(solution, sequence, settings, Path(out), timing)
+    metrics = write_run(solution, sequence, settings, Path(out), timing, frontend.odometry_source)
     return metrics, trajectory_errors(solution, metrics["alignment"])
 
 

@@ -65,7 +65,8 @@ class EuclideanClusterSegmenter:
         if central.any() and valid[central].mean() < s.min_central_valid:
             return None
         u, v, z = u[valid], v[valid], z[valid]
-        cam_pts = np.stack([(u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z], axis=1)
+        rays = cam.normalized_grid()[v, u]  # undistorted where the camera has distortion
+        cam_pts = np.stack([rays[:, 0] * z, rays[:, 1] * z, z], axis=1)
         pts = cam_pts @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
         keep = pts[:, 2] > s.floor_height
         pts, u, v = pts[keep], u[keep], v[keep]

@@ -73,9 +73,9 @@ def test_cluster_centroid_lies_on_the_object(short_sequence: Path) -> None:
 
 
 def test_no_observation_where_the_box_has_no_depth() -> None:
-    from slam.types import FREIBURG2
+    from slam.types import SIMULATED
 
-    segmenter = EuclideanClusterSegmenter(FREIBURG2, SegmentationSettings())
+    segmenter = EuclideanClusterSegmenter(SIMULATED, SegmentationSettings())
     depth = np.zeros((480, 640), np.float32)
     assert segmenter.segment(depth, Detection((200, 200, 300, 300), "bottle", 0.9)) is None
     depth[150:350, 150:350] = 2.0  # a flat patch 2 m ahead, well inside the box's centre
@@ -86,9 +86,9 @@ def test_no_observation_where_the_box_has_no_depth() -> None:
 
 
 def test_nearest_cluster_that_spans_the_box_wins() -> None:
-    from slam.types import FREIBURG2
+    from slam.types import SIMULATED
 
-    segmenter = EuclideanClusterSegmenter(FREIBURG2)
+    segmenter = EuclideanClusterSegmenter(SIMULATED)
     depth = np.full((480, 640), 4.0, np.float32)  # a wall behind
     depth[200:300, 200:300] = 2.0  # the object, filling its box
     depth[200:300, 240:250] = 1.0  # a thin pole in front of it
@@ -103,5 +103,5 @@ def test_detector_refuses_a_sequence_without_instances(tmp_path: Path, short_seq
     shutil.copytree(short_sequence, copy)
     shutil.rmtree(copy / "instances")
     seq = open_sequence(copy)
-    with pytest.raises(InputError, match="instances"):
+    with pytest.raises(InputError, match="instance ids"):
         SimulatedDetector({1: "bottle"}).detect(seq.frame(0))

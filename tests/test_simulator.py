@@ -18,7 +18,7 @@ from slam.sim.simulate import SimulationSettings, simulate
 from slam.sim.trajectory import follow_waypoints, loop_trajectory, trajectory_from_tum
 from slam.sim.world import generate_world_around, load_world
 from slam.sources import open_sequence
-from slam.types import FREIBURG2
+from slam.types import SIMULATED
 
 
 def _digest(folder: Path) -> str:
@@ -84,7 +84,7 @@ def test_camera_base_round_trip() -> None:
 
 def test_depth_matches_the_geometry_and_noise_grows_with_range() -> None:
     world = load_world("paper-room")
-    renderer = Renderer(world, FREIBURG2)
+    renderer = Renderer(world, SIMULATED)
     # Facing the east wall (x = 6.5) from x = 3.0: the camera is 0.1 m ahead of the base.
     pose = np.array([3.0, -3.0, 0.0])
     rng = np.random.default_rng(0)

@@ -16,7 +16,7 @@ from slam.sim.odometry import OdometryNoise, noisy_odometry
 from slam.sim.render import DepthNoise, Renderer
 from slam.sim.trajectory import CAMERA_RATE, TRAJECTORY_KINDS, loop_trajectory, random_trajectory, trajectory_from_tum
 from slam.sim.world import World, generate_world_around, load_world
-from slam.types import FREIBURG2
+from slam.types import SIMULATED
 
 DEPTH_SCALE = 5000.0  # TUM: 16-bit PNG, 5000 units per metre
 PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1]
@@ -62,7 +62,7 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: bool = Tru
     stamps, poses = make_trajectory(settings, world)
     if world is None:
         world = generate_world_around(poses[:, :2], settings.seed)
-    camera = FREIBURG2
+    camera = SIMULATED
     renderer = Renderer(world, camera, settings.depth_noise)
     odometry = noisy_odometry(poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
     names = [f"{t:.6f}.png" for t in stamps]

@@ -1,0 +1,114 @@
+"""A TUM RGB-D `.tgz` read in place: one pass indexes its members, then two readers (colour and
+depth) each move forward through the compressed stream as the frames are read in order."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tarfile
+from pathlib import Path, PurePosixPath
+
+from slam.errors import InputError
+from slam.fileio import read_file_list
+from slam.metrics import associate
+from slam.sources import (
+    MAX_STAMP_DIFF,
+    Frame,
+    _planar_at,
+    camera_for,
+    decode_depth_png,
+    decode_instances,
+    decode_rgb,
+    read_accelerometer,
+)
+
+
+class TumArchive:
+    def __init__(self, path: str | Path, camera_file: Path | None = None) -> None:
+        self.path = Path(path)
+        try:
+            index = tarfile.open(self.path, "r:*")
+            members = {m.name: m for m in index.getmembers() if m.isfile()}
+        except (tarfile.TarError, OSError, EOFError) as e:
+            raise InputError(f"{self.path}: not a readable archive ({e})") from None
+        lists = sorted(n for n in members if PurePosixPath(n).name == "rgb.txt")
+        if not lists:
+            raise InputError(f"{self.path}: no rgb.txt inside; expected a TUM RGB-D archive")
+        prefix = str(PurePosixPath(lists[0]).parent)
+        prefix = "" if prefix == "." else prefix + "/"
+        self.name = prefix.rstrip("/").split("/")[-1] or self.path.name.split(".")[0]
+        self._members = members
+        self._prefix = prefix
+
+        def text(name: str) -> str | None:
+            m = members.get(prefix + name)
+            return None if m is None else index.extractfile(m).read().decode()
+
+        rgb_text, depth_text = text("rgb.txt"), text("depth.txt")
+        if depth_text is None:
+            raise InputError(f"{self.path}: no depth.txt inside; expected a TUM RGB-D archive")
+        label = f"{self.path}:{prefix}"
+        rgb_stamps, rgb_names = read_file_list(Path(label + "rgb.txt"), rgb_text)
+        depth_stamps, depth_names = read_file_list(Path(label + "depth.txt"), depth_text)
+        i_rgb, i_depth = associate(rgb_stamps, depth_stamps, MAX_STAMP_DIFF)
+        if len(i_rgb) == 0:
+            raise InputError(f"{self.path}: no rgb.txt and depth.txt timestamps match within {MAX_STAMP_DIFF} s")
+        self.stamps = rgb_stamps[i_rgb]
+        self._rgb = [prefix + rgb_names[i] for i in i_rgb]
+        self._depth = [prefix + depth_names[i] for i in i_depth]
+        for name in (self._rgb[0], self._depth[0]):
+            if name not in members:
+                raise InputError(f"{self.path}: {name} is listed but not in the archive")
+        cam = text("camera.json")
+        if camera_file is None and cam is not None:
+            from slam.types import Camera
+
+            self.camera = Camera.from_dict(json.loads(cam))
+        else:
+            self.camera = camera_for(self.name, camera_file)
+        world = text("world.json")  # simulated sequences packed as archives keep their world and instance ids
+        self.world = None if world is None else json.loads(world)
+        self._instances = [prefix + "instances/" + PurePosixPath(n).name for n in self._depth]
+        if self._instances[0] not in members:
+            self._instances = None
+        gt = text("groundtruth.txt")
+        self.ground_truth = None if gt is None else _planar_at(Path(label + "groundtruth.txt"), self.stamps,
+                                                               "ground truth", True, gt)
+        odo = text("odometry.txt")
+        self.odometry = None if odo is None else _planar_at(Path(label + "odometry.txt"), self.stamps, "odometry", False, odo)
+        self.odometry_source = "wheel" if self.odometry is not None else "none"
+        acc = text("accelerometer.txt")
+        self.accelerometer = None if acc is None else read_accelerometer(Path(label + "accelerometer.txt"), acc)
+        index.close()
+        # One reader per image kind: each only ever seeks forward while frames are read in order.
+        self._readers: dict[str, tarfile.TarFile] = {}
+
+    def _read(self, kind: str, name: str) -> bytes:
+        member = self._members.get(name)
+        if member is None:
+            raise InputError(f"{self.path}: {name} is listed but not in the archive")
+        reader = self._readers.get(kind)
+        if reader is None:
+            reader = self._readers[kind] = tarfile.open(self.path, "r:*")
+        try:
+            return reader.extractfile(member).read()
+        except (tarfile.TarError, OSError, EOFError) as e:
+            raise InputError(f"{self.path}: cannot read {name} ({e})") from None
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def frame(self, index: int) -> Frame:
+        rgb, depth = self._rgb[index], self._depth[index]
+        inst = self._instances[index] if self._instances else None
+        return Frame(index, float(self.stamps[index]), str(self.path),
+                     lambda: decode_rgb(self._read("rgb", rgb), f"{self.path}:{rgb}"),
+                     lambda: decode_depth_png(self._read("depth", depth), f"{self.path}:{depth}"),
+                     None if inst is None else (lambda: decode_instances(self._read("instances", inst), f"{self.path}:{inst}")))
+
+    def fingerprint(self) -> str:
+        st = self.path.stat()
+        h = hashlib.sha256(f"{self.path.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode())
+        return h.hexdigest()[:16]
+
+
