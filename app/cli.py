@@ -200,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except InputError as e:
-        sys.stderr.write(f"slamscope: error: {e}\n")
+        one_line = " ".join(str(e).split())  # library messages (tarfile, rosbags) may span lines
+        sys.stderr.write(f"slamscope: error: {one_line}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("slamscope: interrupted; nothing was written\n")

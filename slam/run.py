@@ -54,7 +54,8 @@ def make_detector(sequence: Sequence, settings: RunSettings, cache_dir: Path | N
     if name == "yolo":
         from slam.weights import weights_dir
 
-        return YoloDetector(weights_dir(cache_dir or default_cache_dir()), settings.yolo)
+        # Weights live in the user's cache whatever folder the front-end cache uses.
+        return YoloDetector(weights_dir(default_cache_dir()), settings.yolo)
     if name.startswith("onnx:"):
         return YoloDetector.from_onnx(Path(name[5:]), settings.classes, settings.yolo)
     raise InputError(f"unknown detector {name!r}; expected auto, simulated, yolo or onnx:PATH")
