@@ -106,6 +106,31 @@ def cmd_fetch_weights(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_to_bag(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("to-bag", help="write a sequence folder as a ROS1 bag laid out like the TUM ones")
+    p.add_argument("sequence", type=Path)
+    p.add_argument("out", type=Path)
+    p.add_argument("--depth-encoding", choices=("32FC1", "16UC1"), default="32FC1")
+    p.set_defaults(func=cmd_to_bag)
+
+
+def cmd_to_bag(args: argparse.Namespace) -> int:
+    import os
+
+    from slam.rosbag import write_bag
+
+    if args.out.exists():
+        raise InputError(f"{args.out}: already exists; expected a new bag path")
+    partial = args.out.parent / f".{args.out.name}.partial-{os.getpid()}"
+    try:
+        write_bag(args.sequence, partial, depth_encoding=args.depth_encoding)
+        os.replace(partial, args.out)  # never a half-written bag under the user's name
+    finally:
+        partial.unlink(missing_ok=True)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from slam.sim.simulate import SimulationSettings, simulate
 
@@ -196,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_evaluate(sub)
     _add_demo(sub)
     _add_fetch_weights(sub)
+    _add_to_bag(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -72,6 +72,13 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
     odometry = sequence.odometry
     gt = sequence.ground_truth
     pose = np.zeros(3)
+    # Detections are cached on their own (keyed by the detector and its settings), so a change of
+    # segmentation settings never runs YOLO again.
+    det_key = hashlib.sha256(json.dumps({"sequence": sequence.fingerprint(), **detector.settings_dict()},
+                                        sort_keys=True).encode()).hexdigest()[:20]
+    det_file = cache_dir / f"detections-{det_key}.jsonl" if cache_dir else None
+    cached = load_detections(det_file) if det_file is not None and det_file.exists() else {}
+    fresh = False
     records = []
     # The context closes the bar on an error, so the error prints on a line of its own.
     with tqdm(total=len(sequence), desc="front-end", unit="frame", disable=not progress) as bar:
@@ -80,16 +87,41 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
             depth = frame.depth()
             if vo is not None:
                 pose = compose(pose, vo.step(frame.rgb(), depth))[0]
-            detections = detector.detect(frame)
+            if i in cached:
+                detections = cached[i]
+            else:
+                detections = cached[i] = detector.detect(frame)
+                fresh = True
             clusters = [segmenter.segment(depth, d) for d in detections]
             observations = [observe(c, k, detections[k].label, observation) for k, c in enumerate(clusters) if c is not None]
             odo = pose.copy() if odometry is None else odometry[i].copy()
             records.append(FrameRecord(i, frame.stamp, odo, detections, clusters, observations,
                                        ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy()))
             bar.update()
+    if det_file is not None and fresh:
+        save_detections(cached, det_file)
     if folder is not None:
         save_records(records, folder)
     return FrontEnd(records, settings, key)
+
+
+def load_detections(path: Path) -> dict[int, list[Detection]]:
+    try:
+        out = {}
+        with open(path) as f:
+            for line in f:
+                d = json.loads(line)
+                out[int(d["frame"])] = [Detection.from_dict(x) for x in d["detections"]]
+        return out
+    except (OSError, ValueError, KeyError):
+        return {}  # a damaged cache is recomputed
+
+
+def save_detections(detections: dict[int, list[Detection]], path: Path) -> None:
+    from slam.fileio import atomic_write_text
+
+    lines = [json.dumps({"frame": i, "detections": [d.as_dict() for d in ds]}) for i, ds in sorted(detections.items())]
+    atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def save_records(records: list[FrameRecord], folder: Path) -> None:

@@ -103,3 +103,22 @@ def test_fast_resolve_tracks_the_incremental_solution(drift_sequence: Path, tmp_
         assert fast_ate == pytest.approx(exact_ate, abs=0.03 + 0.2 * exact_ate)
         assert abs(len(fast.landmarks) - len(reference.landmarks)) <= max(3, 0.2 * len(reference.landmarks))
         assert all(np.all(np.linalg.eigvalsh(lm.covariance) > 0) for lm in fast.landmarks)
+
+
+def test_detections_are_cached_apart_from_segmentation(drift_sequence: Path, tmp_path: Path) -> None:
+    seq = open_sequence(drift_sequence)
+    settings = RunSettings()
+    first = frontend_for(seq, settings, tmp_path, progress=False)
+    assert len(list(tmp_path.glob("detections-*.jsonl"))) == 1
+    labels = {int(o["id"]): o["label"] for o in seq.world["objects"]}
+
+    class Exploding(SimulatedDetector):
+        def detect(self, frame):
+            raise AssertionError("detector ran again")
+
+    settings.segmentation.cluster_tolerance = 0.05  # a new front-end key, the same detections
+    other = run_frontend(seq, Exploding(labels, settings.detector), EuclideanClusterSegmenter(seq.camera, settings.segmentation),
+                         ObservationSettings(), tmp_path, progress=False)
+    assert other.key != first.key
+    assert [[d.as_dict() for d in r.detections] for r in other.records] == [[d.as_dict() for d in r.detections]
+                                                                            for r in first.records]

@@ -70,3 +70,30 @@ def test_unreadable_archive_is_refused(tmp_path: Path) -> None:
     bad.write_bytes(b"\x1f\x8b garbage")
     with pytest.raises(InputError, match="not a readable archive"):
         fetch_weights(tmp_path / "cache", bad)
+
+
+def test_real_frames_through_the_whole_pipeline(detector, tmp_path: Path) -> None:
+    """A two-frame TUM folder of the real desk frames: YOLO, clustering, visual odometry, iSAM2."""
+    import shutil
+
+    from slam.pipeline import load_records
+    from slam.run import RunSettings, run
+
+    frames = SHARED_DATA / "frames"
+    if not (frames / "fr2_desk_1_rgb.png").exists():
+        pytest.skip("real frames not found")
+    seq = tmp_path / "rgbd_dataset_freiburg2_desk_pair"
+    (seq / "rgb").mkdir(parents=True)
+    (seq / "depth").mkdir()
+    for k, t in ((1, 100.0), (2, 100.5)):
+        shutil.copy(frames / f"fr2_desk_{k}_rgb.png", seq / "rgb" / f"{t:.6f}.png")
+        shutil.copy(frames / f"fr2_desk_{k}_depth.png", seq / "depth" / f"{t:.6f}.png")
+    (seq / "rgb.txt").write_text("100.000000 rgb/100.000000.png\n100.500000 rgb/100.500000.png\n")
+    (seq / "depth.txt").write_text("100.000000 depth/100.000000.png\n100.500000 depth/100.500000.png\n")
+    metrics, _ = run(seq, tmp_path / "run", RunSettings(), cache_dir=tmp_path / "cache", progress=False)
+    assert metrics["odometry_source"].startswith("visual") and "slam" not in metrics  # no ground truth here
+    records = load_records(tmp_path / "run" / "records")
+    monitors = [(r, k) for r in records for k, d in enumerate(r.detections) if d.label == "tvmonitor"]
+    assert monitors and any(r.clusters[k] is not None for r, k in monitors)
+    observed = {r.observations[a.observation].label for r in records for a in r.associations}
+    assert "tvmonitor" in observed and metrics["landmarks"] >= 1
