@@ -22,7 +22,7 @@ from slam.segment import ObservationSettings, Segmenter, observe
 from slam.sources import Sequence
 from slam.types import Cluster, Detection, FrameRecord, Observation
 
-FRONTEND_VERSION = 1
+FRONTEND_VERSION = 2
 
 
 def default_cache_dir() -> Path:

@@ -64,6 +64,10 @@ class BagSequence:
         from rosbags.highlevel import AnyReader
 
         self.path = Path(path)
+        if self.path.suffix == ".mcap" and self.path.is_file():
+            if not (self.path.parent / "metadata.yaml").exists():
+                raise InputError(f"{self.path}: an MCAP file is read as part of a ROS 2 bag folder with its metadata.yaml")
+            self.path = self.path.parent
         self.name = self.path.stem
         self.topics = {**DEFAULT_TOPICS, **DEFAULT_FRAMES, **(topics or {})}
         unknown = set(topics or {}) - set(DEFAULT_TOPICS) - set(DEFAULT_FRAMES)

@@ -217,7 +217,7 @@ class TumFolder:
     def fingerprint(self) -> str:
         """Identifies the sequence's content cheaply (file lists, sizes and mtimes of the lists)."""
         h = hashlib.sha256(str(self.path.resolve()).encode())
-        for name in ("rgb.txt", "depth.txt", "odometry.txt", "world.json", "simulation.json"):
+        for name in ("rgb.txt", "depth.txt", "odometry.txt", "groundtruth.txt", "camera.json", "world.json", "simulation.json"):
             p = self.path / name
             if p.exists():
                 h.update(p.read_bytes())

@@ -170,3 +170,17 @@ def test_ground_truth_that_does_not_overlap(tum_folder: Path, tmp_path: Path) ->
         lines.append(" ".join([f"{float(t) + 1000:.6f}", *rest]))
     (copy / "groundtruth.txt").write_text("\n".join(lines) + "\n")
     assert_clean_error(slamscope("run", str(copy), "--out", str(tmp_path / "run")), "groundtruth.txt", "does not overlap")
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_ros2_bags_through_the_any_reader(bag: Path, real_path_sequence: Path, tmp_path: Path, storage: str) -> None:
+    from rosbags.convert import convert
+
+    dst = tmp_path / f"ros2-{storage}"
+    convert([bag], dst, storage, 8, None, "file", None, None, [], [], [], [])
+    b, sim = open_sequence(dst), open_sequence(real_path_sequence)
+    assert len(b) == len(sim) and b.odometry_source == "wheel"
+    assert np.allclose(b.ground_truth, sim.ground_truth, atol=1e-6, equal_nan=True)
+    assert np.array_equal(b.frame(7).rgb(), sim.frame(7).rgb())
+    if storage == "mcap":
+        assert len(open_sequence(next(dst.glob("*.mcap")))) == len(sim)

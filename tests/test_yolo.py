@@ -97,3 +97,52 @@ def test_real_frames_through_the_whole_pipeline(detector, tmp_path: Path) -> Non
     assert monitors and any(r.clusters[k] is not None for r, k in monitors)
     observed = {r.observations[a.observation].label for r in records for a in r.associations}
     assert "tvmonitor" in observed and metrics["landmarks"] >= 1
+
+
+def _fake_yolo_onnx(path: Path, table: np.ndarray) -> Path:
+    """A real ONNX file whose output is `table` whatever the image (YOLOv5 or YOLOv8 layout)."""
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper, numpy_helper
+
+    size = 64
+    nodes = [helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0), helper.make_node("Mul", ["m", "zero"], ["z"]),
+             helper.make_node("Add", ["z", "table"], ["output0"])]
+    graph = helper.make_graph(
+        nodes, "fake-yolo", [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, size, size])],
+        [helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(table.shape))],
+        [numpy_helper.from_array(table.astype(np.float32), "table"), numpy_helper.from_array(np.array(0, np.float32), "zero")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.mark.parametrize("layout", ["v8", "v5"])
+def test_onnx_exports_of_either_layout(tmp_path: Path, layout: str) -> None:
+    from slam.yolo import YoloDetector, YoloSettings
+
+    classes = tmp_path / "classes.txt"
+    classes.write_text("cup\ntvmonitor\nbottle\n")
+    rows = np.zeros((5, 4 + 3))  # (cx, cy, w, h, scores...) in input pixels of a 64 x 64 input
+    rows[0, :4], rows[0, 4 + 1] = [32, 20, 20, 10], 0.9
+    rows[1, :4], rows[1, 4 + 2] = [10, 10, 4, 4], 0.1  # under the confidence threshold
+    if layout == "v8":
+        table = rows.T[None]  # (1, 4 + classes, boxes)
+    else:
+        table = np.concatenate([rows[:, :4], np.ones((5, 1)), rows[:, 4:]], axis=1)[None]  # (1, boxes, 5 + classes)
+    model = _fake_yolo_onnx(tmp_path / "fake.onnx", table)
+    detector = YoloDetector.from_onnx(model, classes, YoloSettings(input_size=64))
+    found = detector.detect_image(np.zeros((480, 640, 3), np.uint8))
+    assert [(d.label, d.box) for d in found] == [("tvmonitor", (220, 112, 420, 188))]
+    assert found[0].score == pytest.approx(0.9)
+
+
+def test_onnx_detector_needs_its_classes(tmp_path: Path) -> None:
+    from slam.yolo import YoloDetector
+
+    with pytest.raises(InputError, match="class list"):
+        YoloDetector.from_onnx(tmp_path / "model.onnx", None)
+    (tmp_path / "model.onnx").write_bytes(b"not onnx")
+    (tmp_path / "c.txt").write_text("a\n")
+    with pytest.raises(InputError, match="cannot read this ONNX model"):
+        YoloDetector.from_onnx(tmp_path / "model.onnx", tmp_path / "c.txt")
