@@ -131,6 +131,67 @@ def cmd_to_bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_dataset(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("dataset", help="simulate trajectories and run SLAM on them: (estimate, ground truth) pairs")
+    p.add_argument("--world", default="paper-room")
+    p.add_argument("--trajectory", default="mixed", help="loop, random or mixed (both in turn)")
+    p.add_argument("--trajectory-from", action="append", default=[], metavar="FILE",
+                   help="real ground truths to drive along, in turn (repeatable; use with --world around)")
+    p.add_argument("--count", type=int, default=18)
+    p.add_argument("--frames", type=int, default=1200)
+    p.add_argument("--seed", type=int, default=100)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--wheelbase-error", type=float, help="systematic odometry error (default 0.03)")
+    p.add_argument("--wheel-radius-error", type=float, help="systematic odometry error (default 0.01)")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=cmd_dataset)
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from model.dataset import build_dataset, summary
+
+    if args.count < 1:
+        raise InputError(f"--count must be at least 1, found {args.count}")
+    pairs = build_dataset(args.out, args.world, args.count, args.frames, args.seed, args.trajectory, args.workers,
+                          trajectory_from=args.trajectory_from or None,
+                          odometry_errors=(args.wheelbase_error, args.wheel_radius_error))
+    print(summary(pairs))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _add_correct(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("correct", help="correct a planar trajectory (TUM format) with a trained model")
+    p.add_argument("estimate", type=Path)
+    p.add_argument("--model", type=Path, help="checkpoint (.pt, with its .json beside it)")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=cmd_correct)
+
+
+def cmd_correct(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from model.train import correct, load_checkpoint
+    from slam.fileio import TumTrajectory, atomic_write_text, format_tum_trajectory, read_tum_trajectory
+    from slam.geometry import quat_to_matrix, yaw_quat
+
+    if args.model is None:
+        raise InputError("--model CKPT is needed (no shipped model yet)")
+    model, settings, norm, meta = load_checkpoint(args.model)
+    est = read_tum_trajectory(args.estimate)
+    r = quat_to_matrix(est.quat)
+    planar = np.column_stack([est.xyz[:, 0], est.xyz[:, 1], np.arctan2(r[:, 1, 0], r[:, 0, 0])])
+    try:
+        fixed = correct(model, settings, norm, planar)
+    except InputError as e:
+        raise InputError(f"{args.estimate}: {e}") from None
+    xyz = np.column_stack([fixed[:, :2], est.xyz[:, 2]])
+    header = f"corrected by {args.model.name} ({settings.architecture}, window {settings.window})"
+    atomic_write_text(args.out, format_tum_trajectory(TumTrajectory(est.stamps, xyz, yaw_quat(fixed[:, 2])), header))
+    print(f"corrected {len(fixed) - settings.window + 1} of {len(fixed)} poses; wrote {args.out}")
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from slam.sim.simulate import SimulationSettings, simulate
 
@@ -222,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     _add_demo(sub)
     _add_fetch_weights(sub)
     _add_to_bag(sub)
+    _add_dataset(sub)
+    _add_correct(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

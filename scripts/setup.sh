@@ -27,6 +27,8 @@ spec="."
 stamp=".venv/.installed-$(sha256sum pyproject.toml | cut -c1-16)-${extras:-main}"
 if [ ! -f "$stamp" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
+  # torch first, pinned: here it is a local CPU build; an open range would pull a multi-GB CUDA build.
+  .venv/bin/python -m pip install -q torch==2.13.0
   .venv/bin/python -m pip install -q -e "$spec"
   touch "$stamp"
 fi

@@ -145,3 +145,18 @@ def test_odometry_noise_has_a_systematic_part() -> None:
     c = noisy_odometry(poses, random_only, np.random.default_rng(1))
     d = noisy_odometry(poses, random_only, np.random.default_rng(2))
     assert not np.allclose(c, d)
+
+
+def test_in_memory_sequence_equals_the_written_one(short_sequence: Path) -> None:
+    from slam.sim.simulate import SimulatedSequence
+
+    written = open_sequence(short_sequence)
+    live = SimulatedSequence(SimulationSettings(world="paper-room", trajectory="loop", frames=120, seed=3))
+    assert len(live) == len(written)
+    assert np.allclose(live.odometry, written.odometry, atol=1e-5)
+    assert np.allclose(live.ground_truth, written.ground_truth, atol=1e-5)
+    for i in (0, 77):
+        a, b = live.frame(i), written.frame(i)
+        assert np.array_equal(a.rgb(), b.rgb())
+        assert np.allclose(a.depth(), b.depth(), atol=1e-6)
+        assert np.array_equal(a.instances(), b.instances())

@@ -90,3 +90,45 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: bool = Tru
         (tmp / "simulation.json").write_text(to_json({"generator": "slamscope simulate", **settings.as_dict(),
                                                       "camera": camera.as_dict(), "rate_hz": CAMERA_RATE}))
     return Path(out)
+
+
+class SimulatedSequence:
+    """The sequence `simulate` would write, rendered in memory frame by frame instead (for building
+    training sets without writing images). Frames equal the written ones, depth quantised the same."""
+
+    def __init__(self, settings: SimulationSettings) -> None:
+        self.settings = settings
+        world = None if settings.world == "around" else load_world(settings.world)
+        self.stamps, self.poses = make_trajectory(settings, world)
+        self.world_model = world or generate_world_around(self.poses[:, :2], settings.seed)
+        self.world = self.world_model.as_dict()
+        self.camera = SIMULATED
+        self.name = f"sim-{self.world_model.name}-{settings.trajectory}-seed{settings.seed}"
+        self.renderer = Renderer(self.world_model, self.camera, settings.depth_noise)
+        self.odometry = noisy_odometry(self.poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
+        self.odometry_source = "wheel"
+        self.ground_truth = self.poses.copy()
+        self.accelerometer = None
+        self._cached: tuple[int, tuple] | None = None
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def _render(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._cached is None or self._cached[0] != index:
+            rgb, depth, instances = self.renderer.render(self.poses[index], np.random.default_rng([self.settings.seed, 1, index]))
+            depth = (np.rint(depth * DEPTH_SCALE) / DEPTH_SCALE).astype(np.float32)
+            self._cached = (index, (rgb, depth, instances))
+        return self._cached[1]
+
+    def frame(self, index: int):
+        from slam.sources import Frame
+
+        return Frame(index, float(self.stamps[index]), self.name, lambda: self._render(index)[0],
+                     lambda: self._render(index)[1], lambda: self._render(index)[2])
+
+    def fingerprint(self) -> str:
+        import hashlib
+        import json
+
+        return hashlib.sha256(json.dumps(self.settings.as_dict(), sort_keys=True).encode()).hexdigest()[:16]

@@ -1,0 +1,106 @@
+"""`slamscope dataset`: simulate trajectories, run the semantic SLAM on each, keep (SLAM estimate,
+ground truth) pairs with the parameters that made them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from slam.errors import InputError
+from slam.fileio import atomic_directory, read_json, to_json
+
+
+@dataclass
+class TrajectoryPair:
+    """One trajectory: frame times, the SLAM estimate and the ground truth, planar (N,3)."""
+
+    name: str
+    stamps: np.ndarray
+    slam: np.ndarray
+    ground_truth: np.ndarray
+    params: dict
+
+    def save(self, folder: Path) -> None:
+        np.savez(folder / f"{self.name}.npz", stamps=self.stamps, slam=self.slam, ground_truth=self.ground_truth)
+
+    @classmethod
+    def load(cls, folder: Path, name: str, params: dict) -> TrajectoryPair:
+        path = folder / f"{name}.npz"
+        try:
+            with np.load(path) as z:
+                return cls(name, z["stamps"], z["slam"], z["ground_truth"], params)
+        except (OSError, KeyError, ValueError) as e:
+            raise InputError(f"{path}: not a trajectory pair ({e})") from None
+
+
+def simulate_pair(job: dict) -> TrajectoryPair:
+    """Simulate in memory (no images written), run the front-end and iSAM2, return the pair."""
+    from slam.pipeline import solve
+    from slam.run import RunSettings, frontend_for
+    from slam.sim.simulate import SimulatedSequence, SimulationSettings
+
+    settings = SimulationSettings(world=job["world"], trajectory=job["trajectory"], frames=job["frames"], seed=job["seed"],
+                                  trajectory_from=job.get("trajectory_from"))
+    for key in ("wheelbase_error", "wheel_radius_error"):
+        if job.get(key) is not None:
+            setattr(settings.odometry_noise, key, job[key])
+    sequence = SimulatedSequence(settings)
+    run_settings = RunSettings()
+    run_settings.detector.seed = job["seed"]
+    frontend = frontend_for(sequence, run_settings, cache_dir=None, progress=False)
+    solution = solve(frontend, run_settings.association, run_settings.backend)
+    params = {"simulation": settings.as_dict(), "detector": frontend.settings["detector"],
+              "association": solution.settings["associator"], "landmarks": len(solution.landmarks)}
+    return TrajectoryPair(job["name"], sequence.stamps, solution.trajectory, sequence.ground_truth, params)
+
+
+def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, trajectory: str = "loop",
+                  workers: int = 2, progress: bool = True, trajectory_from: list[str] | None = None,
+                  odometry_errors: tuple[float | None, float | None] = (None, None)) -> list[TrajectoryPair]:
+    """`count` trajectories with seeds seed, seed+1, ... ("mixed": loop and random in turn), run on
+    `workers` processes; written atomically to `out`."""
+    from tqdm import tqdm
+
+    kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
+    jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
+             "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
+             "wheel_radius_error": odometry_errors[1]} for k in range(count)]
+    if trajectory_from:  # real paths (e.g. TUM ground truths) in turn, each with its own seeds
+        for k, job in enumerate(jobs):
+            source = trajectory_from[k % len(trajectory_from)]
+            job["trajectory_from"] = source
+            job["name"] = f"{world}-{Path(source).stem.split('-')[0]}-seed{job['seed']}"
+    pairs: list[TrajectoryPair] = []
+    with get_context("spawn").Pool(max(1, workers)) as pool:
+        for pair in tqdm(pool.imap(simulate_pair, jobs), total=len(jobs), desc="dataset", unit="trajectory",
+                         disable=not progress):
+            pairs.append(pair)
+    with atomic_directory(out) as tmp:
+        for p in pairs:
+            p.save(tmp)
+        (tmp / "dataset.json").write_text(to_json({"generator": "slamscope dataset", "world": world, "trajectory": trajectory,
+                                                   "frames": frames, "seed": seed, "trajectory_from": trajectory_from,
+                                                   "trajectories": [{"name": p.name, "params": p.params} for p in pairs]}))
+    return pairs
+
+
+def load_dataset(folder: str | Path) -> list[TrajectoryPair]:
+    folder = Path(folder)
+    meta = read_json(folder / "dataset.json")
+    try:
+        return [TrajectoryPair.load(folder, t["name"], t.get("params", {})) for t in meta["trajectories"]]
+    except (KeyError, TypeError):
+        raise InputError(f"{folder / 'dataset.json'}: expected a 'trajectories' list of names") from None
+
+
+def summary(pairs: list[TrajectoryPair]) -> str:
+    rows = []
+    for p in pairs:
+        err = np.linalg.norm(p.slam[:, :2] - p.ground_truth[:, :2], axis=1)
+        rows.append(f"{p.name}: {len(p.stamps)} poses, SLAM mean ATE {err.mean():.3f} m")
+    return "\n".join(rows)
+
+

@@ -1,0 +1,78 @@
+"""The paper's stacked LSTM and the networks it was compared with (torch)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+ARCHITECTURES = ("stacked", "vanilla", "bidirectional", "shallow", "deep")
+
+
+class RecurrentRegressor(nn.Module):
+    """LSTM layers -> dropout -> dense head with sigmoid, reading the window's last step.
+
+    The paper's model is `layers=2, units=256, dropout=0.1, head=(256,)`: LSTM(256) -> dropout ->
+    LSTM(256) -> dropout -> dense 256 sigmoid -> dense 3 sigmoid (outputs live in [0.05, 0.95])."""
+
+    def __init__(self, units: int = 256, layers: int = 2, dropout: float = 0.1, head: tuple[int, ...] = (256,),
+                 bidirectional: bool = False, activation: str = "sigmoid") -> None:
+        super().__init__()
+        self.lstms = nn.ModuleList()
+        size = 3
+        for _ in range(layers):
+            self.lstms.append(nn.LSTM(size, units, batch_first=True, bidirectional=bidirectional))
+            size = units * (2 if bidirectional else 1)
+        self.dropout = nn.Dropout(dropout)
+        blocks: list[nn.Module] = []
+        for width in head:
+            blocks += [nn.Linear(size, width), _activation(activation)]
+            size = width
+        blocks += [nn.Linear(size, 3), nn.Sigmoid()]
+        self.head = nn.Sequential(*blocks)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for lstm in self.lstms:
+            x, _ = lstm(x)
+            x = self.dropout(x)
+        return self.head(x[:, -1])
+
+
+class FeedForwardRegressor(nn.Module):
+    """The paper's SNN (one hidden layer of 512, ReLU) and DNN (6 x 256, sigmoid) on the flattened window."""
+
+    def __init__(self, window: int, hidden: tuple[int, ...], activation: str) -> None:
+        super().__init__()
+        blocks: list[nn.Module] = [nn.Flatten()]
+        size = 3 * window
+        for width in hidden:
+            blocks += [nn.Linear(size, width), _activation(activation)]
+            size = width
+        blocks += [nn.Linear(size, 3), nn.Sigmoid()]
+        self.net = nn.Sequential(*blocks)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+def _activation(name: str) -> nn.Module:
+    return {"sigmoid": nn.Sigmoid(), "relu": nn.ReLU(), "tanh": nn.Tanh(), "swish": nn.SiLU(), "linear": nn.Identity()}[name]
+
+
+def build(architecture: str, window: int, **overrides) -> nn.Module:
+    """A network by name, with the paper's sizes unless overridden."""
+    if architecture == "stacked":
+        return RecurrentRegressor(**{"units": 256, "layers": 2, "dropout": 0.1, "head": (256,), **overrides})
+    if architecture == "vanilla":
+        return RecurrentRegressor(**{"units": 256, "layers": 1, "dropout": 0.0, "head": (), **overrides})
+    if architecture == "bidirectional":
+        return RecurrentRegressor(**{"units": 256, "layers": 1, "dropout": 0.0, "head": (), "bidirectional": True,
+                                     **overrides})
+    if architecture == "shallow":
+        return FeedForwardRegressor(window, (512,), "relu")
+    if architecture == "deep":
+        return FeedForwardRegressor(window, (256,) * 6, "sigmoid")
+    raise ValueError(f"unknown architecture {architecture!r}; expected one of {', '.join(ARCHITECTURES)}")
+
+
+def parameter_count(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

@@ -1,0 +1,99 @@
+"""Windows of poses as in the paper's Fig. 4, and their normalisation to [0.05, 0.95].
+
+A window is the current SLAM pose and the `window - 1` before it; its target is the ground truth
+of the current pose.
+
+Theta's wrap-around: inside each window every heading (inputs and target) is written as the
+window's last SLAM heading plus the wrapped difference to it, so a turn through +-pi stays a small
+step instead of a 2 pi jump, and all headings lie within (-2 pi, 2 pi], the fixed range theta is
+normalised over. A prediction's heading is wrapped back to (-pi, pi].
+
+Two encodings:
+- "absolute" (the paper): (x, y, theta) in the world; the output is the corrected pose.
+- "relative" (ours): each pose of the window in the frame of its last pose, and the output is the
+  correction (ground truth of the last pose in the last SLAM pose's frame); it does not depend on
+  where the room is, so it can carry over to a world it was not trained in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from slam.geometry import between, compose, wrap_angle
+
+LOW, HIGH = 0.05, 0.95
+ENCODINGS = ("absolute", "relative")
+
+
+def _continuous(theta: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    return ref + wrap_angle(theta - ref)
+
+
+def window_indices(n: int, window: int, stride: int = 1) -> np.ndarray:
+    """Index of the last pose of each window."""
+    return np.arange(window - 1, n, stride)
+
+
+def encode_inputs(slam: np.ndarray, window: int, encoding: str, ends: np.ndarray | None = None) -> np.ndarray:
+    """(M, window, 3) windows ending at `ends` (default: every pose from window-1 on)."""
+    ends = window_indices(len(slam), window) if ends is None else ends
+    idx = ends[:, None] + np.arange(-window + 1, 1)[None, :]
+    win = slam[idx].copy()  # (M, W, 3)
+    last = win[:, -1:, :]
+    if encoding == "absolute":
+        win[:, :, 2] = _continuous(win[:, :, 2], last[:, :, 2])
+        return win
+    rel = between(np.repeat(last[:, 0], window, axis=0), win.reshape(-1, 3)).reshape(win.shape)
+    return rel
+
+
+def encode_targets(slam: np.ndarray, gt: np.ndarray, window: int, encoding: str, ends: np.ndarray | None = None) -> np.ndarray:
+    ends = window_indices(len(slam), window) if ends is None else ends
+    last, truth = slam[ends], gt[ends]
+    if encoding == "absolute":
+        out = truth.copy()
+        out[:, 2] = _continuous(truth[:, 2], last[:, 2])
+        return out
+    return between(last, truth)
+
+
+def decode_outputs(slam: np.ndarray, outputs: np.ndarray, window: int, encoding: str, ends: np.ndarray) -> np.ndarray:
+    """Network outputs (denormalised) back to corrected world poses."""
+    if encoding == "absolute":
+        out = outputs.copy()
+        out[:, 2] = wrap_angle(out[:, 2])
+        return out
+    return compose(slam[ends], outputs)
+
+
+@dataclass
+class Normaliser:
+    """Maps each of (x, y, theta) linearly from [lo, hi] to [0.05, 0.95]; kept in the model."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def fit(cls, inputs: np.ndarray, targets: np.ndarray, encoding: str, margin: float = 0.1) -> Normaliser:
+        values = np.concatenate([inputs.reshape(-1, 3), targets.reshape(-1, 3)])
+        lo, hi = values.min(axis=0), values.max(axis=0)
+        span = np.maximum(hi - lo, 1e-6)
+        lo, hi = lo - margin * span, hi + margin * span
+        if encoding == "absolute":
+            lo[2], hi[2] = -2 * np.pi, 2 * np.pi  # see the module's note on theta
+        return cls(lo, hi)
+
+    def forward(self, v: np.ndarray) -> np.ndarray:
+        return LOW + (HIGH - LOW) * (v - self.lo) / (self.hi - self.lo)
+
+    def inverse(self, v: np.ndarray) -> np.ndarray:
+        return self.lo + (v - LOW) * (self.hi - self.lo) / (HIGH - LOW)
+
+    def as_dict(self) -> dict:
+        return {"lo": self.lo.tolist(), "hi": self.hi.tolist(), "range": [LOW, HIGH]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Normaliser:
+        return cls(np.array(d["lo"], float), np.array(d["hi"], float))

@@ -1,0 +1,101 @@
+"""The error-reduction networks: sizes, windows, theta's wrap-around, training, checkpoints, correction."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from model.dataset import TrajectoryPair
+from model.networks import build, parameter_count
+from model.train import TrainSettings, correct, load_checkpoint, save_checkpoint, train
+from model.windows import Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
+from slam.errors import InputError
+from slam.geometry import wrap_angle
+
+
+def test_the_papers_network_has_about_850k_parameters() -> None:
+    model = build("stacked", 30)
+    # torch keeps two bias vectors per LSTM gate where Keras keeps one: 860,163 here, 858,115 in Keras.
+    assert parameter_count(model) == 860_163
+    assert model(torch.rand(4, 30, 3)).shape == (4, 3)
+    assert float(model(torch.rand(4, 30, 3)).min()) >= 0.0  # sigmoid outputs
+    for name in ("vanilla", "bidirectional", "shallow", "deep"):
+        assert build(name, 30)(torch.rand(2, 30, 3)).shape == (2, 3)
+    assert parameter_count(build("shallow", 30)) == 90 * 512 + 512 + 512 * 3 + 3
+
+
+def _circle(n: int = 400, turns: float = 2.0) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi * turns, n)
+    return np.column_stack([3 * np.cos(t), 3 * np.sin(t), wrap_angle(t + np.pi / 2)])
+
+
+def test_windows_keep_theta_continuous_across_pi() -> None:
+    gt = _circle()
+    slam = gt.copy()
+    x = encode_inputs(slam, 30, "absolute")
+    assert x.shape == (len(gt) - 29, 30, 3)
+    assert np.abs(np.diff(x[:, :, 2], axis=1)).max() < 0.2  # no 2 pi jumps inside a window
+    assert np.abs(x[:, :, 2]).max() <= 2 * np.pi
+    y = encode_targets(slam, gt, 30, "absolute")
+    ends = window_indices(len(gt), 30)
+    back = decode_outputs(slam, y, 30, "absolute", ends)
+    assert np.allclose(wrap_angle(back[:, 2] - gt[ends, 2]), 0, atol=1e-9)
+    rel = encode_inputs(slam, 30, "relative")
+    assert np.allclose(rel[:, -1], 0, atol=1e-12)  # the last pose is the origin of its own window
+    assert np.allclose(decode_outputs(slam, encode_targets(slam, gt, 30, "relative"), 30, "relative", ends)[:, :2],
+                       gt[ends, :2], atol=1e-9)
+
+
+def test_normaliser_maps_to_the_papers_range_and_back() -> None:
+    x = np.random.default_rng(0).normal(size=(100, 30, 3))
+    n = Normaliser.fit(x, x[:, -1], "absolute")
+    z = n.forward(x)
+    assert z[..., :2].min() >= 0.05 and z[..., :2].max() <= 0.95
+    assert np.allclose(n.inverse(z), x)
+    assert np.allclose(Normaliser.from_dict(n.as_dict()).forward(x), z)
+
+
+def _pairs(seed: int, count: int) -> list[TrajectoryPair]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        gt = _circle(300, 1.5 + 0.2 * k)
+        slam = gt + np.array([0.3, -0.2, 0.0]) + rng.normal(0, 0.01, gt.shape)  # a bias a network can learn
+        slam[:, 2] = wrap_angle(slam[:, 2])
+        out.append(TrajectoryPair(f"t{k}", np.arange(len(gt)) / 30.0, slam, gt, {}))
+    return out
+
+
+def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path: Path) -> None:
+    settings = TrainSettings(architecture="stacked", window=10, stride=2, epochs=40, batch=50, learning_rate=3e-3,
+                             patience=40, seed=1, overrides={"units": 32, "head": (32,)})
+    trained = train(_pairs(0, 4), _pairs(1, 1), settings, progress=False)
+    assert trained.history[-1]["train_mae"] < trained.history[0]["train_mae"]
+    test = _pairs(2, 1)[0]
+    fixed = correct(trained.model, settings, trained.normaliser, test.slam)
+    before = np.linalg.norm(test.slam[9:, :2] - test.ground_truth[9:, :2], axis=1).mean()
+    after = np.linalg.norm(fixed[9:, :2] - test.ground_truth[9:, :2], axis=1).mean()
+    assert after < 0.5 * before
+    assert np.array_equal(fixed[:9], test.slam[:9])  # too few poses before them: left as they were
+    save_checkpoint(trained, tmp_path / "m.pt")
+    model, s2, norm, meta = load_checkpoint(tmp_path / "m.pt")
+    assert meta["parameters"] == parameter_count(model) and s2.window == 10
+    assert np.allclose(correct(model, s2, norm, test.slam), fixed)
+    with pytest.raises(InputError, match="fewer than the model's window"):
+        correct(model, s2, norm, test.slam[:5])
+
+
+def test_a_checkpoint_of_the_wrong_shape_is_refused(tmp_path: Path) -> None:
+    settings = TrainSettings(architecture="shallow", window=10, epochs=1, patience=1)
+    trained = train(_pairs(0, 1), _pairs(1, 1), settings, progress=False)
+    save_checkpoint(trained, tmp_path / "m.pt")
+    meta = (tmp_path / "m.json").read_text().replace('"window": 10', '"window": 20')
+    (tmp_path / "m.json").write_text(meta)
+    with pytest.raises(InputError, match="does not fit a shallow network of window 20"):
+        load_checkpoint(tmp_path / "m.pt")
+    (tmp_path / "m.pt").write_bytes(b"junk")
+    with pytest.raises(InputError, match="not a readable checkpoint"):
+        load_checkpoint(tmp_path / "m.pt")
