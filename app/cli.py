@@ -160,10 +160,52 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_experiment(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("experiment", help="the paper's Tables III and IV on a dataset: every method, plots")
+    p.add_argument("dataset", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--methods", default="stacked,vanilla,bidirectional,shallow,deep,svr")
+    p.add_argument("--split", choices=("trajectory", "random-windows"), default="trajectory",
+                   help="by whole trajectories (the headline), or the paper's random split (test windows overlap)")
+    p.add_argument("--encoding", choices=("absolute", "relative"), default="absolute")
+    p.add_argument("--window", type=int, default=30)
+    p.add_argument("--stride", type=int, default=1, help="poses between training windows")
+    p.add_argument("--epochs", type=int, default=1000)
+    p.add_argument("--patience", type=int, default=20)
+    p.add_argument("--minutes", type=float, help="wall-clock budget per network")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_experiment)
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from model.dataset import load_dataset
+    from model.experiment import METHODS, run_experiment
+    from model.train import TrainSettings
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise InputError(f"--methods: unknown {', '.join(unknown)}; expected some of {', '.join(METHODS)}")
+    base = TrainSettings(encoding=args.encoding, window=args.window, stride=args.stride, epochs=args.epochs,
+                         patience=args.patience, seed=args.seed, max_minutes=args.minutes)
+    try:
+        results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split)
+    except ValueError as e:
+        raise InputError(f"{args.dataset}: {e}") from None
+    for name in ("table3", "table4"):
+        print((args.out / f"{name}.md").read_text())
+    if "theta_pearson_r" in results:
+        print(f"theta regression (stacked LSTM, test set): Pearson R = {results['theta_pearson_r']:.4f}")
+    print(f"wrote {args.out}")
+    return 0
+
+
 def _add_correct(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("correct", help="correct a planar trajectory (TUM format) with a trained model")
     p.add_argument("estimate", type=Path)
-    p.add_argument("--model", type=Path, help="checkpoint (.pt, with its .json beside it)")
+    p.add_argument("--model", type=Path, help="checkpoint (.pt, with its .json beside it); default: the shipped "
+                   "model for --world")
+    p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=cmd_correct)
 
@@ -176,7 +218,9 @@ def cmd_correct(args: argparse.Namespace) -> int:
     from slam.geometry import quat_to_matrix, yaw_quat
 
     if args.model is None:
-        raise InputError("--model CKPT is needed (no shipped model yet)")
+        from model.shipped import shipped_model
+
+        args.model = shipped_model(args.world)
     model, settings, norm, meta = load_checkpoint(args.model)
     est = read_tum_trajectory(args.estimate)
     r = quat_to_matrix(est.quat)
@@ -285,6 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_to_bag(sub)
     _add_dataset(sub)
     _add_correct(sub)
+    _add_experiment(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -99,3 +99,21 @@ def test_a_checkpoint_of_the_wrong_shape_is_refused(tmp_path: Path) -> None:
     (tmp_path / "m.pt").write_bytes(b"junk")
     with pytest.raises(InputError, match="not a readable checkpoint"):
         load_checkpoint(tmp_path / "m.pt")
+
+
+def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
+    from model.experiment import run_experiment, split_by_trajectory
+
+    pairs = _pairs(3, 7)
+    train_p, val_p, test_p = split_by_trajectory(pairs, seed=0)
+    assert not {p.name for p in train_p} & {p.name for p in test_p} and len(test_p) == 1 and len(val_p) == 1
+    base = TrainSettings(window=10, stride=3, epochs=3, patience=3, seed=0, overrides={"units": 16, "head": (16,)})
+    results = run_experiment(pairs, tmp_path, ["stacked", "shallow", "svr"], base, progress=False)
+    for name in ("table3.md", "table3.csv", "table4.md", "table4.csv", "results.json", "theta-regression.png",
+                 "stacked.pt", "stacked.json"):
+        assert (tmp_path / name).exists(), name
+    assert {"SLAM input", "Stacked LSTM", "SNN", "SVM"} <= set(results["table3"][0])
+    assert [r["set"] for r in results["table4"]] == ["train", "validation", "test"]
+    assert -1.0 <= results["theta_pearson_r"] <= 1.0
+    labelled = run_experiment(pairs, tmp_path / "random", ["shallow"], base, split="random-windows", progress=False)
+    assert labelled["split"] == "random-windows" and "random-windows" in (tmp_path / "random" / "table3.md").read_text()

@@ -48,8 +48,10 @@ class Renderer:
         self.light = np.array([0.3, 0.2, 0.93], np.float32)
         self.floor_colour = np.array(FLOOR_COLOUR, np.float32)
 
-    def render(self, pose: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """RGB (H,W,3 uint8), noisy depth in metres (H,W float32, 0 = none), instance ids (H,W uint16)."""
+    def render(self, pose: np.ndarray, rng: np.random.Generator,
+               colour: bool = True) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """RGB (H,W,3 uint8; None when colour is False), noisy depth in metres (H,W float32, 0 = none),
+        instance ids (H,W uint16). The depth noise does not depend on `colour`."""
         cam = self.camera
         t_world_cam = (planar_to_matrix(pose)[0] @ base_to_camera_matrix()).astype(np.float32)
         rays = np.empty((len(self.directions), 6), np.float32)
@@ -58,6 +60,10 @@ class Renderer:
         hit = self.scene.cast_rays(o3d.core.Tensor(rays))
         depth = hit["t_hit"].numpy()
         gid = np.minimum(hit["geometry_ids"].numpy(), len(self.instance_of) - 1).astype(np.intp)
+        instances = self.instance_of[gid].reshape(cam.height, cam.width)
+        noisy = self._noisy(depth.reshape(cam.height, cam.width), rng)
+        if not colour:
+            return None, noisy, instances
         normals = hit["primitive_normals"].numpy()
         colour = self.colour_of[gid] * (0.45 + 0.55 * np.abs(normals @ self.light))[:, None]
         # The floor is the room mesh's upward faces: give it its own colour and a tile pattern.
@@ -67,8 +73,7 @@ class Renderer:
         tiles = (np.floor(fx / 0.5) + np.floor(fy / 0.5)) % 2
         colour[floor] = self.floor_colour * (0.85 + 0.15 * tiles[:, None])
         rgb = colour.astype(np.uint8).reshape(cam.height, cam.width, 3)
-        instances = self.instance_of[gid].reshape(cam.height, cam.width)
-        return rgb, self._noisy(depth.reshape(cam.height, cam.width), rng), instances
+        return rgb, noisy, instances
 
     def _noisy(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         n = self.noise

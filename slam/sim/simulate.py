@@ -114,9 +114,11 @@ class SimulatedSequence:
     def __len__(self) -> int:
         return len(self.stamps)
 
-    def _render(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._cached is None or self._cached[0] != index:
-            rgb, depth, instances = self.renderer.render(self.poses[index], np.random.default_rng([self.settings.seed, 1, index]))
+    def _render(self, index: int, colour: bool) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        # Colour is shaded only when asked for (the simulated detector needs depth and ids only).
+        if self._cached is None or self._cached[0] != index or (colour and self._cached[1][0] is None):
+            rng = np.random.default_rng([self.settings.seed, 1, index])
+            rgb, depth, instances = self.renderer.render(self.poses[index], rng, colour=colour)
             depth = (np.rint(depth * DEPTH_SCALE) / DEPTH_SCALE).astype(np.float32)
             self._cached = (index, (rgb, depth, instances))
         return self._cached[1]
@@ -124,8 +126,8 @@ class SimulatedSequence:
     def frame(self, index: int):
         from slam.sources import Frame
 
-        return Frame(index, float(self.stamps[index]), self.name, lambda: self._render(index)[0],
-                     lambda: self._render(index)[1], lambda: self._render(index)[2])
+        return Frame(index, float(self.stamps[index]), self.name, lambda: self._render(index, True)[0],
+                     lambda: self._render(index, False)[1], lambda: self._render(index, False)[2])
 
     def fingerprint(self) -> str:
         import hashlib

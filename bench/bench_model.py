@@ -1,0 +1,49 @@
+"""Benchmark: the paper's stacked LSTM on the CPU: poses corrected per second (batched windows;
+goal: a 4,600-pose trajectory in under 1 s) and training throughput (windows per second, batch 100).
+
+    .venv/bin/python bench/bench_model.py
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from model.dataset import TrajectoryPair
+from model.networks import build
+from model.train import TrainSettings, correct, windows_of
+from model.windows import Normaliser
+
+
+def main() -> None:
+    torch.manual_seed(0)
+    t = np.linspace(0, 12 * np.pi, 4600)
+    slam = np.column_stack([4 * np.cos(t), 3 * np.sin(t), np.angle(np.exp(1j * (t + np.pi / 2)))])
+    settings = TrainSettings()
+    x, y = windows_of([TrajectoryPair("bench", t, slam, slam, {})], settings)
+    norm = Normaliser.fit(x, y, settings.encoding)
+    model = build("stacked", settings.window)
+    correct(model, settings, norm, slam[:200])  # warm-up
+    start = time.perf_counter()
+    correct(model, settings, norm, slam)
+    dt = time.perf_counter() - start
+    print(f"correct 4,600 poses: {dt:.2f} s ({4600 / dt:.0f} poses/s; goal < 1 s), threads {torch.get_num_threads()}")
+    xt = torch.as_tensor(norm.forward(x[:3000]), dtype=torch.float32)
+    yt = torch.as_tensor(norm.forward(y[:3000]), dtype=torch.float32)
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-4)
+    model.train()
+    start = time.perf_counter()
+    for k in range(0, len(xt), 100):
+        optimiser.zero_grad()
+        loss = nn.L1Loss()(model(xt[k:k + 100]), yt[k:k + 100])
+        loss.backward()
+        optimiser.step()
+    dt = time.perf_counter() - start
+    print(f"training: {len(xt) / dt:.0f} windows/s (batch 100, window 30)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,152 @@
+"""`slamscope experiment`: the paper's Tables III and IV on our data, with honest splits.
+
+The headline split is by whole trajectories (train / validation / test never share a pose). The
+paper's random 70/15/15 split of windows lets test windows overlap training ones; it is offered as
+`split="random-windows"` and labelled so, never as the headline.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from model.baselines import correct_svr, train_svr
+from model.dataset import TrajectoryPair
+from model.train import TrainSettings, correct, save_checkpoint, train
+
+METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
+           "shallow": "SNN", "deep": "DNN", "svr": "SVM"}
+
+
+def split_by_trajectory(pairs: list[TrajectoryPair], seed: int, val: float = 0.15, test: float = 0.15):
+    order = np.random.default_rng(seed).permutation(len(pairs))
+    n_test, n_val = max(1, round(test * len(pairs))), max(1, round(val * len(pairs)))
+    if len(pairs) < n_test + n_val + 1:
+        raise ValueError(f"need at least {n_test + n_val + 1} trajectories for a split by trajectory, found {len(pairs)}")
+    pick = lambda idx: [pairs[i] for i in idx]  # noqa: E731
+    return pick(order[n_test + n_val:]), pick(order[n_test:n_test + n_val]), pick(order[:n_test])
+
+
+def mean_ate(est: np.ndarray, gt: np.ndarray, start: int) -> float:
+    """Mean ATE (no alignment: SLAM and ground truth share the world frame) from pose `start` on."""
+    return float(np.linalg.norm(est[start:, :2] - gt[start:, :2], axis=1).mean())
+
+
+def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
+                   split: str = "trajectory", progress: bool = True) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    if split == "trajectory":
+        train_p, val_p, test_p = split_by_trajectory(pairs, base.seed)
+    else:
+        train_p, val_p, test_p = _random_window_split(pairs, base)
+    start = base.window - 1
+    results: dict = {"split": split, "train": [p.name for p in train_p], "validation": [p.name for p in val_p],
+                     "test": [p.name for p in test_p], "window": base.window, "methods": {}}
+    corrected: dict[str, dict[str, np.ndarray]] = {}
+    for method in methods:
+        settings = replace(base, architecture=method if method != "svr" else "stacked")
+        if method == "svr":
+            model = train_svr(train_p, settings)
+            fix = lambda slam, m=model: correct_svr(m, slam)  # noqa: E731
+            meta = {"max_samples": 3000}
+        else:
+            trained = train(train_p, val_p, settings, progress=progress)
+            fix = lambda slam, t=trained, s=settings: correct(t.model, s, t.normaliser, slam)  # noqa: E731
+            meta = trained.metadata
+            if method == "stacked":
+                save_checkpoint(trained, out / "stacked.pt", {"dataset": results["train"], "validation": results["validation"],
+                                                              "test": results["test"]})
+        corrected[method] = {p.name: fix(p.slam) for p in train_p + val_p + test_p}
+        results["methods"][method] = {"meta": {k: v for k, v in meta.items() if k != "history"}}
+    # Table III: mean ATE per test trajectory.
+    table3 = []
+    for p in test_p:
+        row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
+        for m in methods:
+            row[METHODS[m]] = mean_ate(corrected[m][p.name], p.ground_truth, start)
+        table3.append(row)
+    # Table IV: mean ATE over the train / validation / test sets, SLAM input and stacked LSTM.
+    table4 = []
+    for name, group in (("train", train_p), ("validation", val_p), ("test", test_p)):
+        row = {"set": name, "SLAM input": float(np.mean([mean_ate(p.slam, p.ground_truth, start) for p in group]))}
+        for m in methods:
+            row[METHODS[m]] = float(np.mean([mean_ate(corrected[m][p.name], p.ground_truth, start) for p in group]))
+        table4.append(row)
+    results["table3"], results["table4"] = table3, table4
+    _write_table(out / "table3", table3, f"Table III: mean ATE (m) per test trajectory (split: {split})")
+    _write_table(out / "table4", table4, f"Table IV: mean ATE (m) per set (split: {split})")
+    if "stacked" in methods:
+        results["theta_pearson_r"] = _plots(out, test_p, corrected["stacked"], start)
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    return results
+
+
+def _random_window_split(pairs: list[TrajectoryPair], base: TrainSettings):
+    """The paper's split, for comparison only: consecutive blocks of each trajectory's poses are
+    dealt 70/15/15, so windows at block edges see poses of another set."""
+    rng = np.random.default_rng(base.seed)
+    sets: dict[str, list[TrajectoryPair]] = {"train": [], "validation": [], "test": []}
+    for p in pairs:
+        blocks = np.array_split(np.arange(len(p.slam)), 20)
+        for k, idx in enumerate(blocks):
+            which = rng.choice(["train", "validation", "test"], p=[0.7, 0.15, 0.15])
+            lo, hi = max(0, idx[0] - base.window + 1), idx[-1] + 1
+            sets[which].append(TrajectoryPair(f"{p.name}-b{k}", p.stamps[lo:hi], p.slam[lo:hi], p.ground_truth[lo:hi], p.params))
+    return sets["train"], sets["validation"], sets["test"]
+
+
+def _write_table(stem: Path, rows: list[dict], title: str) -> None:
+    keys = list(rows[0])
+    with open(stem.with_suffix(".csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, keys)
+        w.writeheader()
+        w.writerows(rows)
+    fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)  # noqa: E731
+    lines = [f"**{title}**", "", "| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+    lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
+    stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+def _plots(out: Path, test_p: list[TrajectoryPair], fixed: dict[str, np.ndarray], start: int) -> float:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    thetas_true, thetas_pred = [], []
+    for p in test_p:
+        c = fixed[p.name]
+        fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5))
+        a.plot(p.ground_truth[:, 0], p.ground_truth[:, 1], "k-", label="ground truth")
+        a.plot(p.slam[:, 0], p.slam[:, 1], "r--", label="SLAM")
+        a.plot(c[start:, 0], c[start:, 1], "b-", label="stacked LSTM")
+        a.set_aspect("equal")
+        a.legend()
+        a.set_title(p.name)
+        b.plot(np.linalg.norm(p.slam[:, :2] - p.ground_truth[:, :2], axis=1), "r", label="SLAM")
+        b.plot(np.arange(start, len(c)), np.linalg.norm(c[start:, :2] - p.ground_truth[start:, :2], axis=1), "b",
+               label="stacked LSTM")
+        b.set_xlabel("pose")
+        b.set_ylabel("ATE (m)")
+        b.legend()
+        fig.tight_layout()
+        fig.savefig(out / f"trajectory-{p.name}.png", dpi=90)
+        plt.close(fig)
+        thetas_true.append(p.ground_truth[start:, 2])
+        thetas_pred.append(p.ground_truth[start:, 2] + np.angle(np.exp(1j * (c[start:, 2] - p.ground_truth[start:, 2]))))
+    t, q = np.concatenate(thetas_true), np.concatenate(thetas_pred)
+    r = float(np.corrcoef(t, q)[0, 1])
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot(t, q, ".", ms=2)
+    ax.plot([-np.pi, np.pi], [-np.pi, np.pi], "k-", lw=0.8)
+    ax.set_xlabel("ground truth theta (rad)")
+    ax.set_ylabel("corrected theta (rad)")
+    ax.set_title(f"theta regression, R = {r:.4f}")
+    fig.tight_layout()
+    fig.savefig(out / "theta-regression.png", dpi=90)
+    plt.close(fig)
+    return r
