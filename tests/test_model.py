@@ -117,3 +117,44 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
     assert -1.0 <= results["theta_pearson_r"] <= 1.0
     labelled = run_experiment(pairs, tmp_path / "random", ["shallow"], base, split="random-windows", progress=False)
     assert labelled["split"] == "random-windows" and "random-windows" in (tmp_path / "random" / "table3.md").read_text()
+
+
+def test_correct_command(tmp_path: Path) -> None:
+    from test_cli import assert_clean_error, slamscope
+
+    from slam.fileio import TumTrajectory, format_tum_trajectory, read_tum_trajectory
+    from slam.geometry import yaw_quat
+
+    settings = TrainSettings(architecture="shallow", window=10, epochs=2, patience=2)
+    trained = train(_pairs(0, 2), _pairs(1, 1), settings, progress=False)
+    save_checkpoint(trained, tmp_path / "m.pt")
+    p = _pairs(4, 1)[0]
+    est = tmp_path / "est.txt"
+    est.write_text(format_tum_trajectory(TumTrajectory(p.stamps, np.column_stack([p.slam[:, :2], np.zeros(len(p.slam))]),
+                                                       yaw_quat(p.slam[:, 2]))))
+    r = slamscope("correct", str(est), "--model", str(tmp_path / "m.pt"), "--out", str(tmp_path / "fixed.txt"))
+    assert r.returncode == 0, r.stderr
+    fixed = read_tum_trajectory(tmp_path / "fixed.txt")
+    assert len(fixed) == len(p.slam) and not np.allclose(fixed.xyz[9:, :2], p.slam[9:, :2])
+    short = tmp_path / "short.txt"
+    short.write_text("\n".join(est.read_text().splitlines()[:6]) + "\n")
+    assert_clean_error(slamscope("correct", str(short), "--model", str(tmp_path / "m.pt"), "--out", str(tmp_path / "x.txt")),
+                       "short.txt", "fewer than the model's window of 10")
+    assert not (tmp_path / "x.txt").exists()
+    assert_clean_error(slamscope("correct", str(est), "--model", str(tmp_path / "none.pt"), "--out", str(tmp_path / "x.txt")),
+                       "none.pt", "not found")
+
+
+def test_dataset_pairs_come_from_the_real_pipeline(tmp_path: Path) -> None:
+    from model.dataset import build_dataset, load_dataset
+
+    pairs = build_dataset(tmp_path / "ds", "paper-room", count=2, frames=60, seed=5, trajectory="mixed", workers=1,
+                          progress=False)
+    again = load_dataset(tmp_path / "ds")
+    assert [p.name for p in again] == ["paper-room-loop-seed5", "paper-room-random-seed6"]
+    for p, q in zip(pairs, again, strict=True):
+        assert p.slam.shape == p.ground_truth.shape == (60, 3)
+        assert np.allclose(p.slam, q.slam) and q.params["simulation"]["seed"] in (5, 6)
+        assert 0 < np.linalg.norm(p.slam[:, :2] - p.ground_truth[:, :2], axis=1).mean() < 0.5
+    with pytest.raises(InputError, match="dataset.json"):
+        load_dataset(tmp_path / "missing")
