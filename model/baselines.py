@@ -1,6 +1,7 @@
 """The paper's epsilon-SVR baseline (degree-5 polynomial kernel, scikit-learn), one regressor per
-output, on the flattened normalised window. Kernel SVR scales with the square of the samples, so
-it trains on at most `max_samples` windows drawn with the seed."""
+output, on the flattened normalised window. Kernel SVR scales with the square of the samples or
+worse, so it trains on at most `max_samples` windows drawn with the seed, with libsvm's iterations
+bounded."""
 
 from __future__ import annotations
 
@@ -21,12 +22,15 @@ class SvrModel:
     normaliser: Normaliser
 
 
-def train_svr(train_pairs, settings: TrainSettings, max_samples: int = 3000, epsilon: float = 0.01) -> SvrModel:
+def train_svr(train_pairs, settings: TrainSettings, max_samples: int = 1500, epsilon: float = 0.01,
+              max_iter: int = 200_000) -> SvrModel:
     x, y = windows_of(train_pairs, settings)
     norm = Normaliser.fit(x, y, settings.encoding)
     rng = np.random.default_rng(settings.seed)
     pick = rng.choice(len(x), size=min(max_samples, len(x)), replace=False)
-    reg = MultiOutputRegressor(SVR(kernel="poly", degree=5, epsilon=epsilon, C=1.0, gamma="scale"))
+    # A degree-5 polynomial kernel converges slowly; max_iter bounds libsvm's work (it warns when hit).
+    reg = MultiOutputRegressor(SVR(kernel="poly", degree=5, epsilon=epsilon, C=1.0, gamma="scale", max_iter=max_iter,
+                                   cache_size=1000))
     reg.fit(norm.forward(x[pick]).reshape(len(pick), -1), norm.forward(y[pick]))
     return SvrModel(reg, settings, norm)
 

@@ -52,7 +52,7 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
         if method == "svr":
             model = train_svr(train_p, settings)
             fix = lambda slam, m=model: correct_svr(m, slam)  # noqa: E731
-            meta = {"max_samples": 3000}
+            meta = {"max_samples": 1500, "max_iter": 200_000}
         else:
             trained = train(train_p, val_p, settings, progress=progress)
             fix = lambda slam, t=trained, s=settings: correct(t.model, s, t.normaliser, slam)  # noqa: E731

@@ -85,7 +85,7 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
             loss = loss_fn(model(xt[idx]), yt[idx])
             loss.backward()
             optimiser.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
         val = evaluate_loss(model, xv, yv, loss_fn)
         history.append({"epoch": epoch + 1, "train_mae": total / len(xt), "val_mae": val})
         bar.set_postfix(train=f"{total / len(xt):.4f}", val=f"{val:.4f}")
