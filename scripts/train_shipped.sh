@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-tum=${1:-../shared/data/tum}
+tum=${1:?usage: bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER}
 work=${WORK:-build/shipped}
 mkdir -p "$work"
 

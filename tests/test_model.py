@@ -21,7 +21,7 @@ def test_the_papers_network_has_about_850k_parameters() -> None:
     # torch keeps two bias vectors per LSTM gate where Keras keeps one: 860,163 here, 858,115 in Keras.
     assert parameter_count(model) == 860_163
     assert model(torch.rand(4, 30, 3)).shape == (4, 3)
-    assert float(model(torch.rand(4, 30, 3)).min()) >= 0.0  # sigmoid outputs
+    assert float(model(torch.rand(4, 30, 3)).detach().min()) >= 0.0  # sigmoid outputs
     for name in ("vanilla", "bidirectional", "shallow", "deep"):
         assert build(name, 30)(torch.rand(2, 30, 3)).shape == (2, 3)
     assert parameter_count(build("shallow", 30)) == 90 * 512 + 512 + 512 * 3 + 3
