@@ -29,6 +29,22 @@ class BackendSettings:
     relinearize_skip: int = 1
 
 
+def odometry_noise(s: BackendSettings, delta: np.ndarray) -> gtsam.noiseModel.Base:
+    """Between-factor sigmas that grow with the motion the factor covers."""
+    dist, turn = float(np.hypot(delta[0], delta[1])), abs(float(delta[2]))
+    sxy = s.odom_sigma_xy + s.odom_sigma_xy_per_m * dist
+    sth = s.odom_sigma_theta + s.odom_sigma_theta_per_rad * turn + s.odom_sigma_theta_per_m * dist
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([sxy, sxy, sth]))
+
+
+def measurement_noise(s: BackendSettings, obs: Observation) -> gtsam.noiseModel.Base:
+    """Bearing-range sigmas from the observation, with the optional Huber kernel."""
+    base = gtsam.noiseModel.Diagonal.Sigmas(s.measurement_scale * np.array([obs.sigma_bearing, obs.sigma_range]))
+    if s.robust == "huber":
+        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(s.huber_k), base)
+    return base
+
+
 class ISAM2Backend:
     def __init__(self, settings: BackendSettings | None = None) -> None:
         self.settings = s = settings or BackendSettings()
@@ -43,18 +59,10 @@ class ISAM2Backend:
         return {"name": "isam2", **asdict(self.settings)}
 
     def _odometry_noise(self, delta: np.ndarray) -> gtsam.noiseModel.Base:
-        s = self.settings
-        dist, turn = float(np.hypot(delta[0], delta[1])), abs(float(delta[2]))
-        sxy = s.odom_sigma_xy + s.odom_sigma_xy_per_m * dist
-        sth = s.odom_sigma_theta + s.odom_sigma_theta_per_rad * turn + s.odom_sigma_theta_per_m * dist
-        return gtsam.noiseModel.Diagonal.Sigmas(np.array([sxy, sxy, sth]))
+        return odometry_noise(self.settings, delta)
 
     def _measurement_noise(self, obs: Observation) -> gtsam.noiseModel.Base:
-        s = self.settings
-        base = gtsam.noiseModel.Diagonal.Sigmas(s.measurement_scale * np.array([obs.sigma_bearing, obs.sigma_range]))
-        if s.robust == "huber":
-            return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(s.huber_k), base)
-        return base
+        return measurement_noise(self.settings, obs)
 
     def add_frame(self, delta: np.ndarray | None, guess: np.ndarray, observations: list[Observation],
                   associations: list[Association]) -> np.ndarray:
@@ -110,22 +118,21 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
     deltas[i] is the odometry from frame i to i+1. Returns the poses (N,3), landmark positions and,
     when asked, landmark marginal covariances.
     """
-    helper = ISAM2Backend.__new__(ISAM2Backend)
-    helper.settings = s = settings or BackendSettings()
+    s = settings or BackendSettings()
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([s.prior_sigma_xy, s.prior_sigma_xy, s.prior_sigma_theta]))
     graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*first), prior))
     for i, p in enumerate(initial):
         values.insert(X(i), gtsam.Pose2(*p))
     for i, d in enumerate(deltas):
-        graph.add(gtsam.BetweenFactorPose2(X(i), X(i + 1), gtsam.Pose2(*d), helper._odometry_noise(d)))
+        graph.add(gtsam.BetweenFactorPose2(X(i), X(i + 1), gtsam.Pose2(*d), odometry_noise(s, d)))
     for k, p in landmark_guess.items():
         values.insert(L(k), gtsam.Point2(*p))
     for i, (obs, assocs) in enumerate(zip(observations, associations, strict=True)):
         for a in assocs:
             o = obs[a.observation]
             graph.add(gtsam.BearingRangeFactor2D(X(i), L(a.landmark), gtsam.Rot2.fromAngle(o.bearing), o.range,
-                                                 helper._measurement_noise(o)))
+                                                 measurement_noise(s, o)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()

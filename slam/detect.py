@@ -14,12 +14,13 @@ import numpy as np
 
 from slam.errors import InputError
 from slam.sources import Frame
+from slam.types import Detection
 
 
 class Detector(Protocol):
     name: str
 
-    def detect(self, frame: Frame) -> list: ...
+    def detect(self, frame: Frame) -> list[Detection]: ...
     def settings_dict(self) -> dict: ...
 
 
@@ -45,9 +46,7 @@ class SimulatedDetector:
     def settings_dict(self) -> dict:
         return {"name": self.name, **asdict(self.settings)}
 
-    def detect(self, frame: Frame) -> list:
-        from slam.types import Detection
-
+    def detect(self, frame: Frame) -> list[Detection]:
         instances = frame.instances()
         if instances is None:
             raise InputError(f"{frame.source}: the simulated detector needs the instance ids of a simulated "

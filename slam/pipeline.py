@@ -20,7 +20,7 @@ from slam.detect import Detector
 from slam.geometry import between, compose
 from slam.segment import ObservationSettings, Segmenter, observe
 from slam.sources import Sequence
-from slam.types import Cluster, Detection, FrameRecord, Observation
+from slam.types import Association, Cluster, Detection, FrameRecord, Observation
 
 FRONTEND_VERSION = 2
 
@@ -165,8 +165,6 @@ def load_records(folder: Path) -> list[FrameRecord]:
 
             def vec(v: list | None) -> np.ndarray | None:
                 return None if v is None else np.array(v)
-
-            from slam.types import Association
 
             records.append(FrameRecord(
                 d["index"], d["stamp"], np.array(d["odometry"]), [Detection.from_dict(x) for x in d["detections"]],
