@@ -215,7 +215,7 @@ def cmd_correct(args: argparse.Namespace) -> int:
 
     from model.train import correct, load_checkpoint
     from slam.fileio import TumTrajectory, atomic_write_text, format_tum_trajectory, read_tum_trajectory
-    from slam.geometry import quat_to_matrix, yaw_quat
+    from slam.geometry import yaw_poses, yaw_quat
 
     if args.model is None:
         from model.shipped import shipped_model
@@ -223,8 +223,7 @@ def cmd_correct(args: argparse.Namespace) -> int:
         args.model = shipped_model(args.world)
     model, settings, norm, meta = load_checkpoint(args.model)
     est = read_tum_trajectory(args.estimate)
-    r = quat_to_matrix(est.quat)
-    planar = np.column_stack([est.xyz[:, 0], est.xyz[:, 1], np.arctan2(r[:, 1, 0], r[:, 0, 0])])
+    planar = yaw_poses(est.xyz, est.quat)
     try:
         fixed = correct(model, settings, norm, planar)
     except InputError as e:

@@ -115,6 +115,12 @@ def base_poses_from_camera(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
     return np.stack([x, y, theta], axis=1)
 
 
+def yaw_poses(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    """Poses already in the base frame (e.g. odometry) to planar (x, y, yaw)."""
+    r = quat_to_matrix(quat)
+    return np.column_stack([xyz[:, 0], xyz[:, 1], np.arctan2(r[:, 1, 0], r[:, 0, 0])])
+
+
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Planar pose composition a * b, row-wise."""
     a, b = np.atleast_2d(a), np.atleast_2d(b)

@@ -71,26 +71,30 @@ def planar_tum(stamps: np.ndarray, poses: np.ndarray) -> TumTrajectory:
     return TumTrajectory(stamps, np.column_stack([poses[:, :2], np.zeros(len(poses))]), yaw_quat(poses[:, 2]))
 
 
+def ground_truth_tum(solution: Solution) -> TumTrajectory | None:
+    """The ground truth at the frames that have one (base frame, z = 0), or None."""
+    rows = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
+    if not rows:
+        return None
+    return planar_tum(np.array([t for t, _ in rows]), np.array([g for _, g in rows]))
+
+
 def trajectory_errors(solution: Solution, align: str) -> dict[str, TrajectoryError]:
     """ATE of odometry and SLAM against ground truth (base frame, x-y), where there is ground truth."""
-    gt_rows = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
-    if not gt_rows:
+    gt = ground_truth_tum(solution)
+    if gt is None:
         return {}
-    gt_stamps = np.array([t for t, _ in gt_rows])
-    gt_xyz = np.column_stack([np.array([g[:2] for _, g in gt_rows]), np.zeros(len(gt_rows))])
     out = {}
     for name, poses in (("odometry", solution.odometry), ("slam", solution.trajectory)):
-        xyz = np.column_stack([poses[:, :2], np.zeros(len(poses))])
-        out[name] = ate(gt_stamps, gt_xyz, solution.stamps, xyz, align)
+        out[name] = ate(gt.stamps, gt.xyz, solution.stamps, planar_tum(solution.stamps, poses).xyz, align)
     return out
 
 
 def relative_errors(solution: Solution) -> dict[str, TrajectoryError]:
     """RPE (translation, one frame apart) of odometry and SLAM against ground truth."""
-    rows = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
-    if len(rows) < 2:
+    gt = ground_truth_tum(solution)
+    if gt is None or len(gt) < 2:
         return {}
-    gt = planar_tum(np.array([t for t, _ in rows]), np.array([g for _, g in rows]))
     out = {}
     for name, poses in (("odometry", solution.odometry), ("slam", solution.trajectory)):
         est = planar_tum(solution.stamps, poses)
@@ -140,11 +144,9 @@ def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out
                                                                 "slamscope iSAM2 estimate: robot base in the world"))
         (tmp / "odometry.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.odometry),
                                                                 "odometry used by the run: robot base"))
-        gt = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
-        if gt:
-            (tmp / "groundtruth.txt").write_text(format_tum_trajectory(
-                planar_tum(np.array([t for t, _ in gt]), np.array([g for _, g in gt])),
-                "ground truth at the frames: robot base in the world"))
+        gt = ground_truth_tum(solution)
+        if gt is not None:
+            (tmp / "groundtruth.txt").write_text(format_tum_trajectory(gt, "ground truth at the frames: robot base in the world"))
         (tmp / "landmarks.json").write_text(to_json({"landmarks": [lm.as_dict() for lm in solution.landmarks]}))
         save_records(solution.records, tmp / "records")
         if solution.pose_covariances is not None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from slam.errors import InputError
 from slam.fileio import read_file_list, read_json, read_tum_trajectory
-from slam.geometry import base_poses_from_camera, interpolate_planar, quat_to_matrix
+from slam.geometry import base_poses_from_camera, interpolate_planar, yaw_poses
 from slam.metrics import associate
 from slam.types import FREIBURG1, FREIBURG2, FREIBURG3, Camera
 
@@ -146,7 +146,7 @@ def planar_at(t: np.ndarray, xyz: np.ndarray, quat: np.ndarray, stamps: np.ndarr
     from slam.fileio import TumTrajectory
 
     traj = TumTrajectory(t, xyz, quat)
-    planar = base_poses_from_camera(traj.xyz, traj.quat) if camera_frame else _yaw_poses(traj.xyz, traj.quat)
+    planar = base_poses_from_camera(traj.xyz, traj.quat) if camera_frame else yaw_poses(traj.xyz, traj.quat)
     out = interpolate_planar(traj.stamps, planar, stamps)
     # No pose within MAX_STAMP_DIFF of a frame (before, after, or in a gap of the ground truth): none there.
     nearest = np.clip(np.searchsorted(traj.stamps, stamps), 1, len(traj.stamps) - 1) if len(traj.stamps) > 1 else None
@@ -160,11 +160,6 @@ def planar_at(t: np.ndarray, xyz: np.ndarray, quat: np.ndarray, stamps: np.ndarr
         raise InputError(f"{what} does not overlap the frames' timestamps "
                          f"({traj.stamps[0]:.3f}-{traj.stamps[-1]:.3f} vs {stamps[0]:.3f}-{stamps[-1]:.3f})")
     return out
-
-
-def _yaw_poses(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    r = quat_to_matrix(quat)
-    return np.column_stack([xyz[:, 0], xyz[:, 1], np.arctan2(r[:, 1, 0], r[:, 0, 0])])
 
 
 class TumFolder:
