@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 from slam.errors import InputError
@@ -78,15 +79,10 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from slam.pipeline import default_cache_dir
-    from slam.sim.simulate import SimulationSettings, simulate
+    from app.demo import demo_sequence
 
-    root = default_cache_dir() / "demo"
-    sequence = root / f"paper-room-loop-seed{args.seed}-{args.frames}"
-    if not (sequence / "simulation.json").exists():
-        print(f"simulating the demo sequence into {sequence} (once; later runs reuse it)")
-        simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=args.frames, seed=args.seed), sequence)
-    out = args.out or root / f"run-seed{args.seed}-{args.frames}"
+    sequence = demo_sequence(args.frames, args.seed)
+    out = args.out or sequence.parent / f"run-seed{args.seed}-{args.frames}"
     return main(["run", str(sequence), "--out", str(out)])
 
 
@@ -143,6 +139,9 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--wheelbase-error", type=float, help="systematic odometry error (default 0.03)")
     p.add_argument("--wheel-radius-error", type=float, help="systematic odometry error (default 0.01)")
+    p.add_argument("--tum", nargs=2, action="append", default=[], metavar=("ESTIMATE", "GROUND_TRUTH"),
+                   help="instead of simulating: another system's real trajectory and its ground truth, TUM format "
+                   "(repeatable); the estimate is anchored at its first pose")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=cmd_dataset)
 
@@ -150,6 +149,12 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
 def cmd_dataset(args: argparse.Namespace) -> int:
     from model.dataset import build_dataset, summary
 
+    if args.tum:
+        from model.realdata import write_tum_dataset
+
+        print(summary(write_tum_dataset(args.out, args.tum)))
+        print(f"wrote {args.out}")
+        return 0
     if args.count < 1:
         raise InputError(f"--count must be at least 1, found {args.count}")
     pairs = build_dataset(args.out, args.world, args.count, args.frames, args.seed, args.trajectory, args.workers,
@@ -174,6 +179,9 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--patience", type=int, default=20)
     p.add_argument("--minutes", type=float, help="wall-clock budget per network")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--test", help="test on these trajectories (comma-separated names) and validate on the last 20%% "
+                   "of each other one, instead of a seeded split")
+    p.add_argument("--init", type=Path, help="fine-tune from this checkpoint (its window, encoding and normalisation)")
     p.set_defaults(func=cmd_experiment)
 
 
@@ -188,8 +196,15 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         raise InputError(f"--methods: unknown {', '.join(unknown)}; expected some of {', '.join(METHODS)}")
     base = TrainSettings(encoding=args.encoding, window=args.window, stride=args.stride, epochs=args.epochs,
                          patience=args.patience, seed=args.seed, max_minutes=args.minutes)
+    if args.init:
+        from model.train import load_checkpoint
+
+        _, init, _, _ = load_checkpoint(args.init)
+        base = TrainSettings(**{**asdict(base), "encoding": init.encoding, "window": init.window,
+                                "overrides": init.overrides, "init": str(args.init)})
+    test = [t.strip() for t in args.test.split(",")] if args.test else None
     try:
-        results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split)
+        results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split, test_names=test)
     except ValueError as e:
         raise InputError(f"{args.dataset}: {e}") from None
     for name in ("table3", "table4"):
@@ -233,6 +248,45 @@ def cmd_correct(args: argparse.Namespace) -> int:
     atomic_write_text(args.out, format_tum_trajectory(TumTrajectory(est.stamps, xyz, yaw_quat(fixed[:, 2])), header))
     print(f"corrected {len(fixed) - settings.window + 1} of {len(fixed)} poses; wrote {args.out}")
     return 0
+
+
+def _add_search(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("search", help="the paper's architecture search (units, window, LSTM kind, dense head) with Ray Tune")
+    p.add_argument("dataset", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="folder for search.md/.csv/.json and Ray's trial folders")
+    p.add_argument("--grid", choices=("paper", "tiny"), default="paper",
+                   help="paper: units 32-512, windows 10-90, 4 LSTM kinds, 1-3 dense layers, 5 activations (2,700 "
+                   "trials); tiny: 2 trials, for smoke tests")
+    p.add_argument("--units", help="LSTM units, comma-separated (replaces the grid's), e.g. 32,64")
+    p.add_argument("--windows", help="window lengths, e.g. 10,20")
+    p.add_argument("--kinds", help="some of vanilla,stacked2,stacked3,bidirectional")
+    p.add_argument("--heads", help="dense layers before the output, 0-3, e.g. 1,2")
+    p.add_argument("--activations", help="some of sigmoid,swish,tanh,relu,linear")
+    p.add_argument("--encoding", choices=("absolute", "relative"), default="absolute")
+    p.add_argument("--stride", type=int, default=1, help="poses between training windows")
+    p.add_argument("--epochs", type=int, default=1000)
+    p.add_argument("--patience", type=int, default=20)
+    p.add_argument("--minutes", type=float, help="wall-clock training budget per trial")
+    p.add_argument("--seed", type=int, default=0, help="of the split by trajectory and of training")
+    p.add_argument("--cpus-per-trial", type=float, default=1.0)
+    p.add_argument("--gpus-per-trial", type=float, default=0.0)
+    p.add_argument("--address", help="an existing Ray cluster (e.g. auto or ray://host:10001; slamscope must be "
+                   "installed on its nodes); default: a local Ray on this machine's CPUs")
+    p.add_argument("--quiet", action="store_true", help="no Ray Tune progress reports")
+    p.set_defaults(func=cmd_search)
+
+
+def cmd_search(args: argparse.Namespace) -> int:
+    from model.search import SearchSettings, make_grid, run_search
+
+    grid = make_grid(args.grid, args.units, args.windows, args.kinds, args.heads, args.activations)
+    settings = SearchSettings(encoding=args.encoding, stride=args.stride, epochs=args.epochs, patience=args.patience,
+                              minutes=args.minutes, seed=args.seed, cpus_per_trial=args.cpus_per_trial,
+                              gpus_per_trial=args.gpus_per_trial)
+    results = run_search(args.dataset, args.out, grid, settings, address=args.address, verbose=0 if args.quiet else 1)
+    print((args.out / "search.md").read_text())
+    print(f"wrote {args.out}")
+    return 0 if not results["failed"] else 1
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -317,6 +371,141 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_export_rerun(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export-rerun", help="a finished run as a rerun recording (.rrd): images, boxes, clusters, "
+                       "landmarks and trajectories frame by frame")
+    p.add_argument("run", type=Path, help="run folder (what 'slamscope run --out' wrote)")
+    p.add_argument("--out", type=Path, required=True, help="recording to write (.rrd)")
+    p.add_argument("--every", type=int, default=1, help="log every Nth frame (default 1; the recording is about "
+                   "0.4 MB a frame, mostly depth)")
+    p.add_argument("--sequence", type=Path, help="where the run's sequence is now, if it has moved")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_export_rerun)
+
+
+def cmd_export_rerun(args: argparse.Namespace) -> int:
+    from app.export_rerun import export_rerun
+
+    result = export_rerun(args.run, args.out, args.every, args.sequence, progress=not args.quiet)
+    print(f"logged {result['frames_logged']} of {result['frames']} frames ({result['bytes'] / 1e6:.1f} MB); "
+          f"wrote {args.out} (open it with: rerun {args.out})")
+    return 0
+
+
+def _add_export_map(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export-map", help="a run's map along one of its trajectories: landmarks re-estimated from "
+                       "their observations and a voxel-downsampled depth cloud (PLY, JSON)")
+    p.add_argument("run", type=Path, help="run folder (what 'slamscope run --out' wrote)")
+    p.add_argument("--trajectory", choices=("estimate", "corrected", "odometry", "groundtruth"), default="estimate")
+    p.add_argument("--out", type=Path, required=True, help="folder to write map.ply, landmarks.ply and map.json")
+    p.add_argument("--voxel", type=float, default=0.05, help="voxel size of the cloud, metres (default 0.05)")
+    p.add_argument("--every", type=int, default=10, help="depth frames for the cloud: every Nth (default 10)")
+    p.add_argument("--model", type=Path, help="--trajectory corrected without RUNDIR/corrected.txt: correct "
+                   "estimate.txt with this checkpoint (default: the shipped model for --world)")
+    p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
+    p.add_argument("--sequence", type=Path, help="where the run's sequence is now, if it has moved")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_export_map)
+
+
+def _corrected_poses(run, args: argparse.Namespace) -> tuple:
+    """The run's estimate corrected by a model, at its frames, and where they came from."""
+    import numpy as np
+
+    from model.train import correct, load_checkpoint
+    from slam.fileio import TumTrajectory
+    from slam.geometry import yaw_poses, yaw_quat
+    from slam.mapping import poses_at_frames
+
+    if args.model is None:
+        from model.shipped import shipped_model
+
+        try:
+            args.model = shipped_model(args.world)
+        except InputError as e:
+            raise InputError(f"{run.path}: no corrected.txt to map along, and {e} (or write corrected.txt with "
+                             "'slamscope correct')") from None
+    model, settings, norm, _ = load_checkpoint(args.model)
+    est = run.trajectory("estimate")
+    try:
+        fixed = correct(model, settings, norm, yaw_poses(est.xyz, est.quat))
+    except InputError as e:
+        raise InputError(f"{run.path / 'estimate.txt'}: {e}") from None
+    traj = TumTrajectory(est.stamps, np.column_stack([fixed[:, :2], np.zeros(len(fixed))]), yaw_quat(fixed[:, 2]))
+    return poses_at_frames(traj, run.stamps), f"estimate.txt corrected by {args.model}"
+
+
+def cmd_export_map(args: argparse.Namespace) -> int:
+    from slam.mapping import export_map, open_run
+
+    run = open_run(args.run)
+    poses, source = None, None
+    if args.trajectory == "corrected" and not run.has("corrected"):
+        poses, source = _corrected_poses(run, args)
+    result = export_map(run, args.trajectory, args.out, args.voxel, args.every, poses, source, args.sequence,
+                        progress=not args.quiet)
+    observations = sum(lm.observations for lm in result.landmarks)
+    print(f"{len(result.landmarks)} landmarks re-estimated along {args.trajectory} from {observations} observations; "
+          f"cloud of {result.cloud_points} points from {result.cloud_frames} depth frames (voxel {args.voxel} m)")
+    for name, what in (("estimate", "the run's own landmarks"), ("reprojected", f"re-estimated along {args.trajectory}")):
+        if name in result.errors:
+            e = result.errors[name]
+            print(f"landmarks vs true objects, {what}: mean {e['mean']:.3f} m, median {e['median']:.3f} m "
+                  f"({e['landmarks_scored']} landmarks seen 3+ times)")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _add_app(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("app", help="the debugger in the browser: step through a sequence, tune live, save sessions")
+    p.add_argument("target", nargs="?", type=Path,
+                   help="a sequence (folder, .tgz, bag), a run folder or a session .json; default: the built-in demo")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: loopback only)")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--model", help="correction model: a shipped model's name or a checkpoint")
+    p.add_argument("--demo-frames", type=int, default=900)
+    p.add_argument("--demo-seed", type=int, default=7)
+    p.add_argument("--exit-after", type=float, help=argparse.SUPPRESS)  # seconds; for smoke tests
+    p.set_defaults(func=cmd_app)
+
+
+def cmd_app(args: argparse.Namespace) -> int:
+    import time
+
+    from app.session import open_session
+    from app.state import AppState
+    from app.viewer import serve
+
+    session_file, layers = None, None
+    if args.target is None:
+        from app.demo import demo_sequence
+
+        source: str | dict = {"demo": {"frames": args.demo_frames, "seed": args.demo_seed}}
+        state = AppState.open(demo_sequence(args.demo_frames, args.demo_seed))
+    elif args.target.suffix == ".json" and args.target.is_file():
+        state, session = open_session(args.target)
+        source, session_file, layers = session.sequence, args.target, session.layers
+    else:
+        if not args.target.exists():
+            raise InputError(f"{args.target}: no such sequence, run folder or session")
+        source = str(args.target.resolve())
+        state = AppState.open(args.target)
+    if args.model:
+        state.set_model(args.model)
+    try:
+        viewer = serve(state, source, args.host, args.port, session_file, layers)
+    except OSError as e:
+        raise InputError(f"cannot listen on {args.host}:{args.port} ({e.strerror or e})") from None
+    print(f"slamscope app: open {viewer.url} in a browser (Ctrl-C stops)", flush=True)
+    try:
+        deadline = None if args.exit_after is None else time.monotonic() + args.exit_after
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        viewer.close()
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _Parser(prog="slamscope", description="Object-based semantic SLAM, inspected.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -329,6 +518,10 @@ def main(argv: list[str] | None = None) -> int:
     _add_dataset(sub)
     _add_correct(sub)
     _add_experiment(sub)
+    _add_search(sub)
+    _add_export_rerun(sub)
+    _add_export_map(sub)
+    _add_app(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -36,10 +36,34 @@ def mean_ate(est: np.ndarray, gt: np.ndarray, start: int) -> float:
     return float(np.linalg.norm(est[start:, :2] - gt[start:, :2], axis=1).mean())
 
 
+def split_named(pairs: list[TrajectoryPair], test_names: list[str], window: int, tail: float = 0.2):
+    """Test on the named trajectories; train on the first 80% of each other one and validate on its
+    last 20% (the validation windows' first poses reach back into the training part as inputs only)."""
+    names = [p.name for p in pairs]
+    missing = [n for n in test_names if n not in names]
+    if missing:
+        raise ValueError(f"no trajectory named {', '.join(missing)}; the dataset has {', '.join(names)}")
+    test_p = [p for p in pairs if p.name in test_names]
+    train_p, val_p = [], []
+    for p in pairs:
+        if p.name in test_names:
+            continue
+        cut = int(len(p.slam) * (1 - tail))
+        lo = max(0, cut - window + 1)
+        train_p.append(TrajectoryPair(f"{p.name}-head", p.stamps[:cut], p.slam[:cut], p.ground_truth[:cut], p.params))
+        val_p.append(TrajectoryPair(f"{p.name}-tail", p.stamps[lo:], p.slam[lo:], p.ground_truth[lo:], p.params))
+    if not train_p:
+        raise ValueError("every trajectory is a test one; nothing is left to train on")
+    return train_p, val_p, test_p
+
+
 def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
-                   split: str = "trajectory", progress: bool = True) -> dict:
+                   split: str = "trajectory", progress: bool = True, test_names: list[str] | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
-    if split == "trajectory":
+    if test_names:
+        split = "named test trajectories, validation on the last 20% of the others"
+        train_p, val_p, test_p = split_named(pairs, test_names, base.window)
+    elif split == "trajectory":
         train_p, val_p, test_p = split_by_trajectory(pairs, base.seed)
     else:
         train_p, val_p, test_p = _random_window_split(pairs, base)

@@ -30,6 +30,7 @@ class TrainSettings:
     seed: int = 0
     max_minutes: float | None = None  # a wall-clock budget, for CPUs
     overrides: dict = field(default_factory=dict)  # network sizes (architecture search)
+    init: str | None = None  # fine-tune from this checkpoint (keeps its normalisation)
 
 
 def device() -> torch.device:
@@ -65,11 +66,18 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
     rng = np.random.default_rng(settings.seed)
     x_train, y_train = windows_of(train_pairs, settings)
     x_val, y_val = windows_of(val_pairs, settings, stride=max(1, settings.stride))
-    norm = Normaliser.fit(x_train, y_train, settings.encoding)
     dev = device()
+    if settings.init:
+        model, init, norm, _ = load_checkpoint(settings.init)
+        if (init.architecture, init.window, init.encoding) != (settings.architecture, settings.window, settings.encoding):
+            raise InputError(f"{settings.init}: a {init.architecture} network of window {init.window} ({init.encoding}) cannot "
+                             f"be fine-tuned as a {settings.architecture} of window {settings.window} ({settings.encoding})")
+        model = model.to(dev)
+    else:
+        norm = Normaliser.fit(x_train, y_train, settings.encoding)
+        model = build(settings.architecture, settings.window, **settings.overrides).to(dev)
     to = lambda a: torch.as_tensor(norm.forward(a), dtype=torch.float32, device=dev)  # noqa: E731
     xt, yt, xv, yv = to(x_train), to(y_train), to(x_val), to(y_val)
-    model = build(settings.architecture, settings.window, **settings.overrides).to(dev)
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
     loss_fn = nn.L1Loss()
     best, best_state, since, history = np.inf, None, 0, []
@@ -148,7 +156,8 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, TrainSettings, Normali
     if not meta_path.exists():
         raise InputError(f"{meta_path}: the checkpoint's metadata (window, normalisation) is missing")
     meta = json.loads(meta_path.read_text())
-    settings = TrainSettings(**meta["settings"])
+    known = TrainSettings.__dataclass_fields__
+    settings = TrainSettings(**{k: v for k, v in meta["settings"].items() if k in known})
     model = build(settings.architecture, settings.window, **settings.overrides)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)

@@ -6,16 +6,19 @@ cd "$(dirname "$0")/.."
 extras=${1:-}
 python=${PYTHON:-python3}
 
-# open3d links the system library libusb-1.0 at import time.
-if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+# System packages: open3d links libusb-1.0 at import time; the browser tests drive Debian's chromium.
+need=()
+ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need+=(libusb-1.0-0)
+[ "$extras" = "test" ] && ! command -v chromium >/dev/null 2>&1 && need+=(chromium)
+if [ ${#need[@]} -gt 0 ]; then
   if command -v apt-get >/dev/null 2>&1; then
     sudo=""
     [ "$(id -u)" = 0 ] || sudo="sudo"
-    echo "setup: installing libusb-1.0-0 (open3d needs it)"
+    echo "setup: installing ${need[*]} with apt-get"
     $sudo apt-get update -qq >/dev/null
-    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq libusb-1.0-0 >/dev/null
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need[@]}" >/dev/null
   else
-    echo "setup: open3d needs the system library libusb-1.0; install it with your package manager" >&2
+    echo "setup: install ${need[*]} with your package manager (open3d needs libusb-1.0; the browser tests chromium)" >&2
     exit 1
   fi
 fi

@@ -174,3 +174,22 @@ def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None
     return metrics, trajectory_errors(solution, metrics["alignment"])
 
 
+
+
+def run_settings_from_dict(d: dict) -> RunSettings:
+    """The inverse of `asdict(RunSettings)`, as kept in a run's settings.json or a session; keys it
+    does not know (a newer writer's) are left out."""
+    settings = RunSettings()
+    for name in RunSettings.__dataclass_fields__:
+        if name not in d:
+            continue
+        current = getattr(settings, name)
+        value = d[name]
+        if hasattr(current, "__dataclass_fields__") and isinstance(value, dict):
+            known = {k: v for k, v in value.items() if k in current.__dataclass_fields__}
+            setattr(settings, name, type(current)(**known))
+        elif name == "camera_file":
+            settings.camera_file = Path(value) if value else None
+        else:
+            setattr(settings, name, value)
+    return settings

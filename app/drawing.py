@@ -1,0 +1,140 @@
+"""What one frame looks like, as arrays the viewer (and the exports) hand to their scene: annotated
+images, the frame's point cloud and clusters in the world, rays to landmarks, ellipses. Pure numpy."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from slam.geometry import base_to_camera_matrix, planar_to_matrix
+from slam.types import Camera, FrameRecord
+
+PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
+                    [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40]],
+                   dtype=np.uint8)
+MATCHED, NEW, UNCLUSTERED = (40, 200, 80), (255, 150, 0), (230, 30, 30)
+
+
+def detection_colours(record: FrameRecord) -> list[tuple[int, int, int]]:
+    """Per detection: green matched to a landmark, orange made a new one, red no cluster (grey: observed, unassociated)."""
+    by_detection = {record.observations[a.observation].detection: a for a in record.associations}
+    out = []
+    for k, cluster in enumerate(record.clusters):
+        if cluster is None:
+            out.append(UNCLUSTERED)
+        elif k in by_detection:
+            out.append(NEW if by_detection[k].new else MATCHED)
+        else:
+            out.append((160, 160, 160))
+    return out
+
+
+def annotated_rgb(rgb: np.ndarray, record: FrameRecord) -> np.ndarray:
+    img = np.ascontiguousarray(rgb.copy())
+    for d, colour in zip(record.detections, detection_colours(record), strict=True):
+        x0, y0, x1, y1 = d.box
+        cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colour, 2)
+        text = f"{d.label} {d.score:.2f}"
+        (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+        top = max(0, y0 - h - 6)
+        cv2.rectangle(img, (x0, top), (x0 + w + 4, top + h + 6), colour, -1)
+        cv2.putText(img, text, (x0 + 2, top + h + 2), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def coloured_depth(depth: np.ndarray, max_depth: float = 5.0) -> np.ndarray:
+    scaled = np.clip(depth / max_depth * 255, 0, 255).astype(np.uint8)
+    out = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)[:, :, ::-1]
+    out[depth <= 0] = 0
+    return np.ascontiguousarray(out)
+
+
+def camera_in_world(pose: np.ndarray) -> np.ndarray:
+    """4x4 pose of the camera optical frame for a planar base pose."""
+    return planar_to_matrix(np.atleast_2d(pose))[0] @ base_to_camera_matrix()
+
+
+def frame_cloud(depth: np.ndarray, rgb: np.ndarray | None, camera: Camera, pose: np.ndarray, stride: int = 4,
+                max_depth: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+    """The frame's depth back-projected into the world at `pose`: points (M,3) float32, colours (M,3) uint8."""
+    grid = camera.normalized_grid()[::stride, ::stride]
+    z = depth[::stride, ::stride]
+    ok = (z > 0) & (z < max_depth)
+    pts = np.column_stack([grid[ok][:, 0] * z[ok], grid[ok][:, 1] * z[ok], z[ok], np.ones(ok.sum())])
+    world = (pts @ camera_in_world(pose).T)[:, :3].astype(np.float32)
+    colours = rgb[::stride, ::stride][ok] if rgb is not None else np.full((len(world), 3), 180, np.uint8)
+    return world, colours.astype(np.uint8)
+
+
+def cluster_points(record: FrameRecord, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frame's clusters (base frame in the record) in the world: points, colours, centroids (K,3)."""
+    t = planar_to_matrix(np.atleast_2d(pose))[0]
+    pts, cols, cents = [], [], []
+    for k, c in enumerate(record.clusters):
+        if c is None or len(c.points) == 0:
+            continue
+        p = np.column_stack([c.points, np.ones(len(c.points))]) @ t.T
+        pts.append(p[:, :3])
+        cols.append(np.repeat(PALETTE[k % len(PALETTE)][None], len(p), axis=0))
+        cents.append((t @ np.append(c.centroid, 1.0))[:3])
+    if not pts:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), np.zeros((0, 3))
+    return np.concatenate(pts).astype(np.float32), np.concatenate(cols), np.array(cents)
+
+
+def polyline_segments(xy: np.ndarray, z: float = 0.0) -> np.ndarray:
+    """(N,2) path to (N-1,2,3) line segments (rows with nan are skipped)."""
+    ok = ~np.isnan(xy).any(axis=1)
+    both = ok[:-1] & ok[1:]
+    a = np.column_stack([xy[:-1], np.full(len(xy) - 1, z)])[both]
+    b = np.column_stack([xy[1:], np.full(len(xy) - 1, z)])[both]
+    return np.stack([a, b], axis=1) if len(a) else np.zeros((0, 2, 3))
+
+
+def ellipse_segments(centres: np.ndarray, covariances: np.ndarray, sigmas: float = 2.0, sides: int = 24,
+                     z: float = 0.0) -> np.ndarray:
+    """Covariance ellipses (x-y, `sigmas` standard deviations) as line segments (K*sides,2,3)."""
+    t = np.linspace(0, 2 * np.pi, sides + 1)
+    circle = np.stack([np.cos(t), np.sin(t)], axis=1)
+    out = []
+    for c, cov in zip(centres, covariances, strict=True):
+        if np.isnan(cov).any():
+            continue
+        vals, vecs = np.linalg.eigh(cov[:2, :2])
+        ring = c[:2] + sigmas * (circle * np.sqrt(np.maximum(vals, 0))) @ vecs.T
+        out.append(polyline_segments(ring, z))
+    return np.concatenate(out) if out else np.zeros((0, 2, 3))
+
+
+def observation_rays(record: FrameRecord, pose: np.ndarray, landmark_xy: dict[int, np.ndarray],
+                     z: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Segments from the pose to each landmark this frame observed, coloured new / matched."""
+    segs, cols = [], []
+    for a in record.associations:
+        xy = landmark_xy.get(a.landmark)
+        if xy is None:
+            continue
+        segs.append([[pose[0], pose[1], z], [xy[0], xy[1], z]])
+        cols.append(NEW if a.new else MATCHED)
+    if not segs:
+        return np.zeros((0, 2, 3)), np.zeros((0, 2, 3), np.uint8)
+    c = np.array(cols, np.uint8)
+    return np.array(segs), np.stack([c, c], axis=1)
+
+
+def frame_table(record: FrameRecord) -> str:
+    """Markdown: this frame's detections, their clusters and what the associator decided."""
+    by_detection = {record.observations[a.observation].detection: a for a in record.associations}
+    observed = {o.detection: o for o in record.observations}
+    rows = ["| # | label | conf | cluster | range, bearing | landmark |", "|---|---|---|---|---|---|"]
+    for k, d in enumerate(record.detections):
+        c = record.clusters[k]
+        cluster = "none" if c is None else f"{len(c.points)} pts, {c.size:.2f} m"
+        o = observed.get(k)
+        rb = "" if o is None else f"{o.range:.2f} m, {np.degrees(o.bearing):.0f}°"
+        a = by_detection.get(k)
+        lm = "" if a is None else (f"new #{a.landmark}" if a.new else f"#{a.landmark} ({a.distance:.2f})")
+        rows.append(f"| {k} | {d.label} | {d.score:.2f} | {cluster} | {rb} | {lm} |")
+    if not record.detections:
+        rows.append("| | no detections | | | | |")
+    return "\n".join(rows)

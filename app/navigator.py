@@ -1,0 +1,70 @@
+"""The failure-case navigator: frames worth looking at, found from the per-frame records.
+
+Each function returns a frame index after `current` (wrapping to the start), or None when there is none.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slam.types import FrameRecord
+
+
+def _next(hits: list[int], current: int) -> int | None:
+    if not hits:
+        return None
+    later = [h for h in hits if h > current]
+    return later[0] if later else hits[0]
+
+
+def largest_error(errors: np.ndarray | None) -> int | None:
+    if errors is None or np.isnan(errors).all():
+        return None
+    return int(np.nanargmax(errors))
+
+
+def new_landmark_frames(records: list[FrameRecord]) -> list[int]:
+    return [r.index for r in records if any(a.new for a in r.associations)]
+
+
+def unclustered_frames(records: list[FrameRecord]) -> list[int]:
+    """Frames where some detection got no cluster (occluded, cut by the image edge, out of range)."""
+    return [r.index for r in records if any(c is None for c in r.clusters)]
+
+
+def _landmark_keys(records: list[FrameRecord]) -> dict[int, tuple[int, int]]:
+    """Each landmark named by where it was made (frame, detection), so two runs' ids compare."""
+    keys = {}
+    for r in records:
+        for a in r.associations:
+            if a.new:
+                keys[a.landmark] = (r.index, r.observations[a.observation].detection)
+    return keys
+
+
+def association_signature(record: FrameRecord, keys: dict[int, tuple[int, int]]) -> dict[int, tuple[int, int] | None]:
+    """detection index -> the landmark it went to (by where that landmark was made)."""
+    return {record.observations[a.observation].detection: keys.get(a.landmark) for a in record.associations}
+
+
+def changed_association_frames(a: list[FrameRecord], b: list[FrameRecord]) -> list[int]:
+    """Frames whose detections went to different landmarks in two runs over the same sequence."""
+    ka, kb = _landmark_keys(a), _landmark_keys(b)
+    return [ra.index for ra, rb in zip(a, b, strict=False)
+            if association_signature(ra, ka) != association_signature(rb, kb)]
+
+
+def next_frame(kind: str, records: list[FrameRecord], current: int, *, previous: list[FrameRecord] | None = None,
+               errors: np.ndarray | None = None, bookmarks: list[int] | None = None) -> int | None:
+    """The frame to jump to for a navigator button."""
+    if kind == "largest-error":
+        return largest_error(errors)
+    if kind == "new-landmark":
+        return _next(new_landmark_frames(records), current)
+    if kind == "unclustered":
+        return _next(unclustered_frames(records), current)
+    if kind == "association-change":
+        return _next(changed_association_frames(previous, records), current) if previous is not None else None
+    if kind == "bookmark":
+        return _next(sorted(bookmarks or []), current)
+    raise ValueError(f"unknown navigator kind {kind!r}")

@@ -1,0 +1,218 @@
+"""The app's state in one place: the sequence, its cached front-end, the current and previous
+solutions, the live parameters, the correction model, bookmarks and the current frame.
+
+No viser here: the viewer draws what this holds, and the tests and the benchmark drive it directly.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from slam.backend import BackendSettings
+from slam.errors import InputError
+from slam.metrics import umeyama
+from slam.pipeline import FrontEnd, Solution, default_cache_dir, resolve, solve
+from slam.run import RunSettings, frontend_for
+from slam.sources import Sequence, open_sequence
+
+ODOMETRY_SIGMAS = ("odom_sigma_xy", "odom_sigma_xy_per_m", "odom_sigma_theta", "odom_sigma_theta_per_rad",
+                   "odom_sigma_theta_per_m")
+
+
+@dataclass
+class Tuning:
+    """Everything the user can change live. The first group re-solves from the cached front-end;
+    `FRONTEND` fields re-run segmentation (and the simulated detector), never YOLO."""
+
+    threshold: float = 1.0  # association distance, metres
+    odometry_noise: float = 1.0  # multiplies every odometry sigma
+    measurement_noise: float = 1.0  # multiplies every observation sigma
+    min_confidence: float = 0.25  # detections below it are not observed
+    cluster_tolerance: float = 0.08  # metres
+    miss_rate: float = 0.05  # simulated detector
+    box_jitter: float = 3.0  # simulated detector, pixels
+
+    FRONTEND = ("cluster_tolerance", "miss_rate", "box_jitter")
+
+    @classmethod
+    def from_settings(cls, s: RunSettings) -> Tuning:
+        conf = s.detector.min_confidence if s.detector_name in ("auto", "simulated") else s.yolo.confidence
+        return cls(s.association.threshold, 1.0, s.backend.measurement_scale, conf, s.segmentation.cluster_tolerance,
+                   s.detector.miss_rate, s.detector.box_jitter)
+
+    def frontend_settings(self, base: RunSettings) -> RunSettings:
+        """The run settings whose front-end this tuning needs."""
+        return replace(base, segmentation=replace(base.segmentation, cluster_tolerance=self.cluster_tolerance),
+                       detector=replace(base.detector, miss_rate=self.miss_rate, box_jitter=self.box_jitter))
+
+    def backend_settings(self, base: BackendSettings) -> BackendSettings:
+        scaled = {k: getattr(base, k) * self.odometry_noise for k in ODOMETRY_SIGMAS}
+        return replace(base, measurement_scale=self.measurement_noise, **scaled)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Tuning:
+        return cls(**{k: float(v) for k, v in d.items() if k in cls.__dataclass_fields__})
+
+
+@dataclass
+class Bookmark:
+    frame: int
+    note: str = ""
+
+
+@dataclass
+class Change:
+    """What one live change did: the ATE before and after, and how long it took."""
+
+    ate_before: float | None
+    ate_after: float | None
+    seconds: float
+    frontend_rerun: bool
+    landmarks_before: int
+    landmarks_after: int
+
+
+def filter_confidence(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
+    """The front-end with the observations of detections below `min_confidence` left out."""
+    records = []
+    for r in frontend.records:
+        kept = [o for o in r.observations if r.detections[o.detection].score >= min_confidence]
+        records.append(r if len(kept) == len(r.observations) else replace(r, observations=kept))
+    return FrontEnd(records, frontend.settings, frontend.key)
+
+
+@dataclass
+class AppState:
+    sequence: Sequence
+    settings: RunSettings
+    cache_dir: Path | None = None
+    tuning: Tuning = field(init=False)
+    frontend: FrontEnd = field(init=False)
+    solution: Solution = field(init=False)
+    previous: Solution | None = field(init=False, default=None)
+    frame: int = 0
+    bookmarks: list[Bookmark] = field(default_factory=list)
+    model_name: str = "none"  # "none", a shipped model's name, or a checkpoint path
+    corrected: np.ndarray | None = field(init=False, default=None)
+    last_change: Change | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        self.tuning = Tuning.from_settings(self.settings)
+        self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=True)
+        self.solution = solve(self.frontend, self.settings.association, self.settings.backend)
+        self.ground_truth = self.sequence.ground_truth
+        known_start = self.sequence.world is not None and self.frontend.odometry_source == "wheel"
+        self.alignment = "none" if known_start else "se2"
+        self._align_cache: tuple | None = None
+
+    @classmethod
+    def open(cls, path: str | Path, settings: RunSettings | None = None, cache_dir: Path | None = None) -> AppState:
+        """A sequence (folder, archive or bag) or a run folder (its settings and sequence)."""
+        from slam.fileio import read_json
+        from slam.run import run_settings_from_dict
+
+        path = Path(path)
+        if (path / "settings.json").exists() and (path / "estimate.txt").exists():
+            saved = read_json(path / "settings.json")
+            if "sequence" not in saved:
+                raise InputError(f"{path / 'settings.json'}: expected the run's 'sequence'")
+            settings = run_settings_from_dict(saved)
+            path = Path(saved["sequence"])
+            if not path.exists():
+                raise InputError(f"{path}: the run's sequence is not there any more")
+        settings = settings or RunSettings()
+        sequence = open_sequence(path, settings.camera_file, settings.topics)
+        return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir())
+
+    # -- what is drawn ------------------------------------------------------------------------
+    @property
+    def frames(self) -> int:
+        return len(self.solution.records)
+
+    def _alignment(self) -> tuple[np.ndarray, np.ndarray]:
+        """SE(2) that puts the SLAM estimate on the ground truth (identity for simulated runs)."""
+        gt = self.ground_truth
+        key = id(self.solution)
+        if self._align_cache and self._align_cache[0] == key:
+            return self._align_cache[1]
+        rt = (np.eye(3), np.zeros(3))
+        if self.alignment == "se2" and gt is not None:
+            ok = ~np.isnan(gt).any(axis=1)
+            if ok.sum() >= 3:
+                est = np.column_stack([self.solution.trajectory[ok, :2], np.zeros(ok.sum())])
+                ref = np.column_stack([gt[ok, :2], np.zeros(ok.sum())])
+                try:
+                    rt = umeyama(est, ref, dims=2)
+                except ValueError:
+                    pass
+        self._align_cache = (key, rt)
+        return rt
+
+    def aligned(self, poses: np.ndarray) -> np.ndarray:
+        """Planar poses in the ground truth's frame (the SLAM estimate's alignment applied)."""
+        r, t = self._alignment()
+        if np.allclose(r, np.eye(3)) and not t.any():
+            return poses
+        yaw = np.arctan2(r[1, 0], r[0, 0])
+        xy = poses[:, :2] @ r[:2, :2].T + t[:2]
+        return np.column_stack([xy, poses[:, 2] + yaw])
+
+    def errors(self, poses: np.ndarray | None) -> np.ndarray | None:
+        """Per-frame position error (m) against ground truth after the alignment; nan where none."""
+        if poses is None or self.ground_truth is None:
+            return None
+        return np.linalg.norm(self.aligned(poses)[:, :2] - self.ground_truth[:, :2], axis=1)
+
+    def mean_ate(self, poses: np.ndarray | None) -> float | None:
+        e = self.errors(poses)
+        return None if e is None or np.isnan(e).all() else float(np.nanmean(e))
+
+    # -- changes ------------------------------------------------------------------------------
+    def retune(self, tuning: Tuning) -> Change:
+        """Re-solve with new parameters from the cached front-end (segmentation re-run only when
+        its own parameters changed); the previous solution is kept for comparison."""
+        t0 = time.perf_counter()
+        before, landmarks_before = self.mean_ate(self.solution.trajectory), len(self.solution.landmarks)
+        rerun = any(getattr(tuning, k) != getattr(self.tuning, k) for k in Tuning.FRONTEND)
+        if rerun:
+            self.settings = tuning.frontend_settings(self.settings)
+            self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=False)
+        association = replace(self.settings.association, threshold=tuning.threshold)
+        frontend = filter_confidence(self.frontend, tuning.min_confidence)
+        solution = resolve(frontend, self.solution.trajectory, association, tuning.backend_settings(self.settings.backend))
+        self.previous, self.solution, self.tuning = self.solution, solution, tuning
+        self.corrected = None
+        change = Change(before, self.mean_ate(solution.trajectory), time.perf_counter() - t0, rerun, landmarks_before,
+                        len(solution.landmarks))
+        self.last_change = change
+        return change
+
+    def set_model(self, name: str) -> None:
+        self.model_name = name
+        self.corrected = None
+
+    def correct(self) -> np.ndarray | None:
+        """The LSTM-corrected poses of the current solution (computed once per solution and model)."""
+        if self.model_name == "none":
+            return None
+        if self.corrected is None:
+            from model.train import correct, load_checkpoint
+
+            path = Path(self.model_name)
+            if not path.suffix:
+                from model.shipped import shipped_model
+
+                path = shipped_model(self.model_name)
+            model, settings, norm, _ = load_checkpoint(path)
+            self.corrected = correct(model, settings, norm, self.solution.trajectory)
+        return self.corrected
+
+    def clamp(self, frame: int) -> int:
+        return int(min(max(frame, 0), self.frames - 1))

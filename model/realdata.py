@@ -1,0 +1,67 @@
+"""(estimate, ground truth) pairs from another system's real trajectories in TUM format, e.g. TUM's
+RGBD-SLAM on the freiburg2 pioneer sequences, so the correction can be trained and tested on them.
+
+Both files hold the camera's optical frame. The estimate starts in its own frame (RGBD-SLAM's first
+pose is the identity), so it is put in the ground truth's world by the one transform that makes its
+first pose coincide with the ground truth's at that time: the known start pose, as on a robot. No
+fit over the whole trajectory (that would use the answer). Both are then reduced to planar base
+poses through the mount, like everything else here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from model.dataset import TrajectoryPair
+from slam.errors import InputError
+from slam.fileio import atomic_directory, read_tum_trajectory, to_json
+from slam.geometry import base_poses_from_camera, matrix_to_quat, quat_to_matrix
+from slam.sources import MAX_STAMP_DIFF, planar_at
+
+
+def _matrices(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    t = np.tile(np.eye(4), (len(xyz), 1, 1))
+    t[:, :3, :3] = quat_to_matrix(quat)
+    t[:, :3, 3] = xyz
+    return t
+
+
+def pair_from_tum(estimate: str | Path, ground_truth: str | Path, name: str | None = None) -> TrajectoryPair:
+    """The estimate anchored at its first pose that has ground truth, both as planar base poses at the
+    estimate's stamps; poses with no ground truth within 0.02 s (gaps) are left out."""
+    estimate, ground_truth = Path(estimate), Path(ground_truth)
+    est, gt = read_tum_trajectory(estimate), read_tum_trajectory(ground_truth)
+    nearest = np.clip(np.searchsorted(gt.stamps, est.stamps), 0, len(gt) - 1)
+    before = np.clip(nearest - 1, 0, len(gt) - 1)
+    pick = np.where(np.abs(gt.stamps[before] - est.stamps) < np.abs(gt.stamps[nearest] - est.stamps), before, nearest)
+    close = np.abs(gt.stamps[pick] - est.stamps) <= MAX_STAMP_DIFF
+    if not close.any():
+        raise InputError(f"{estimate}: no pose within {MAX_STAMP_DIFF} s of a pose of {ground_truth}")
+    first = int(np.argmax(close))
+    t_est = _matrices(est.xyz, est.quat)
+    anchor = _matrices(gt.xyz[pick[first]][None], gt.quat[pick[first]][None])[0] @ np.linalg.inv(t_est[first])
+    in_world = anchor @ t_est
+    slam = base_poses_from_camera(in_world[:, :3, 3], matrix_to_quat(in_world[:, :3, :3]))
+    truth = planar_at(gt.stamps, gt.xyz, gt.quat, est.stamps, str(ground_truth), camera_frame=True)
+    keep = ~np.isnan(truth).any(axis=1)
+    keep[:first] = False
+    label = name or estimate.stem
+    params = {"source": "tum", "estimate": estimate.name, "ground_truth": ground_truth.name,
+              "anchor": "first pose with ground truth", "poses_without_ground_truth": int((~keep).sum())}
+    return TrajectoryPair(label, est.stamps[keep], slam[keep], truth[keep], params)
+
+
+def write_tum_dataset(out: str | Path, pairs_of_files: list[tuple[str, str]]) -> list[TrajectoryPair]:
+    """A dataset folder (same layout as `slamscope dataset`) from (estimate, ground truth) file pairs."""
+    pairs = [pair_from_tum(e, g) for e, g in pairs_of_files]
+    names = [p.name for p in pairs]
+    if len(set(names)) != len(names):
+        raise InputError(f"two estimates share a file name ({', '.join(names)}); names identify the trajectories")
+    with atomic_directory(out) as tmp:
+        for p in pairs:
+            p.save(tmp)
+        (tmp / "dataset.json").write_text(to_json({"generator": "slamscope dataset --tum", "world": "real",
+                                                   "trajectories": [{"name": p.name, "params": p.params} for p in pairs]}))
+    return pairs

@@ -1,0 +1,141 @@
+"""The app's state, navigator, sessions and the viser server, driven through their own APIs."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_cli import assert_clean_error, slamscope
+
+from app.navigator import changed_association_frames, next_frame, unclustered_frames
+from app.session import open_session, read_session, session_of, write_session
+from app.state import AppState, Bookmark
+from slam.errors import InputError
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def state(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> AppState:
+    return AppState.open(drift_sequence, cache_dir=tmp_path_factory.mktemp("appcache"))
+
+
+def test_retune_re_solves_and_keeps_the_previous_solution(state: AppState) -> None:
+    base = state.tuning
+    loose = state.retune(replace(base, threshold=3.0))
+    before = state.solution
+    tight = state.retune(replace(base, threshold=0.05))
+    assert state.previous is before
+    assert tight.landmarks_after > loose.landmarks_after  # a tight gate makes more landmarks
+    assert tight.ate_before == pytest.approx(loose.ate_after)
+    assert not np.allclose(state.solution.trajectory, before.trajectory)
+    changed = changed_association_frames(before.records, state.solution.records)
+    assert changed and all(0 <= f < state.frames for f in changed)
+    state.retune(base)
+
+
+def test_confidence_filter_drops_observations(state: AppState) -> None:
+    base = state.tuning
+    n_before = sum(len(r.observations) for r in state.solution.records)
+    state.retune(replace(base, min_confidence=0.99))
+    n_after = sum(len(r.observations) for r in state.solution.records)
+    assert n_after < n_before
+    state.retune(base)
+
+
+def test_navigator_finds_the_frames_it_names(state: AppState) -> None:
+    records = state.solution.records
+    errors = state.errors(state.solution.trajectory)
+    assert next_frame("largest-error", records, 0, errors=errors) == int(np.nanargmax(errors))
+    new = next_frame("new-landmark", records, 0)
+    assert new is not None and any(a.new for a in records[new].associations)
+    assert next_frame("new-landmark", records, new) != new or len([r for r in records if any(a.new for a in r.associations)]) == 1
+    for f in unclustered_frames(records):
+        assert any(c is None for c in records[f].clusters)
+    assert next_frame("bookmark", records, 50, bookmarks=[10, 60]) == 60
+    assert next_frame("bookmark", records, 70, bookmarks=[10, 60]) == 10  # wraps
+    assert next_frame("association-change", records, 0, previous=None) is None
+
+
+def test_session_round_trip_and_refusals(state: AppState, drift_sequence: Path, tmp_path: Path) -> None:
+    state.bookmarks = [Bookmark(12, "box cut by the edge")]
+    state.frame = 40
+    state.retune(replace(state.tuning, threshold=0.7))
+    path = tmp_path / "s.json"
+    write_session(session_of(state, str(drift_sequence)), path)
+    data = json.loads(path.read_text())
+    assert data["kind"] == "slamscope-session" and data["schema"] == 1 and data["tuning"]["threshold"] == 0.7
+    reopened, session = open_session(path, cache_dir=state.cache_dir)
+    assert reopened.frame == 40 and reopened.tuning.threshold == 0.7
+    assert [(b.frame, b.note) for b in reopened.bookmarks] == [(12, "box cut by the edge")]
+    # A damaged file gives one line and is never overwritten.
+    damaged = tmp_path / "damaged.json"
+    damaged.write_text('{"kind": "slamscope-session", "schema": 1,\n "sequence": ')
+    with pytest.raises(InputError, match="line 2"):
+        read_session(damaged)
+    with pytest.raises(InputError):
+        write_session(session, damaged)
+    assert damaged.read_text().endswith('"sequence": ')
+    newer = tmp_path / "newer.json"
+    newer.write_text(json.dumps({**session.as_dict(), "schema": 99}))
+    with pytest.raises(InputError, match="newer"):
+        read_session(newer)
+    with pytest.raises(InputError):
+        write_session(session, newer)
+    assert json.loads(newer.read_text())["schema"] == 99
+
+
+def test_viewer_steps_tunes_and_saves(state: AppState, tmp_path: Path) -> None:
+    from app.viewer import serve
+
+    viewer = serve(state, "seq", "127.0.0.1", free_port())
+    try:
+        assert viewer.url.startswith("http://127.0.0.1:")
+        first = viewer.rgb_image.image.copy()
+        viewer.frame_slider.value = 60  # as a browser would: the slider's update handler steps
+        deadline = time.monotonic() + 5
+        while state.frame != 60 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert state.frame == 60 and "frame 60" in viewer.status.content
+        assert not np.array_equal(first, viewer.rgb_image.image)
+        before = state.solution.trajectory.copy()
+        viewer.sliders["threshold"].value = 0.05
+        deadline = time.monotonic() + 20
+        while state.tuning.threshold != pytest.approx(0.05) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        assert state.tuning.threshold == pytest.approx(0.05)
+        assert not np.allclose(before, state.solution.trajectory)
+        assert "before" in viewer.tuning_status.content and "after" in viewer.tuning_status.content
+        target = viewer.navigate("largest-error")
+        assert target == state.frame
+        viewer.add_bookmark("look here")
+        assert any(b.note == "look here" for b in state.bookmarks)
+        saved = viewer.save_session(tmp_path / "from-viewer.json")
+        assert saved is not None and read_session(tmp_path / "from-viewer.json").frame == state.frame
+        # Drawing from several threads at once (several tabs, the player) neither deadlocks nor fails.
+        threads = [threading.Thread(target=lambda k=k: [viewer.show(k * 10 + j) for j in range(5)]) for k in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30)
+        assert not any(t.is_alive() for t in threads)
+    finally:
+        viewer.close()
+
+
+def test_app_command_errors_are_one_line(tmp_path: Path) -> None:
+    assert_clean_error(slamscope("app", str(tmp_path / "missing")), "missing")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    assert_clean_error(slamscope("app", str(bad)), "bad.json")
