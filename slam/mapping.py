@@ -1,0 +1,290 @@
+"""Maps from a finished run folder (what `slamscope run` writes): the run read back, its
+landmarks re-estimated along any of its trajectories, and a voxel-downsampled point cloud of the
+depth frames seen from that trajectory. Pure geometry and files; no UI."""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+from tqdm import tqdm
+
+from slam.errors import InputError
+from slam.fileio import TumTrajectory, atomic_directory, read_json, read_tum_trajectory, to_json
+from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, yaw_poses
+from slam.metrics import associate
+from slam.pipeline import load_records
+from slam.sources import Sequence, open_sequence
+from slam.types import FrameRecord
+
+TRAJECTORIES = {"estimate": "estimate.txt", "odometry": "odometry.txt", "groundtruth": "groundtruth.txt",
+                "corrected": "corrected.txt"}
+STAMP_MATCH = 1e-3  # seconds: the run's files write stamps to the microsecond
+MIN_OBSERVATIONS = 3  # landmarks seen fewer times are not scored against the true objects (as metrics.json)
+
+# A fixed palette (tab10) so a label has the same colour in every export.
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+           (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+
+
+def label_colour(label: str) -> tuple[int, int, int]:
+    return PALETTE[zlib.crc32(label.encode()) % len(PALETTE)]
+
+
+@dataclass
+class RunFolder:
+    """A run folder read back: its records (one per frame), settings, metrics and final landmarks."""
+
+    path: Path
+    records: list[FrameRecord]
+    settings: dict
+    metrics: dict
+    landmarks: list[dict]  # landmarks.json: id, label, position (x, y), covariance, observations, first_frame
+
+    @property
+    def stamps(self) -> np.ndarray:
+        return np.array([r.stamp for r in self.records])
+
+    def has(self, trajectory: str) -> bool:
+        return (self.path / TRAJECTORIES[trajectory]).is_file()
+
+    def trajectory(self, name: str) -> TumTrajectory:
+        """One of the run's TUM files (base frame) as written."""
+        if name not in TRAJECTORIES:
+            raise InputError(f"unknown trajectory {name!r}; expected one of {', '.join(TRAJECTORIES)}")
+        path = self.path / TRAJECTORIES[name]
+        if not path.is_file():
+            raise InputError(f"{self.path}: no {path.name}; the run has no {name} trajectory")
+        return read_tum_trajectory(path)
+
+    def poses(self, name: str) -> np.ndarray:
+        """(N,3) planar base poses of a trajectory at the run's frames, nan where it has none."""
+        return poses_at_frames(self.trajectory(name), self.stamps)
+
+    @property
+    def in_world_frame(self) -> bool:
+        """Whether the run's own trajectories live in the world frame (a simulated run from its true start)."""
+        return self.metrics.get("alignment") == "none"
+
+    def sequence(self, override: Path | None = None) -> Sequence:
+        """The sequence the run was made from (settings.json), or `override` where it has moved."""
+        if override is None:
+            where = self.settings.get("sequence")
+            if not where or not Path(where).exists():
+                raise InputError(f"{self.path}: its sequence {where!r} is not there (moved, or simulated in memory); "
+                                 "pass --sequence PATH")
+            override = Path(where)
+        camera_file = self.settings.get("camera_file")
+        sequence = open_sequence(override, Path(camera_file) if camera_file else None, self.settings.get("topics"))
+        last = self.records[-1]
+        if len(sequence) <= last.index or abs(float(sequence.stamps[last.index]) - last.stamp) > STAMP_MATCH:
+            raise InputError(f"{override}: does not match the run {self.path} (its frame {last.index} is not at "
+                             f"t = {last.stamp:.6f}); expected the sequence the run was made from")
+        return sequence
+
+
+def open_run(path: str | Path) -> RunFolder:
+    path = Path(path)
+    if not path.is_dir():
+        raise InputError(f"{path}: run folder not found")
+    missing = [n for n in ("estimate.txt", "settings.json", "records/frames.jsonl", "records/clusters.npz")
+               if not (path / n).is_file()]
+    if missing:
+        raise InputError(f"{path}: not a run folder (no {', '.join(missing)}); expected what 'slamscope run --out' writes")
+    try:
+        records = load_records(path / "records")
+    except (OSError, ValueError, KeyError) as e:
+        raise InputError(f"{path / 'records'}: cannot read the run's records ({type(e).__name__}: {e})") from None
+    if not records:
+        raise InputError(f"{path / 'records'}: the run has no frames")
+    metrics = read_json(path / "metrics.json") if (path / "metrics.json").is_file() else {}
+    landmarks = read_json(path / "landmarks.json").get("landmarks", []) if (path / "landmarks.json").is_file() else []
+    return RunFolder(path, records, read_json(path / "settings.json"), metrics, landmarks)
+
+
+def poses_at_frames(traj: TumTrajectory, stamps: np.ndarray) -> np.ndarray:
+    """Planar poses of a base-frame TUM trajectory at `stamps`, nan at the stamps it has no pose for."""
+    out = np.full((len(stamps), 3), np.nan)
+    i_frame, i_traj = associate(stamps, traj.stamps, STAMP_MATCH)
+    out[i_frame] = yaw_poses(traj.xyz[i_traj], traj.quat[i_traj])
+    return out
+
+
+@dataclass
+class MapLandmark:
+    id: int
+    label: str
+    position: np.ndarray  # (3,) x, y (least squares over its observations) and the mean height of its clusters
+    covariance: np.ndarray  # (2,2) of x, y given the poses (the observations' sigmas only)
+    observations: int  # observations used: those at frames with a pose
+
+    def as_dict(self) -> dict:
+        return {"id": self.id, "label": self.label, "position": [round(float(v), 5) for v in self.position],
+                "covariance": [[round(float(v), 8) for v in row] for row in self.covariance],
+                "observations": self.observations}
+
+
+def reproject_landmarks(records: list[FrameRecord], poses: np.ndarray) -> list[MapLandmark]:
+    """Each landmark re-estimated from the observations the run associated with it, seen from
+    `poses` (one per record, nan where none): the weighted least-squares point, each
+    observation's point weighted by its information (range sigma along the ray, bearing sigma
+    across it). With the poses fixed this is the landmark's own maximum-likelihood position."""
+    info: dict[int, np.ndarray] = {}
+    vec: dict[int, np.ndarray] = {}
+    heights: dict[int, list[float]] = {}
+    labels: dict[int, str] = {}
+    counts: dict[int, int] = {}
+    for r, pose in zip(records, poses, strict=True):
+        if not np.isfinite(pose).all():
+            continue
+        for a in r.associations:
+            o = r.observations[a.observation]
+            point = o.point_in(pose)
+            ray = pose[2] + o.bearing
+            c, s = np.cos(ray), np.sin(ray)
+            rot = np.array([[c, -s], [s, c]])
+            lateral = max(o.range, 1e-3) * o.sigma_bearing
+            lam = rot @ np.diag([1.0 / o.sigma_range ** 2, 1.0 / lateral ** 2]) @ rot.T
+            info[a.landmark] = info.get(a.landmark, np.zeros((2, 2))) + lam
+            vec[a.landmark] = vec.get(a.landmark, np.zeros(2)) + lam @ point
+            labels.setdefault(a.landmark, o.label)
+            counts[a.landmark] = counts.get(a.landmark, 0) + 1
+            cluster = r.clusters[o.detection] if o.detection < len(r.clusters) else None
+            heights.setdefault(a.landmark, [])
+            if cluster is not None:
+                heights[a.landmark].append(float(cluster.centroid[2]))
+    out = []
+    for k in sorted(info):
+        cov = np.linalg.inv(info[k])
+        xy = cov @ vec[k]
+        z = float(np.mean(heights[k])) if heights[k] else 0.0
+        out.append(MapLandmark(k, labels[k], np.array([xy[0], xy[1], z]), cov, counts[k]))
+    return out
+
+
+def landmark_position_errors(landmarks: list[tuple[str, np.ndarray, int]], world: dict | None,
+                             min_observations: int = MIN_OBSERVATIONS) -> dict | None:
+    """(label, position, observations) of each landmark against the true objects of a simulated
+    world: the distance (x-y) to the nearest true object of the same label, over the landmarks
+    seen at least `min_observations` times; None where there is nothing to score."""
+    if not world or not landmarks:
+        return None
+    objects = world["objects"]
+    dists = []
+    for label, position, observations in landmarks:
+        same = [np.hypot(o["x"] - position[0], o["y"] - position[1]) for o in objects if o["label"] == label]
+        if same and observations >= min_observations:
+            dists.append(min(same))
+    if not dists:
+        return None
+    d = np.array(dists)
+    return {"landmarks_scored": len(d), "mean": float(d.mean()), "median": float(np.median(d)), "max": float(d.max()),
+            "true_objects": len(objects)}
+
+
+def depth_cloud(sequence: Sequence, indices: list[int], poses: np.ndarray, voxel: float = 0.05, stride: int = 2,
+                max_range: float = 4.5, progress: bool = False) -> o3d.geometry.PointCloud:
+    """The depth frames `indices` back-projected through the camera and the mount from the planar
+    base `poses` (one per index), coloured by their RGB, voxel-downsampled (voxel metres)."""
+    camera = sequence.camera
+    rays = camera.normalized_grid()[::stride, ::stride].reshape(-1, 2)
+    merged = o3d.geometry.PointCloud()
+    batch: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def flush() -> None:
+        nonlocal merged
+        if not batch:
+            return
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate([p for p, _ in batch])))
+        cloud.colors = o3d.utility.Vector3dVector(np.concatenate([c for _, c in batch]))
+        merged = (merged + cloud.voxel_down_sample(voxel)).voxel_down_sample(voxel)
+        batch.clear()
+
+    for i, pose in tqdm(list(zip(indices, poses, strict=True)), desc="cloud", unit="frame", disable=not progress):
+        frame = sequence.frame(i)
+        depth = frame.depth()
+        if depth.shape != (camera.height, camera.width):
+            raise InputError(f"{frame.source}: frame {i}'s depth is {depth.shape[1]}x{depth.shape[0]}, the camera's "
+                             f"{camera.width}x{camera.height}")
+        rgb = frame.rgb()
+        z = depth[::stride, ::stride].reshape(-1).astype(np.float64)
+        valid = (z > 0) & (z < max_range)
+        cam = np.column_stack([rays[valid, 0] * z[valid], rays[valid, 1] * z[valid], z[valid]])
+        base = cam @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        world = np.column_stack([pose[0] + c * base[:, 0] - s * base[:, 1], pose[1] + s * base[:, 0] + c * base[:, 1],
+                                 base[:, 2]])
+        colours = rgb[::stride, ::stride].reshape(-1, 3)[valid] / 255.0
+        batch.append((world, colours))
+        if len(batch) >= 10:
+            flush()
+    flush()
+    return merged
+
+
+@dataclass
+class MapResult:
+    trajectory: str
+    landmarks: list[MapLandmark]
+    cloud_points: int
+    cloud_frames: int
+    errors: dict  # "estimate" and "reprojected": landmark_position_errors, where the world is known
+    summary: dict  # what map.json holds
+
+
+def export_map(run: RunFolder, trajectory: str, out: Path, voxel: float = 0.05, every: int = 10,
+               poses: np.ndarray | None = None, source: str | None = None, sequence_path: Path | None = None,
+               progress: bool = False) -> MapResult:
+    """DIR/map.ply (the depth cloud), DIR/landmarks.ply and DIR/map.json along `trajectory`, atomically.
+
+    `poses` (one per record) replaces the run's own file for that trajectory (e.g. a correction made
+    on the fly), with `source` saying where they came from."""
+    if voxel <= 0:
+        raise InputError(f"--voxel must be positive, found {voxel}")
+    if every < 1:
+        raise InputError(f"--every must be at least 1, found {every}")
+    if poses is None:
+        poses = run.poses(trajectory)
+        source = TRAJECTORIES[trajectory]
+    sequence = run.sequence(sequence_path)
+    with_pose = np.isfinite(poses).all(axis=1)
+    if not with_pose.any():
+        raise InputError(f"{run.path}: the {trajectory} trajectory has no pose at any of the run's frames")
+    landmarks = reproject_landmarks(run.records, poses)
+    picked = [k for k in range(0, len(run.records), every) if with_pose[k]]
+    cloud = depth_cloud(sequence, [run.records[k].index for k in picked], poses[picked], voxel, progress=progress)
+    # Landmark errors only where the positions are in the world frame: the ground truth always is;
+    # the run's own trajectories only when it started from the true pose (simulated wheel odometry).
+    world = sequence.world
+    errors = {}
+    if world is not None and run.in_world_frame:
+        own = landmark_position_errors([(lm["label"], np.array(lm["position"]), lm["observations"])
+                                        for lm in run.landmarks], world)
+        if own:
+            errors["estimate"] = own
+    if world is not None and (trajectory == "groundtruth" or run.in_world_frame):
+        again = landmark_position_errors([(lm.label, lm.position, lm.observations) for lm in landmarks], world)
+        if again:
+            errors["reprojected"] = again
+    own_positions = {lm["id"]: lm["position"] for lm in run.landmarks}
+    summary = {"run": str(run.path), "trajectory": trajectory, "trajectory_source": source,
+               "frame": "world" if trajectory == "groundtruth" or run.in_world_frame else f"the {trajectory} trajectory's own",
+               "frames": len(run.records), "frames_with_pose": int(with_pose.sum()),
+               "cloud": {"file": "map.ply", "points": len(cloud.points), "frames": len(picked), "every": every,
+                         "voxel": voxel},
+               "landmarks_file": "landmarks.ply",
+               "landmarks": [{**lm.as_dict(), "estimate_position": own_positions.get(lm.id)} for lm in landmarks]}
+    if errors:
+        summary["landmark_error"] = {**errors, "min_observations": MIN_OBSERVATIONS}
+    lm_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array([lm.position for lm in landmarks]).reshape(-1, 3)))
+    lm_cloud.colors = o3d.utility.Vector3dVector(np.array([label_colour(lm.label) for lm in landmarks]).reshape(-1, 3) / 255.0)
+    with atomic_directory(out) as tmp:
+        for name, pc in (("map.ply", cloud), ("landmarks.ply", lm_cloud)):
+            if not o3d.io.write_point_cloud(str(tmp / name), pc):
+                raise InputError(f"{out / name}: open3d could not write the point cloud")
+        (tmp / "map.json").write_text(to_json(summary))
+    return MapResult(trajectory, landmarks, len(cloud.points), len(picked), errors, summary)
+
