@@ -206,15 +206,15 @@ class Viewer:
         self.file_status.content = f"saved {path}"
         return session
 
-    def export_rerun(self, path: Path) -> None:
+    def export_rerun(self, path: Path) -> dict | None:
         try:
-            from app.export_rerun import export_state
-
             with self.lock:
-                export_state(self.state, path)
-            self.file_status.content = f"wrote {path}"
+                info = export_state_rerun(self.state, path)
+            self.file_status.content = f"wrote {path} ({info['frames_logged']} frames, {info['bytes'] / 1e6:.1f} MB)"
+            return info
         except (InputError, OSError) as e:
             self.file_status.content = f"**not written:** {e}"
+            return None
 
     # -- workers ------------------------------------------------------------------------------
     def _tuning_worker(self) -> None:
@@ -421,6 +421,26 @@ class Viewer:
                                          f"largest {shift.max():.3f} m ({took:.2f} s)")
         self._draw_ate_text()
         self.show(s.frame, force=True)
+
+
+def export_state_rerun(state: AppState, out: Path, every: int = 1) -> dict:
+    """The app's current run (as re-solved, with its correction) as a rerun recording: written as a
+    run folder to a temporary place, then through the same exporter as `slamscope export-rerun`."""
+    import tempfile
+
+    from app.export_rerun import export_rerun
+    from slam.fileio import atomic_write_text, format_tum_trajectory
+    from slam.run import planar_tum, write_run
+
+    with tempfile.TemporaryDirectory(prefix="slamscope-export-") as tmp:
+        rundir = Path(tmp) / "run"
+        write_run(state.solution, state.sequence, state.settings, rundir, {}, state.frontend.odometry_source)
+        fixed = state.correct()
+        if fixed is not None:
+            atomic_write_text(rundir / "corrected.txt", format_tum_trajectory(planar_tum(state.solution.stamps, fixed),
+                                                                              f"corrected by {state.model_name}"))
+        path = getattr(state.sequence, "path", None)
+        return export_rerun(rundir, out, every, sequence_path=Path(path) if path else None, progress=False)
 
 
 def serve(state: AppState, source: str | dict, host: str, port: int, session_file: Path | None = None,

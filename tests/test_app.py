@@ -139,3 +139,13 @@ def test_app_command_errors_are_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{")
     assert_clean_error(slamscope("app", str(bad)), "bad.json")
+
+
+def test_the_app_exports_its_current_run_to_rerun(state: AppState, tmp_path: Path) -> None:
+    from app.viewer import export_state_rerun
+
+    out = tmp_path / "app.rrd"
+    info = export_state_rerun(state, out, every=40)
+    assert out.is_file() and out.stat().st_size == info["bytes"] > 0
+    every_40th = len(range(0, state.frames, 40))
+    assert info["frames"] == state.frames and every_40th <= info["frames_logged"] <= every_40th + 1  # and the last
