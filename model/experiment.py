@@ -79,7 +79,7 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
             meta = {"max_samples": 1500, "max_iter": 200_000}
         else:
             trained = train(train_p, val_p, settings, progress=progress)
-            fix = lambda slam, t=trained, s=settings: correct(t.model, s, t.normaliser, slam)  # noqa: E731
+            fix = lambda slam, t=trained: correct(t.model, t.settings, t.normaliser, slam)  # noqa: E731
             meta = trained.metadata
             if method == "stacked":
                 save_checkpoint(trained, out / "stacked.pt", {"dataset": results["train"], "validation": results["validation"],

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,9 @@ class TrainSettings:
     max_minutes: float | None = None  # a wall-clock budget, for CPUs
     overrides: dict = field(default_factory=dict)  # network sizes (architecture search)
     init: str | None = None  # fine-tune from this checkpoint (keeps its normalisation)
+    # Share of the network's correction that is applied, fitted on the validation trajectories after
+    # training (0: the network never helped there, so the SLAM poses are kept as they are).
+    gain: float = 1.0
 
 
 def device() -> torch.device:
@@ -108,10 +111,38 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
             break
     bar.close()
     model.load_state_dict(best_state)
+    model = model.cpu()
+    gain, by_gain = fit_gain(model, settings, norm, val_pairs)
     meta = {"architecture": settings.architecture, "parameters": parameter_count(model), "epochs_run": len(history),
             "best_val_mae": best, "train_windows": len(xt), "val_windows": len(xv), "device": str(dev),
-            "seconds": round(time.monotonic() - start, 1)}
-    return Trained(model.cpu(), settings, norm, history, meta)
+            "seconds": round(time.monotonic() - start, 1), "gain": gain, "val_mean_ate_by_gain": by_gain}
+    return Trained(model, replace(settings, gain=gain), norm, history, meta)
+
+
+GAINS = tuple(round(g, 2) for g in np.linspace(0.0, 1.0, 11))
+
+
+def blend(slam: np.ndarray, fixed: np.ndarray, gain: float) -> np.ndarray:
+    """SLAM poses moved `gain` of the way to the network's poses (theta along the short way round)."""
+    from slam.geometry import wrap_angle
+
+    out = slam + gain * (fixed - slam)
+    out[:, 2] = wrap_angle(slam[:, 2] + gain * wrap_angle(fixed[:, 2] - slam[:, 2]))
+    return out
+
+
+def fit_gain(model: nn.Module, settings: TrainSettings, norm: Normaliser, val_pairs) -> tuple[float, dict[str, float]]:
+    """The share of the correction with the lowest mean ATE on the validation trajectories."""
+    start = settings.window - 1
+    raw = [(p, correct(model, replace(settings, gain=1.0), norm, p.slam)) for p in val_pairs if len(p.slam) >= settings.window]
+    if not raw:
+        return 1.0, {}
+    scores = {}
+    for g in GAINS:
+        scores[str(g)] = float(np.mean([np.linalg.norm(blend(p.slam, f, g)[start:, :2] - p.ground_truth[start:, :2],
+                                                       axis=1).mean() for p, f in raw]))
+    best = min(GAINS, key=lambda g: scores[str(g)])
+    return float(best), scores
 
 
 @torch.no_grad()
@@ -132,7 +163,7 @@ def correct(model: nn.Module, settings: TrainSettings, norm: Normaliser, slam: n
     out = np.concatenate([model(x[k:k + batch]).numpy() for k in range(0, len(x), batch)])
     corrected = slam.copy()
     corrected[ends] = decode_outputs(slam, norm.inverse(out.astype(np.float64)), settings.window, settings.encoding, ends)
-    return corrected
+    return corrected if settings.gain == 1.0 else blend(slam, corrected, settings.gain)
 
 
 def save_checkpoint(trained: Trained, path: Path, extra: dict | None = None) -> None:

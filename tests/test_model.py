@@ -75,7 +75,13 @@ def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path:
     trained = train(_pairs(0, 4), _pairs(1, 1), settings, progress=False)
     assert trained.history[-1]["train_mae"] < trained.history[0]["train_mae"]
     test = _pairs(2, 1)[0]
-    fixed = correct(trained.model, settings, trained.normaliser, test.slam)
+    fixed = correct(trained.model, trained.settings, trained.normaliser, test.slam)
+    # The applied share of the correction is fitted on validation: gain 0 scores exactly the SLAM input.
+    val = _pairs(1, 1)[0]
+    assert 0.0 <= trained.settings.gain <= 1.0 and trained.metadata["gain"] == trained.settings.gain
+    slam_val = np.linalg.norm(val.slam[9:, :2] - val.ground_truth[9:, :2], axis=1).mean()
+    by_gain = trained.metadata["val_mean_ate_by_gain"]
+    assert by_gain["0.0"] == pytest.approx(slam_val) and by_gain[str(trained.settings.gain)] == min(by_gain.values())
     before = np.linalg.norm(test.slam[9:, :2] - test.ground_truth[9:, :2], axis=1).mean()
     after = np.linalg.norm(fixed[9:, :2] - test.ground_truth[9:, :2], axis=1).mean()
     assert after < 0.5 * before
