@@ -492,6 +492,13 @@ def cmd_app(args: argparse.Namespace) -> int:
         state = AppState.open(args.target)
     if args.model:
         state.set_model(args.model)
+    elif session_file is None:
+        from model.shipped import shipped_models
+
+        # The shipped model for the world the sequence was simulated in, when there is one.
+        world = (state.sequence.world or {}).get("name")
+        if world in shipped_models():
+            state.set_model(world)
     try:
         viewer = serve(state, source, args.host, args.port, session_file, layers)
     except OSError as e:

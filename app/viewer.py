@@ -26,7 +26,7 @@ from slam.errors import InputError
 from slam.geometry import matrix_to_quat
 
 COLOURS = {"odometry": (200, 60, 60), "estimate": (30, 110, 230), "corrected": (20, 170, 60), "ground_truth": (20, 20, 20)}
-LAYERS = ("odometry", "estimate", "corrected", "ground_truth", "point_cloud", "clusters", "landmarks", "ellipses",
+LAYERS = ("odometry", "estimate", "corrected", "corrections", "ground_truth", "point_cloud", "clusters", "landmarks", "ellipses",
           "rays", "true_objects", "camera")
 NAVIGATION = {"largest-error": "Largest error", "new-landmark": "Next new landmark",
               "unclustered": "Next detection without cluster", "association-change": "Next changed association",
@@ -332,10 +332,23 @@ class Viewer:
         segs, cols = drawing.observation_rays(record, pose, {k: self._to_view(v) for k, v in landmark_xy.items()})
         scene.add_line_segments("/frame/rays", segs, cols, thickness=2.0, thickness_units="screen",
                                 visible=self.layers["rays"] and len(segs) > 0)
+        corrected = poses["corrected"]
+        if corrected is not None and self.layers["corrections"]:
+            # The LSTM's correction at every 5th pose so far: a segment from the SLAM pose to the corrected one.
+            ks = np.arange(0, i + 1, 5)
+            segs = np.stack([np.column_stack([poses["estimate"][ks, :2], np.full(len(ks), 0.015)]),
+                             np.column_stack([corrected[ks, :2], np.full(len(ks), 0.015)])], axis=1)
+            scene.add_line_segments("/trajectory/corrections", segs, COLOURS["corrected"], thickness=1.5,
+                                    thickness_units="screen")
+        else:
+            scene.add_line_segments("/trajectory/corrections", np.zeros((0, 2, 3)), (0, 0, 0), visible=False)
         self.table.content = drawing.frame_table(record)
         self.ate_plot.data = self._plot_data()
         err = s.errors(s.solution.trajectory)
         e_now = "" if err is None or np.isnan(err[i]) else f", SLAM error here {err[i]:.3f} m"
+        if corrected is not None:
+            d = corrected[i] - poses["estimate"][i]
+            e_now += f"; LSTM correction here ({d[0]:+.3f}, {d[1]:+.3f}) m, {np.degrees(d[2]):+.2f}°"
         self.status.content = (f"**frame {i} / {s.frames - 1}**, t = {record.stamp:.2f} s, {len(record.detections)} "
                                f"detections, {len(record.observations)} observed, "
                                f"{sum(a.new for a in record.associations)} new landmarks{e_now}")
