@@ -456,6 +456,29 @@ def cmd_export_map(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_score(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("score", help="trained models on a dataset none of them trained on (mean ATE per trajectory)")
+    p.add_argument("dataset", type=Path)
+    p.add_argument("--model", action="append", required=True, metavar="NAME=CKPT",
+                   help="a checkpoint, optionally named (repeatable)")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=cmd_score)
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    from model.dataset import load_dataset
+    from model.experiment import score_models
+
+    checkpoints = {}
+    for item in args.model:
+        name, _, path = item.rpartition("=")
+        checkpoints[name or Path(path).stem] = Path(path)
+    score_models(load_dataset(args.dataset), checkpoints, args.out)
+    print((args.out / "scores.md").read_text())
+    print(f"wrote {args.out}")
+    return 0
+
+
 def _add_app(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("app", help="the debugger in the browser: step through a sequence, tune live, save sessions")
     p.add_argument("target", nargs="?", type=Path,
@@ -529,6 +552,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_export_rerun(sub)
     _add_export_map(sub)
     _add_app(sub)
+    _add_score(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

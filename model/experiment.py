@@ -109,6 +109,25 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
     return results
 
 
+def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out: Path) -> list[dict]:
+    """Trained models on trajectories none of them saw (another world, another system): mean ATE
+    per trajectory of the SLAM input and of each model's correction, as Markdown and CSV in `out`."""
+    from model.train import load_checkpoint
+
+    loaded = {name: load_checkpoint(path) for name, path in checkpoints.items()}
+    start = max(s.window for _, s, _, _ in loaded.values()) - 1
+    rows = []
+    for p in pairs:
+        row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
+        for name, (model, settings, norm, _) in loaded.items():
+            row[name] = mean_ate(correct(model, settings, norm, p.slam), p.ground_truth, start)
+        rows.append(row)
+    rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
+    out.mkdir(parents=True, exist_ok=True)
+    _write_table(out / "scores", rows, "Mean ATE (m) per trajectory, models applied as trained (gain included)")
+    return rows
+
+
 def _random_window_split(pairs: list[TrajectoryPair], base: TrainSettings):
     """The paper's split, for comparison only: consecutive blocks of each trajectory's poses are
     dealt 70/15/15, so windows at block edges see poses of another set."""

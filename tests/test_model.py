@@ -164,3 +164,17 @@ def test_dataset_pairs_come_from_the_real_pipeline(tmp_path: Path) -> None:
         assert 0 < np.linalg.norm(p.slam[:, :2] - p.ground_truth[:, :2], axis=1).mean() < 0.5
     with pytest.raises(InputError, match="dataset.json"):
         load_dataset(tmp_path / "missing")
+
+
+def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> None:
+    from model.experiment import score_models
+
+    settings = TrainSettings(architecture="shallow", window=10, stride=2, epochs=30, batch=50, learning_rate=3e-3,
+                             patience=30, seed=0)
+    trained = train(_pairs(0, 3), _pairs(1, 1), settings, progress=False)
+    save_checkpoint(trained, tmp_path / "snn.pt")
+    unseen = _pairs(5, 2)
+    rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores")
+    assert [r["trajectory"] for r in rows] == ["t0", "t1", "mean"]
+    assert rows[-1]["SNN"] < rows[-1]["SLAM input"]  # the bias is learnable, and learnt
+    assert (tmp_path / "scores" / "scores.md").read_text().count("\n") >= 4
