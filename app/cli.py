@@ -248,8 +248,9 @@ def cmd_correct(args: argparse.Namespace) -> int:
     atomic_write_text(args.out, format_tum_trajectory(TumTrajectory(est.stamps, xyz, yaw_quat(fixed[:, 2])), header))
     print(f"corrected {len(fixed) - settings.window + 1} of {len(fixed)} poses; wrote {args.out}")
     if settings.gain < 1.0:
+        tail = "; so it leaves the poses as they are)" if settings.gain == 0 else ")"
         print(f"note: {args.model.name} applies {settings.gain:.0%} of its network's correction (the share that "
-              "did best on its validation trajectories" + ("; so it leaves the poses as they are)" if settings.gain == 0 else ")"))
+              f"did best on its validation trajectories{tail}")
     return 0
 
 
