@@ -49,6 +49,7 @@ class Viewer:
         self._playing = False
         self.redraws = 0  # frames drawn (tests and the benchmark read it)
         self._labels_drawn: set[int] = set()
+        self._syncing = False  # set while the GUI is made to show a reopened session
         self._build_gui()
         self._draw_static()
         self.show(state.frame)
@@ -114,6 +115,7 @@ class Viewer:
             default = self.session_file or Path("sessions") / "my-session.json"
             self.session_path = gui.add_text("session file", str(default))
             self.save_button = gui.add_button("Save session")
+            self.open_button = gui.add_button("Open session")
             self.export_path = gui.add_text("rerun file", "slamscope.rrd")
             self.export_button = gui.add_button("Export rerun recording")
             self.file_status = gui.add_markdown("")
@@ -131,12 +133,14 @@ class Viewer:
             button.on_click(lambda _, k=kind: self.navigate(k))
         self.bookmark_button.on_click(lambda _: self.add_bookmark(self.note.value))
         for slider in self.sliders.values():
-            slider.on_update(lambda _: self.request_tuning(self._slider_tuning()))
-        self.model_dropdown.on_update(lambda _: self.choose_model(self.model_dropdown.value))
-        self.model_path.on_update(lambda _: self.choose_model(self.model_path.value.strip() or self.model_dropdown.value))
+            slider.on_update(lambda _: None if self._syncing else self.request_tuning(self._slider_tuning()))
+        self.model_dropdown.on_update(lambda _: None if self._syncing else self.choose_model(self.model_dropdown.value))
+        self.model_path.on_update(
+            lambda _: None if self._syncing else self.choose_model(self.model_path.value.strip() or self.model_dropdown.value))
         for k, box in self.layer_boxes.items():
-            box.on_update(lambda _, k=k: self.set_layer(k, bool(self.layer_boxes[k].value)))
+            box.on_update(lambda _, k=k: None if self._syncing else self.set_layer(k, bool(self.layer_boxes[k].value)))
         self.save_button.on_click(lambda _: self.save_session(Path(self.session_path.value)))
+        self.open_button.on_click(lambda _: self.open_session(Path(self.session_path.value)))
         self.export_button.on_click(lambda _: self.export_rerun(Path(self.export_path.value)))
         gui = self.server.gui
         gui.add_command("Next frame", hotkey="arrowright").on_trigger(lambda _: self.show(self.state.frame + 1))
@@ -204,6 +208,44 @@ class Viewer:
             self.file_status.content = f"**not saved:** {e}"
             return None
         self.file_status.content = f"saved {path}"
+        return session
+
+    def open_session(self, path: Path) -> Session | None:
+        """Reopen a saved session in this server: its sequence, parameters, model, bookmarks and frame."""
+        from app.session import open_session
+
+        self.file_status.content = f"_opening {path}…_"
+        try:
+            state, session = open_session(path, cache_dir=self.state.cache_dir)
+        except (InputError, OSError) as e:
+            self.file_status.content = f"**not opened:** {e}"
+            return None
+        with self.lock:
+            self.state, self.source, self.session_file = state, session.sequence, path
+            self._syncing = True
+            try:
+                self.frame_slider.max = max(1, state.frames - 1)
+                for k, handle in self.sliders.items():
+                    handle.value = getattr(state.tuning, k)
+                options = list(self.model_dropdown.options)
+                self.model_dropdown.value = state.model_name if state.model_name in options else "none"
+                self.model_path.value = "" if state.model_name in options else state.model_name
+                for k, on in session.layers.items():
+                    if k in self.layer_boxes:
+                        self.layers[k] = bool(on)
+                        self.layer_boxes[k].value = bool(on)
+            finally:
+                self._syncing = False
+            for k in self._labels_drawn:
+                self.server.scene.remove_by_name(f"/map/labels/{k}")
+            self._labels_drawn = set()
+            self._draw_static()
+            self._draw_bookmarks()
+            self._draw_ate_text()
+            self.tuning_status.content = ""
+            self.show(state.frame, force=True)
+        self._update_correction()
+        self.file_status.content = f"opened {path}"
         return session
 
     def export_rerun(self, path: Path) -> dict | None:

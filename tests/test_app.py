@@ -95,10 +95,10 @@ def test_session_round_trip_and_refusals(state: AppState, drift_sequence: Path, 
     assert json.loads(newer.read_text())["schema"] == 99
 
 
-def test_viewer_steps_tunes_and_saves(state: AppState, tmp_path: Path) -> None:
+def test_viewer_steps_tunes_and_saves(state: AppState, drift_sequence: Path, tmp_path: Path) -> None:
     from app.viewer import serve
 
-    viewer = serve(state, "seq", "127.0.0.1", free_port())
+    viewer = serve(state, str(drift_sequence), "127.0.0.1", free_port())
     try:
         assert viewer.url.startswith("http://127.0.0.1:")
         first = viewer.rgb_image.image.copy()
@@ -123,6 +123,16 @@ def test_viewer_steps_tunes_and_saves(state: AppState, tmp_path: Path) -> None:
         assert any(b.note == "look here" for b in state.bookmarks)
         saved = viewer.save_session(tmp_path / "from-viewer.json")
         assert saved is not None and read_session(tmp_path / "from-viewer.json").frame == state.frame
+        saved_frame = state.frame
+        viewer.show(3)
+        assert viewer.open_session(tmp_path / "from-viewer.json") is not None  # reopened in the same server
+        assert viewer.state is not state and viewer.state.frame == saved_frame
+        assert viewer.state.tuning.threshold == pytest.approx(0.05)
+        assert float(viewer.sliders["threshold"].value) == pytest.approx(0.05)
+        assert any(b.note == "look here" for b in viewer.state.bookmarks)
+        assert f"frame {saved_frame}" in viewer.status.content
+        assert viewer.open_session(tmp_path / "missing.json") is None and "not opened" in viewer.file_status.content
+        state = viewer.state
         # Drawing from several threads at once (several tabs, the player) neither deadlocks nor fails.
         threads = [threading.Thread(target=lambda k=k: [viewer.show(k * 10 + j) for j in range(5)]) for k in range(4)]
         for t in threads:
