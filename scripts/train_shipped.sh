@@ -13,8 +13,7 @@ mkdir -p "$work"
 [ -f "$work/paper-room/dataset.json" ] || .venv/bin/slamscope dataset --world paper-room --trajectory mixed \
   --count 16 --frames 1500 --seed 100 --wheelbase-error 0.05 --wheel-radius-error 0.02 --out "$work/paper-room"
 .venv/bin/slamscope experiment "$work/paper-room" --out "$work/paper-room-experiment" --stride 2 --minutes 3 --seed 0
-cp "$work/paper-room-experiment/stacked.pt" model/shipped/paper-room.pt
-cp "$work/paper-room-experiment/stacked.json" model/shipped/paper-room.json
+.venv/bin/python scripts/ship_model.py "$work/paper-room-experiment" model/data/paper-room-v1 paper-room
 
 # pioneer: worlds generated around the three freiburg2 pioneer paths, 2 seeds each.
 [ -f "$work/pioneer/dataset.json" ] || .venv/bin/slamscope dataset --world around --count 6 --frames 1500 --seed 200 \
@@ -24,5 +23,4 @@ cp "$work/paper-room-experiment/stacked.json" model/shipped/paper-room.json
   --trajectory-from "$tum/rgbd_dataset_freiburg2_pioneer_slam2-groundtruth.txt" --out "$work/pioneer"
 .venv/bin/slamscope experiment "$work/pioneer" --out "$work/pioneer-experiment" --methods stacked --encoding relative \
   --stride 2 --minutes 4 --seed 0
-cp "$work/pioneer-experiment/stacked.pt" model/shipped/pioneer.pt
-cp "$work/pioneer-experiment/stacked.json" model/shipped/pioneer.json
+.venv/bin/python scripts/ship_model.py "$work/pioneer-experiment" "$work/pioneer" pioneer

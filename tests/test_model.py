@@ -178,3 +178,28 @@ def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> Non
     assert [r["trajectory"] for r in rows] == ["t0", "t1", "mean"]
     assert rows[-1]["SNN"] < rows[-1]["SLAM input"]  # the bias is learnable, and learnt
     assert (tmp_path / "scores" / "scores.md").read_text().count("\n") >= 4
+
+
+def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
+    from test_cli import slamscope
+
+    from model.shipped import shipped_model, shipped_models
+    from slam.fileio import TumTrajectory, format_tum_trajectory, read_tum_trajectory
+    from slam.geometry import yaw_quat
+
+    assert "paper-room" in shipped_models()
+    for name in shipped_models():
+        path = shipped_model(name)
+        assert path.stat().st_size <= 10 * 2**20
+        model, settings, norm, meta = load_checkpoint(path)  # weights_only=True inside
+        for key in ("training_data", "scores", "val_mean_ate_by_gain", "normaliser", "settings"):
+            assert key in meta, key
+        assert meta["settings"]["window"] == settings.window and 0.0 <= settings.gain <= 1.0
+    gt = _circle(200)
+    est = tmp_path / "est.txt"
+    est.write_text(format_tum_trajectory(TumTrajectory(np.arange(200) / 30.0, np.column_stack([gt[:, :2], np.zeros(200)]),
+                                                       yaw_quat(gt[:, 2]))))
+    result = slamscope("correct", str(est), "--out", str(tmp_path / "fixed.txt"))  # the paper-room model by default
+    assert result.returncode == 0, result.stderr
+    fixed = read_tum_trajectory(tmp_path / "fixed.txt")
+    assert len(fixed) == 200 and "paper-room" in (tmp_path / "fixed.txt").read_text().splitlines()[0]

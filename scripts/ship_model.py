@@ -1,0 +1,41 @@
+"""Copies an experiment's stacked LSTM into model/shipped/NAME.pt with its metadata beside it: the
+checkpoint's JSON (window, normalisation, gain, history) plus the dataset it came from (its
+dataset.json: generator, world, seeds) and the experiment's Table IV scores.
+
+Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from slam.fileio import atomic_write_text
+
+SHIPPED = Path(__file__).resolve().parent.parent / "model" / "shipped"
+
+
+def main(experiment: Path, dataset: Path, name: str) -> None:
+    meta = json.loads((experiment / "stacked.json").read_text())
+    results = json.loads((experiment / "results.json").read_text())
+    data = json.loads((dataset / "dataset.json").read_text())
+    meta["shipped_as"] = name
+    meta["made_by"] = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER"
+    meta["training_data"] = {"folder": str(dataset), **{k: v for k, v in data.items() if k != "trajectories"},
+                             "trajectories": [t["name"] for t in data["trajectories"]],
+                             "seeds": [t["params"].get("simulation", {}).get("seed") for t in data["trajectories"]]}
+    meta["scores"] = {"split": results["split"], "table4_mean_ate_m": results["table4"], "table3_mean_ate_m": results["table3"]}
+    size = (experiment / "stacked.pt").stat().st_size
+    if size > 10 * 2**20:
+        raise SystemExit(f"{experiment / 'stacked.pt'}: {size / 2**20:.1f} MiB, over the 10 MiB a shipped model may take")
+    shutil.copyfile(experiment / "stacked.pt", SHIPPED / f".{name}.pt.partial")
+    (SHIPPED / f".{name}.pt.partial").replace(SHIPPED / f"{name}.pt")
+    atomic_write_text(SHIPPED / f"{name}.json", json.dumps(meta, indent=1) + "\n")
+    print(f"shipped {name}: {size / 2**20:.1f} MiB, gain {meta['settings']['gain']}, "
+          f"validation mean ATE by gain 0/1: {meta['val_mean_ate_by_gain']['0.0']:.3f}/{meta['val_mean_ate_by_gain']['1.0']:.3f} m")
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3])
