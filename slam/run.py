@@ -104,19 +104,9 @@ def relative_errors(solution: Solution) -> dict[str, TrajectoryError]:
 
 def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
     """Simulated sequences: each landmark's distance to the nearest true object of its label."""
-    if not world or not solution.landmarks:
-        return None
-    objs = world["objects"]
-    dists = []
-    for lm in solution.landmarks:
-        same = [np.hypot(o["x"] - lm.position[0], o["y"] - lm.position[1]) for o in objs if o["label"] == lm.label]
-        if same and lm.observations >= 3:
-            dists.append(min(same))
-    if not dists:
-        return None
-    d = np.array(dists)
-    return {"landmarks_scored": len(d), "mean": float(d.mean()), "median": float(np.median(d)), "max": float(d.max()),
-            "true_objects": len(objs)}
+    from slam.mapping import landmark_position_errors
+
+    return landmark_position_errors([(lm.label, lm.position, lm.observations) for lm in solution.landmarks], world)
 
 
 def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict,
