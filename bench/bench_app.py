@@ -1,0 +1,125 @@
+"""Benchmark: the debugger on a 4,600-frame sequence (the length of TUM pioneer_slam).
+
+(i) live-tuning latency: the time from a change of the "association threshold" slider (set as a browser
+    would, `viewer.sliders["threshold"].value = x`) to the re-solved trajectory being redrawn (goal < 1 s);
+(ii) stepping: frames drawn per second by `Viewer.show()`, and the RSS before and after 5,000 steps (goal:
+    a sequence of 5,000 frames steps without memory growth).
+
+    .venv/bin/python bench/bench_app.py [--frames 4600] [--steps 5000] [--browser]
+
+The sequence is the one bench/bench_pipeline.py simulates once into ~/.cache/slamscope/bench, and its front-end
+comes from the cache, so only the first run of either benchmark is slow. With --browser a headless chromium
+(/usr/bin/chromium) has the page open throughout, so every redraw is also sent to a client, and (i) also
+reports when the page showed the new before/after table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_pipeline import sequence  # noqa: E402
+
+from app.state import AppState  # noqa: E402
+from app.viewer import serve  # noqa: E402
+from slam.pipeline import default_cache_dir  # noqa: E402
+from slam.run import RunSettings  # noqa: E402
+
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 2**20
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait(condition, timeout: float = 120.0) -> float:
+    """Poll `condition` every millisecond; the time it became true (perf_counter)."""
+    deadline = time.perf_counter() + timeout
+    while not condition():
+        if time.perf_counter() > deadline:
+            raise TimeoutError("no redraw")
+        time.sleep(0.001)
+    return time.perf_counter()
+
+
+def open_page(stack: ExitStack, url: str):
+    from playwright.sync_api import sync_playwright
+
+    p = stack.enter_context(sync_playwright())
+    browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+    stack.callback(browser.close)
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.goto(url)
+    page.locator("strong", has_text="frame ").first.wait_for(timeout=120_000)
+    return page
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--frames", type=int, default=4600)
+    parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--browser", action="store_true", help="keep a headless chromium page open on the viewer")
+    args = parser.parse_args()
+
+    seq = sequence(args.frames, seed=1)
+    t0 = time.perf_counter()
+    state = AppState(seq, RunSettings(), default_cache_dir())  # front-end from the cache, then the iSAM2 solve
+    print(f"{state.frames} frames: app state (cached front-end + incremental solve) in {time.perf_counter() - t0:.1f} s")
+    viewer = serve(state, "bench", "127.0.0.1", free_port())
+    with ExitStack() as stack:
+        stack.callback(viewer.close)
+        page = open_page(stack, viewer.url) if args.browser else None
+        if page is not None:
+            print("a headless chromium page is open on the viewer")
+
+        print("(i) live tuning: slider change -> re-solved trajectory redrawn (goal < 1 s)")
+        for threshold in (0.5, 1.5, 0.8, 2.0, 1.0):
+            before, redraws = state.last_change, viewer.redraws
+            start = time.perf_counter()
+            viewer.sliders["threshold"].value = threshold
+            solved = wait(lambda: state.last_change is not before)  # noqa: B023
+            drawn = wait(lambda: viewer.redraws > redraws)  # noqa: B023
+            change = state.last_change
+            line = (f"  threshold {threshold:.1f} m: {drawn - start:.3f} s to the redraw (re-solve {change.seconds:.3f} s, "
+                    f"worker pick-up + redraw {drawn - start - change.seconds:.3f} s); ATE {change.ate_before:.3f} -> "
+                    f"{change.ate_after:.3f} m, {change.landmarks_after} landmarks")
+            if page is not None:
+                page.wait_for_function("(s) => document.body.innerText.includes(s)", arg=f"re-solved in {change.seconds:.2f} s",
+                                       timeout=120_000)
+                line += f"; the page showed it after {time.perf_counter() - start:.3f} s"
+            print(line)
+            assert solved <= drawn
+
+        print(f"(ii) stepping: {args.steps} show() calls, frame after frame over the {state.frames} frames")
+        n = state.frames
+        for i in range(50):  # warm-up
+            viewer.show(i % n, force=True)
+        rss_before = rss_mb()
+        start = time.perf_counter()
+        marks = []
+        for k in range(args.steps):
+            viewer.show(k % n, force=True)
+            if (k + 1) % 1000 == 0:
+                marks.append(f"{k + 1}: {rss_mb():.0f} MB")
+        took = time.perf_counter() - start
+        rss_after = rss_mb()
+        print(f"  {args.steps / took:.1f} frames/s ({1000 * took / args.steps:.1f} ms a frame)")
+        print(f"  RSS {rss_before:.0f} MB before, {rss_after:.0f} MB after ({rss_after - rss_before:+.1f} MB); "
+              f"along the way {', '.join(marks)}")
+
+
+if __name__ == "__main__":
+    main()

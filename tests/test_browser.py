@@ -1,0 +1,289 @@
+"""The debugger in a real page: headless Debian chromium (Playwright) against a Viewer served in-process.
+
+Widgets are found by their label text, the way a person finds them. Viser's sliders are Mantine widgets whose
+<label for=...> points at a <div>, so they have no accessible name; `row(page, label)` takes the GUI row that
+holds the label instead, and its number input (typed into, Enter) or slider thumb.
+
+Screenshots go to a pytest tmp folder, and also to $SLAMSCOPE_SCREENSHOTS when that is set.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_app import free_port
+
+from app.state import AppState
+
+CHROMIUM = Path("/usr/bin/chromium")
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Debian chromium at {CHROMIUM} (apt-get install chromium)")
+
+# Software GL, nothing fetched from the network; never a Playwright-downloaded browser.
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
+TIMEOUT_MS = 60_000  # the test machine is slow; every wait is on a condition, so this only bounds a failure
+STATUS = re.compile(r"^frame (\d+) / (\d+)$")
+
+
+# -- fixtures -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def app_state(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> AppState:
+    return AppState.open(short_sequence, cache_dir=tmp_path_factory.mktemp("browsercache"))
+
+
+@pytest.fixture(scope="module")
+def viewer(app_state: AppState) -> Iterator:
+    from app.viewer import serve
+
+    v = serve(app_state, "seq", "127.0.0.1", free_port())
+    yield v
+    v.close()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory: pytest.TempPathFactory) -> Callable:
+    folder = tmp_path_factory.mktemp("screenshots")
+    extra = os.environ.get("SLAMSCOPE_SCREENSHOTS")
+
+    def snap(page, name: str) -> Path:
+        path = folder / f"{name}.png"
+        page.screenshot(path=str(path))
+        if extra:
+            Path(extra).mkdir(parents=True, exist_ok=True)
+            shutil.copy(path, Path(extra) / path.name)
+        return path
+
+    return snap
+
+
+# -- helpers --------------------------------------------------------------------------------
+def open_page(browser, viewer, errors: list | None = None):
+    """A new tab on the viewer, once its status line has arrived."""
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.set_default_timeout(TIMEOUT_MS)
+    if errors is not None:
+        page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(viewer.url)
+    status(page).wait_for()
+    return page
+
+
+def status(page):
+    """The bold "frame i / N" of the status markdown."""
+    return page.locator("strong").filter(has_text=STATUS).first
+
+
+def shown_frame(page) -> int:
+    return int(STATUS.match(status(page).inner_text().strip()).group(1))
+
+
+def wait_frame(page, frame: int) -> None:
+    from playwright.sync_api import expect
+
+    expect(status(page)).to_have_text(re.compile(rf"^frame {frame} / \d+$"), timeout=TIMEOUT_MS)
+
+
+def row(page, label: str):
+    """The GUI row whose label reads `label` (slider + number input, checkbox, text field)."""
+    return page.locator(f"xpath=//label[normalize-space()='{label}']/ancestor::div[contains(@class,'mantine-Flex-root')][1]")
+
+
+def type_number(page, label: str, value: float | int) -> None:
+    box = row(page, label).locator("input.mantine-NumberInput-input")
+    box.fill(str(value))
+    box.press("Enter")
+
+
+def rgb_digest(page) -> str:
+    """A hash of the bytes behind the "RGB + detections" <img> (its blob URL fetched in the page)."""
+    img = page.locator("xpath=//p[normalize-space()='RGB + detections']/following-sibling::div//img")
+    img.wait_for()
+    for _ in range(20):  # the src is a blob URL that is revoked when the next frame arrives
+        digest = img.evaluate("""async (el) => {
+            try {
+                const bytes = new Uint8Array(await (await fetch(el.src)).arrayBuffer());
+                let h = 2166136261;
+                for (const b of bytes) h = Math.imul(h ^ b, 16777619) >>> 0;
+                return `${bytes.length}:${h}`;
+            } catch (e) { return null; }
+        }""")
+        if digest:
+            return digest
+        time.sleep(0.1)
+    raise AssertionError("could not read the RGB image's data")
+
+
+def wait_until(condition: Callable[[], bool], what: str, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(0.05)
+
+
+def tuning_done(viewer, state: AppState, redraws: int, **values: float) -> bool:
+    """The server has re-solved with these values, drawn the before/after table and redrawn the frame."""
+    ok = all(getattr(state.tuning, k) == pytest.approx(v) for k, v in values.items())
+    return ok and "after" in viewer.tuning_status.content and viewer.redraws > redraws
+
+
+# -- tests ----------------------------------------------------------------------------------
+def test_page_loads_with_status_and_canvas(browser, viewer, app_state: AppState, shots) -> None:
+    errors: list[str] = []
+    page = open_page(browser, viewer, errors)
+    try:
+        assert app_state.frame == 0
+        wait_frame(page, 0)
+        assert status(page).inner_text().strip() == f"frame 0 / {app_state.frames - 1}"
+        assert page.locator("canvas").count() >= 1
+        page.locator("canvas").first.wait_for(state="visible")
+        for label in ("frame", "step", "play", "association threshold (m)"):
+            assert row(page, label).count() == 1, label
+        path = shots(page, "01-loaded")
+        assert path.stat().st_size > 10_000
+        assert errors == []
+    finally:
+        page.close()
+
+
+def test_frame_number_input_buttons_and_hotkey_step(browser, viewer, app_state: AppState, shots) -> None:
+    errors: list[str] = []
+    page = open_page(browser, viewer, errors)
+    try:
+        before = rgb_digest(page)
+        type_number(page, "frame", 37)
+        wait_frame(page, 37)
+        wait_until(lambda: app_state.frame == 37, "the server at frame 37")
+        wait_until(lambda: rgb_digest(page) != before, "a new RGB image in the page", timeout=30)
+        thumb = row(page, "frame").locator("[role=slider]")
+        assert thumb.get_attribute("aria-valuenow") == "37"
+        # The step buttons.
+        page.get_by_role("button", name="next ▶").click()
+        wait_frame(page, 38)
+        page.get_by_role("button", name="◀ prev").click()
+        page.get_by_role("button", name="◀ prev").click()
+        wait_frame(page, 36)
+        wait_until(lambda: app_state.frame == 36, "the server at frame 36")
+        # The → hotkey, with nothing focused (hotkeys are ignored while typing in a field).
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        for _ in range(4):
+            page.keyboard.press("ArrowRight")
+        wait_frame(page, 40)
+        wait_until(lambda: app_state.frame == 40, "the server at frame 40")
+        assert thumb.get_attribute("aria-valuenow") == "40"
+        shots(page, "02-frame-40")
+        assert errors == []
+    finally:
+        page.close()
+
+
+@pytest.mark.xfail(strict=True, reason="app/viewer.py: the global 'arrowright' command also fires while the frame "
+                   "slider has focus, so one key press on the slider steps two frames")
+def test_arrow_key_on_the_focused_slider_steps_one_frame(browser, viewer, app_state: AppState) -> None:
+    page = open_page(browser, viewer)
+    try:
+        type_number(page, "frame", 10)
+        wait_frame(page, 10)
+        thumb = row(page, "frame").locator("[role=slider]")
+        thumb.focus()
+        thumb.press("ArrowRight")
+        wait_until(lambda: app_state.frame != 10, "the server to step")
+        time.sleep(1.0)  # a second step, if any, arrives within this
+        assert app_state.frame == 11 and shown_frame(page) == 11
+    finally:
+        page.close()
+
+
+@pytest.mark.xfail(strict=True, reason="app/viewer.py: the ATE plot's 'corrected' and 'now' series are NaN-filled; "
+                   "uPlot then computes a NaN y-scale and draws no line at all (a y 'range' in scales avoids it)")
+def test_ate_plot_has_a_y_range(browser, viewer) -> None:
+    page = open_page(browser, viewer)
+    try:
+        page.get_by_text("position error (m)").wait_for()
+        wait_until(lambda: page.evaluate("() => Object.keys(window.__viserTestpoints?.uplots ?? {}).length") > 0,
+                   "the uPlot chart")
+        y = page.evaluate("() => { const c = Object.values(window.__viserTestpoints.uplots)[0].chart; "
+                          "return [c.scales.y.min, c.scales.y.max]; }")
+        assert all(v is not None and np.isfinite(v) for v in y), y
+    finally:
+        page.close()
+
+
+def test_threshold_number_input_re_solves(browser, viewer, app_state: AppState, shots) -> None:
+    errors: list[str] = []
+    page = open_page(browser, viewer, errors)
+    try:
+        trajectory = app_state.solution.trajectory.copy()
+        landmarks = len(app_state.solution.landmarks)
+        assert app_state.tuning.threshold != pytest.approx(0.05)
+        redraws = viewer.redraws
+        type_number(page, "association threshold (m)", 0.05)
+        wait_until(lambda: tuning_done(viewer, app_state, redraws, threshold=0.05), "the re-solve at 0.05 m")
+        assert not np.allclose(trajectory, app_state.solution.trajectory)
+        table = page.locator("table").filter(has_text="mean ATE")
+        table.wait_for()
+        text = table.inner_text()
+        assert "before" in text and "after" in text
+        assert re.search(rf"landmarks\s+{landmarks}\s+{len(app_state.solution.landmarks)}", text), text
+        thumb = row(page, "association threshold (m)").locator("[role=slider]")
+        assert float(thumb.get_attribute("aria-valuenow")) == pytest.approx(0.05)
+        page.get_by_text("re-solved in").scroll_into_view_if_needed()
+        shots(page, "03-tuned")
+        assert errors == []
+    finally:
+        page.close()
+
+
+def test_two_tabs_and_a_tab_closed_mid_update(browser, viewer, app_state: AppState, shots) -> None:
+    errors: list[str] = []
+    one, two = open_page(browser, viewer, errors), open_page(browser, viewer, errors)
+    try:
+        type_number(one, "frame", 55)
+        wait_frame(one, 55)
+        wait_frame(two, 55)
+        two.get_by_role("button", name="next ▶").click()
+        wait_frame(two, 56)
+        wait_frame(one, 56)
+        # A change that re-runs segmentation (seconds), and the tab that asked goes away at once.
+        redraws = viewer.redraws
+        type_number(one, "cluster tolerance (m)", 0.12)
+        wait_until(lambda: viewer.sliders["cluster_tolerance"].value == pytest.approx(0.12), "the server to get 0.12 m")
+        busy = app_state.tuning.cluster_tolerance != pytest.approx(0.12)
+        one.close()
+        wait_until(lambda: tuning_done(viewer, app_state, redraws, cluster_tolerance=0.12), "the re-solve at 0.12 m", 120)
+        assert "failed" not in viewer.tuning_status.content
+        print(f"tab closed {'while' if busy else 'after'} the re-solve ran")
+        # The other tab still follows, and a fresh one still loads.
+        type_number(two, "frame", 70)
+        wait_frame(two, 70)
+        wait_until(lambda: app_state.frame == 70, "the server at frame 70")
+        assert "after" in two.locator("table").filter(has_text="mean ATE").inner_text()
+        three = open_page(browser, viewer, errors)
+        wait_frame(three, 70)
+        three.get_by_role("button", name="next ▶").click()
+        wait_frame(three, 71)
+        wait_frame(two, 71)
+        shots(three, "04-fresh-tab")
+        three.close()
+        assert errors == []
+    finally:
+        for page in (one, two):
+            if not page.is_closed():
+                page.close()
