@@ -186,7 +186,8 @@ class AppState:
             self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=False)
         association = replace(self.settings.association, threshold=tuning.threshold)
         frontend = filter_confidence(self.frontend, tuning.min_confidence)
-        solution = resolve(frontend, self.solution.trajectory, association, tuning.backend_settings(self.settings.backend))
+        solution = resolve(frontend, self.solution.trajectory, association, tuning.backend_settings(self.settings.backend),
+                           covariances=True)  # for the map's ellipses; ~15 ms on 900 frames
         self.previous, self.solution, self.tuning = self.solution, solution, tuning
         self.corrected = None
         change = Change(before, self.mean_ate(solution.trajectory), time.perf_counter() - t0, rerun, landmarks_before,

@@ -24,6 +24,7 @@ from app.session import Session, session_of, write_session
 from app.state import AppState, Bookmark, Tuning
 from slam.errors import InputError
 from slam.geometry import matrix_to_quat
+from slam.mapping import label_colour
 
 COLOURS = {"odometry": (200, 60, 60), "estimate": (30, 110, 230), "corrected": (20, 170, 60), "ground_truth": (20, 20, 20)}
 LAYERS = ("odometry", "estimate", "corrected", "corrections", "ground_truth", "point_cloud", "clusters", "landmarks", "ellipses",
@@ -66,7 +67,7 @@ class Viewer:
         gui, s = self.server.gui, self.state
         n = s.frames
         with gui.add_folder("Frame"):
-            self.frame_slider = gui.add_slider("frame", 0, max(1, n - 1), 1, s.frame, hint="← → step, space plays")
+            self.frame_slider = gui.add_slider("frame", 0, max(1, n - 1), 1, s.frame, hint="N / P step, space plays")
             self.step_buttons = gui.add_button_group("step", ("◀ prev", "next ▶"))
             self.play = gui.add_checkbox("play", False)
             self.speed = gui.add_slider("speed (fps)", 1, 60, 1, 15)
@@ -76,7 +77,7 @@ class Viewer:
             self.depth_image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="depth", format="jpeg")
         with gui.add_folder("ATE along the sequence"):
             self.ate_plot = gui.add_uplot(self._plot_data(), self._plot_series(), title="position error (m)",
-                                          scales={"x": {"time": False}}, aspect=2.0)
+                                          scales=self._plot_scales(), aspect=2.0)
             self.ate_text = gui.add_markdown("")
         with gui.add_folder("This frame"):
             self.table = gui.add_markdown("")
@@ -125,7 +126,7 @@ class Viewer:
         self.frame_slider.on_update(lambda _: self.show(int(self.frame_slider.value)))
 
         def step(_: object) -> None:
-            self.show(self.state.frame + (1 if self.step_buttons.value.startswith("next") else -1))
+            self.step(1 if self.step_buttons.value.startswith("next") else -1)
 
         self.step_buttons.on_click(step)
         self.play.on_update(lambda _: setattr(self, "_playing", bool(self.play.value)))
@@ -143,8 +144,9 @@ class Viewer:
         self.open_button.on_click(lambda _: self.open_session(Path(self.session_path.value)))
         self.export_button.on_click(lambda _: self.export_rerun(Path(self.export_path.value)))
         gui = self.server.gui
-        gui.add_command("Next frame", hotkey="arrowright").on_trigger(lambda _: self.show(self.state.frame + 1))
-        gui.add_command("Previous frame", hotkey="arrowleft").on_trigger(lambda _: self.show(self.state.frame - 1))
+        # N / P rather than the arrows: a focused slider already steps on the arrows, and both would fire.
+        gui.add_command("Next frame", hotkey="N").on_trigger(lambda _: self.step(1))
+        gui.add_command("Previous frame", hotkey="P").on_trigger(lambda _: self.step(-1))
         gui.add_command("Play / pause", hotkey="space").on_trigger(lambda _: setattr(self.play, "value", not self.play.value))
         gui.add_command("Bookmark this frame", hotkey="B").on_trigger(lambda _: self.add_bookmark(self.note.value))
 
@@ -152,6 +154,11 @@ class Viewer:
         return replace(self.state.tuning, **{k: float(h.value) for k, h in self.sliders.items()})
 
     # -- actions (also called by tests and the benchmark) ---------------------------------------
+    def step(self, delta: int) -> None:
+        """Move `delta` frames from the current one (read under the lock: key presses arrive together)."""
+        with self.lock:
+            self.show(self.state.frame + delta)
+
     def navigate(self, kind: str) -> int | None:
         s = self.state
         with self.lock:
@@ -386,6 +393,7 @@ class Viewer:
             scene.add_line_segments("/trajectory/corrections", np.zeros((0, 2, 3)), (0, 0, 0), visible=False)
         self.table.content = drawing.frame_table(record)
         self.ate_plot.data = self._plot_data()
+        self.ate_plot.scales = self._plot_scales()
         err = s.errors(s.solution.trajectory)
         e_now = "" if err is None or np.isnan(err[i]) else f", SLAM error here {err[i]:.3f} m"
         if corrected is not None:
@@ -403,7 +411,7 @@ class Viewer:
         made = [lm for lm in s.solution.landmarks if lm.first_frame <= i]
         xy = np.array([self._to_view(lm.position) for lm in made]).reshape(-1, 2)
         pts = np.column_stack([xy, np.full(len(xy), 0.02)]).astype(np.float32)
-        cols = np.array([drawing.PALETTE[hash(lm.label) % len(drawing.PALETTE)] for lm in made], np.uint8).reshape(-1, 3)
+        cols = np.array([label_colour(lm.label) for lm in made], np.uint8).reshape(-1, 3)
         scene.add_point_cloud("/map/landmarks", pts, cols if len(cols) else (0, 0, 0), point_size=0.15,
                               point_shape="circle", visible=self.layers["landmarks"])
         covs = np.array([lm.covariance for lm in made]).reshape(-1, 2, 2)
@@ -424,6 +432,14 @@ class Viewer:
         return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke="#1e6ee6", width=1.5),
                 uplot.Series(label="corrected", stroke="#14aa3c", width=1.5),
                 uplot.Series(label="now", stroke="#ff7800", width=0, points={"show": True, "size": 9, "fill": "#ff7800"}))
+
+    def _plot_scales(self) -> dict:
+        """A y range of our own: uPlot's automatic one turns NaN when a series is all NaN (no model)."""
+        s = self.state
+        errs = [e for e in (s.errors(s.solution.trajectory), s.errors(s.corrected) if s.corrected is not None else None)
+                if e is not None and not np.isnan(e).all()]
+        top = max((float(np.nanmax(e)) for e in errs), default=0.0)
+        return {"x": {"time": False}, "y": {"range": [0.0, 1.1 * top if top > 0 else 1.0]}}
 
     def _plot_data(self) -> tuple:
         s = self.state

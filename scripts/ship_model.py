@@ -33,8 +33,9 @@ def main(experiment: Path, dataset: Path, name: str) -> None:
     shutil.copyfile(experiment / "stacked.pt", SHIPPED / f".{name}.pt.partial")
     (SHIPPED / f".{name}.pt.partial").replace(SHIPPED / f"{name}.pt")
     atomic_write_text(SHIPPED / f"{name}.json", json.dumps(meta, indent=1) + "\n")
+    by_gain = meta["val_mean_ate_by_gain"]
     print(f"shipped {name}: {size / 2**20:.1f} MiB, gain {meta['settings']['gain']}, "
-          f"validation mean ATE by gain 0/1: {meta['val_mean_ate_by_gain']['0.0']:.3f}/{meta['val_mean_ate_by_gain']['1.0']:.3f} m")
+          f"validation mean ATE at gain 0 / 1: {by_gain['0.0']:.3f} / {by_gain['1.0']:.3f} m")
 
 
 if __name__ == "__main__":

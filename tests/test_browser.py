@@ -181,10 +181,10 @@ def test_frame_number_input_buttons_and_hotkey_step(browser, viewer, app_state: 
         page.get_by_role("button", name="◀ prev").click()
         wait_frame(page, 36)
         wait_until(lambda: app_state.frame == 36, "the server at frame 36")
-        # The → hotkey, with nothing focused (hotkeys are ignored while typing in a field).
+        # The N hotkey, with nothing focused (hotkeys are ignored while typing in a field).
         page.evaluate("document.activeElement && document.activeElement.blur()")
         for _ in range(4):
-            page.keyboard.press("ArrowRight")
+            page.keyboard.press("n")
         wait_frame(page, 40)
         wait_until(lambda: app_state.frame == 40, "the server at frame 40")
         assert thumb.get_attribute("aria-valuenow") == "40"
@@ -194,8 +194,6 @@ def test_frame_number_input_buttons_and_hotkey_step(browser, viewer, app_state: 
         page.close()
 
 
-@pytest.mark.xfail(strict=True, reason="app/viewer.py: the global 'arrowright' command also fires while the frame "
-                   "slider has focus, so one key press on the slider steps two frames")
 def test_arrow_key_on_the_focused_slider_steps_one_frame(browser, viewer, app_state: AppState) -> None:
     page = open_page(browser, viewer)
     try:
@@ -211,8 +209,6 @@ def test_arrow_key_on_the_focused_slider_steps_one_frame(browser, viewer, app_st
         page.close()
 
 
-@pytest.mark.xfail(strict=True, reason="app/viewer.py: the ATE plot's 'corrected' and 'now' series are NaN-filled; "
-                   "uPlot then computes a NaN y-scale and draws no line at all (a y 'range' in scales avoids it)")
 def test_ate_plot_has_a_y_range(browser, viewer) -> None:
     page = open_page(browser, viewer)
     try:
