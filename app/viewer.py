@@ -342,7 +342,8 @@ class Viewer:
         if not world:
             return
         objs = world["objects"]
-        pts = np.array([[o["x"], o["y"], o.get("elevation", 0.0)] for o in objs], np.float32)
+        # On the floor, like the (planar) landmarks, so a landmark sits on its object seen from above.
+        pts = np.array([[o["x"], o["y"], 0.02] for o in objs], np.float32)
         self.server.scene.add_point_cloud("/truth/objects", pts, (120, 120, 120), point_size=0.07, point_shape="diamond",
                                           visible=self.layers["true_objects"])
 
