@@ -81,6 +81,8 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
             trained = train(train_p, val_p, settings, progress=progress)
             fix = lambda slam, t=trained: correct(t.model, t.settings, t.normaliser, slam)  # noqa: E731
             meta = trained.metadata
+            raw = replace(trained.settings, gain=1.0)
+            corrected[f"{method} raw"] = {p.name: correct(trained.model, raw, trained.normaliser, p.slam) for p in test_p}
             if method == "stacked":
                 save_checkpoint(trained, out / "stacked.pt", {"dataset": results["train"], "validation": results["validation"],
                                                               "test": results["test"]})
@@ -92,6 +94,10 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
         row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
         for m in methods:
             row[METHODS[m]] = mean_ate(corrected[m][p.name], p.ground_truth, start)
+        # The networks' own output, before the gain fitted on validation scales it.
+        for m in methods:
+            if f"{m} raw" in corrected:
+                row[f"{METHODS[m]} (gain 1)"] = mean_ate(corrected[f"{m} raw"][p.name], p.ground_truth, start)
         table3.append(row)
     # Table IV: mean ATE over the train / validation / test sets, SLAM input and stacked LSTM.
     table4 = []
@@ -101,10 +107,13 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
             row[METHODS[m]] = float(np.mean([mean_ate(corrected[m][p.name], p.ground_truth, start) for p in group]))
         table4.append(row)
     results["table3"], results["table4"] = table3, table4
-    _write_table(out / "table3", table3, f"Table III: mean ATE (m) per test trajectory (split: {split})")
+    gains = {METHODS[m]: results["methods"][m]["meta"]["gain"] for m in methods if "gain" in results["methods"][m]["meta"]}
+    _write_table(out / "table3", table3, f"Table III: mean ATE (m) per test trajectory (split: {split}; networks "
+                 f"apply the share of their correction fitted on validation: {gains}; '(gain 1)': all of it)")
     _write_table(out / "table4", table4, f"Table IV: mean ATE (m) per set (split: {split})")
     if "stacked" in methods:
-        results["theta_pearson_r"] = _plots(out, test_p, corrected["stacked"], start)
+        # The plots show the network's own output (gain 1), which the fitted gain may scale down to nothing.
+        results["theta_pearson_r"] = _plots(out, test_p, corrected.get("stacked raw", corrected["stacked"]), start)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     return results
 
@@ -166,13 +175,13 @@ def _plots(out: Path, test_p: list[TrajectoryPair], fixed: dict[str, np.ndarray]
         fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5))
         a.plot(p.ground_truth[:, 0], p.ground_truth[:, 1], "k-", label="ground truth")
         a.plot(p.slam[:, 0], p.slam[:, 1], "r--", label="SLAM")
-        a.plot(c[start:, 0], c[start:, 1], "b-", label="stacked LSTM")
+        a.plot(c[start:, 0], c[start:, 1], "b-", label="stacked LSTM (gain 1)")
         a.set_aspect("equal")
         a.legend()
         a.set_title(p.name)
         b.plot(np.linalg.norm(p.slam[:, :2] - p.ground_truth[:, :2], axis=1), "r", label="SLAM")
         b.plot(np.arange(start, len(c)), np.linalg.norm(c[start:, :2] - p.ground_truth[start:, :2], axis=1), "b",
-               label="stacked LSTM")
+               label="stacked LSTM (gain 1)")
         b.set_xlabel("pose")
         b.set_ylabel("ATE (m)")
         b.legend()
@@ -187,7 +196,7 @@ def _plots(out: Path, test_p: list[TrajectoryPair], fixed: dict[str, np.ndarray]
     ax.plot(t, q, ".", ms=2)
     ax.plot([-np.pi, np.pi], [-np.pi, np.pi], "k-", lw=0.8)
     ax.set_xlabel("ground truth theta (rad)")
-    ax.set_ylabel("corrected theta (rad)")
+    ax.set_ylabel("stacked LSTM's theta, gain 1 (rad)")
     ax.set_title(f"theta regression, R = {r:.4f}")
     fig.tight_layout()
     fig.savefig(out / "theta-regression.png", dpi=90)
