@@ -129,11 +129,15 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
     for p in pairs:
         row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
         for name, (model, settings, norm, _) in loaded.items():
-            row[name] = mean_ate(correct(model, settings, norm, p.slam), p.ground_truth, start)
+            row[f"{name} (gain {settings.gain:g})"] = mean_ate(correct(model, settings, norm, p.slam), p.ground_truth, start)
+            if settings.gain != 1.0:
+                raw = replace(settings, gain=1.0)
+                row[f"{name} (gain 1)"] = mean_ate(correct(model, raw, norm, p.slam), p.ground_truth, start)
         rows.append(row)
     rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
     out.mkdir(parents=True, exist_ok=True)
-    _write_table(out / "scores", rows, "Mean ATE (m) per trajectory, models applied as trained (gain included)")
+    _write_table(out / "scores", rows, "Mean ATE (m) per trajectory: each model with the gain fitted on its own "
+                 "validation set, and with all of its correction (gain 1)")
     return rows
 
 

@@ -176,7 +176,8 @@ def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> Non
     unseen = _pairs(5, 2)
     rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores")
     assert [r["trajectory"] for r in rows] == ["t0", "t1", "mean"]
-    assert rows[-1]["SNN"] < rows[-1]["SLAM input"]  # the bias is learnable, and learnt
+    gain = load_checkpoint(tmp_path / "snn.pt")[1].gain
+    assert rows[-1][f"SNN (gain {gain:g})"] < rows[-1]["SLAM input"]  # the bias is learnable, and learnt
     assert (tmp_path / "scores" / "scores.md").read_text().count("\n") >= 4
 
 
