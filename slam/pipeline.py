@@ -261,8 +261,9 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
     records = frontend.records
     odometry = np.array([r.odometry for r in records])
     landmarks = LandmarkMap()
-    sums: dict[int, np.ndarray] = {}
-    counts: dict[int, int] = {}
+    # Running sums of each landmark's observed points, one row per landmark in the order made.
+    sums, counts = np.zeros((64, 2)), np.zeros(64)
+    row: dict[int, int] = {}
     first: dict[int, int] = {}
     all_assocs: list[list] = []
     next_id = 0
@@ -271,16 +272,21 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
         for a in assocs:
             point = r.observations[a.observation].point_in(pose)
             if a.new:
+                if len(row) == len(counts):
+                    sums, counts = np.vstack([sums, np.zeros_like(sums)]), np.concatenate([counts, np.zeros_like(counts)])
+                row[a.landmark] = len(row)
                 landmarks.ids.append(a.landmark)
                 landmarks.labels.append(r.observations[a.observation].label)
-                sums[a.landmark], counts[a.landmark], first[a.landmark] = point, 1, r.index
+                first[a.landmark] = r.index
                 next_id = a.landmark + 1
-            else:
-                sums[a.landmark] = sums[a.landmark] + point
-                counts[a.landmark] += 1
+            sums[row[a.landmark]] += point
+            counts[row[a.landmark]] += 1
         if assocs:
-            landmarks.positions = np.array([sums[k] / counts[k] for k in landmarks.ids])
+            n = len(row)
+            landmarks.positions = sums[:n] / counts[:n, None]
         all_assocs.append(assocs)
+    counts = {k: int(counts[row[k]]) for k in landmarks.ids}
+    sums = {k: sums[row[k]] for k in landmarks.ids}
     guess = {k: sums[k] / counts[k] for k in landmarks.ids}
     settings = backend or BackendSettings()
     trajectory, positions, covs = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], poses,
