@@ -159,3 +159,10 @@ def test_the_app_exports_its_current_run_to_rerun(state: AppState, tmp_path: Pat
     assert out.is_file() and out.stat().st_size == info["bytes"] > 0
     every_40th = len(range(0, state.frames, 40))
     assert info["frames"] == state.frames and every_40th <= info["frames_logged"] <= every_40th + 1  # and the last
+
+
+def test_a_run_folder_opens_with_its_sequence_and_settings(drift_run: tuple[Path, dict], tmp_path: Path) -> None:
+    rundir, metrics = drift_run
+    opened = AppState.open(rundir, cache_dir=tmp_path)
+    assert opened.frames == metrics["frames"]
+    assert opened.mean_ate(opened.solution.trajectory) == pytest.approx(metrics["slam"]["ate_mean"], abs=1e-6)
