@@ -5,6 +5,7 @@
 # Usage: bash scripts/real_study.sh TUM_FOLDER  (the folder with the *-rgbdslam.txt and *-groundtruth.txt files)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # torch threads fight over 2 busy cores otherwise
 tum=${1:?usage: bash scripts/real_study.sh TUM_FOLDER}
 work=${WORK:-build/real}
 out=model/results/tum-rgbdslam

@@ -4,6 +4,7 @@
 # Usage: bash scripts/train_shipped.sh [TUM_GROUND_TRUTH_FOLDER]
 set -euo pipefail
 cd "$(dirname "$0")/.."
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # torch threads fight over 2 busy cores otherwise
 bash scripts/setup.sh
 tum=${1:?usage: bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER}
 work=${WORK:-build/shipped}
