@@ -221,6 +221,7 @@ def _add_correct(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, help="checkpoint (.pt, with its .json beside it); default: the shipped "
                    "model for --world")
     p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
+    p.add_argument("--bf16", action="store_true", help="run the network in bfloat16 (faster on CPUs with AMX; ~mm changes)")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=cmd_correct)
 
@@ -240,7 +241,7 @@ def cmd_correct(args: argparse.Namespace) -> int:
     est = read_tum_trajectory(args.estimate)
     planar = yaw_poses(est.xyz, est.quat)
     try:
-        fixed = correct(model, settings, norm, planar)
+        fixed = correct(model, settings, norm, planar, bf16=args.bf16)
     except InputError as e:
         raise InputError(f"{args.estimate}: {e}") from None
     xyz = np.column_stack([fixed[:, :2], est.xyz[:, 2]])

@@ -31,6 +31,14 @@ def main() -> None:
     correct(model, settings, norm, slam)
     dt = time.perf_counter() - start
     print(f"correct 4,600 poses: {dt:.2f} s ({4600 / dt:.0f} poses/s; goal < 1 s), threads {torch.get_num_threads()}")
+    exact = correct(model, settings, norm, slam)
+    correct(model, settings, norm, slam[:200], bf16=True)  # warm-up
+    start = time.perf_counter()
+    fast = correct(model, settings, norm, slam, bf16=True)
+    dt16 = time.perf_counter() - start
+    diff = np.abs(fast[:, :2] - exact[:, :2]).max()
+    print(f"  in bfloat16 (--bf16): {dt16:.2f} s ({4600 / dt16:.0f} poses/s), {dt / dt16:.2f} x faster in this run; "
+          f"largest position difference from float32 {diff * 1000:.1f} mm (absolute encoding, untrained network)")
     xt = torch.as_tensor(norm.forward(x[:3000]), dtype=torch.float32)
     yt = torch.as_tensor(norm.forward(y[:3000]), dtype=torch.float32)
     optimiser = torch.optim.Adam(model.parameters(), lr=1e-4)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -196,6 +197,10 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
         for key in ("training_data", "scores", "val_mean_ate_by_gain", "normaliser", "settings"):
             assert key in meta, key
         assert meta["settings"]["window"] == settings.window and 0.0 <= settings.gain <= 1.0
+        raw = replace(settings, gain=1.0)
+        poses = _circle(120)
+        exact, fast = correct(model, raw, norm, poses), correct(model, raw, norm, poses, bf16=True)
+        assert np.abs(fast[:, :2] - exact[:, :2]).max() < 0.01  # bfloat16: millimetres for the relative encoding
     gt = _circle(200)
     est = tmp_path / "est.txt"
     est.write_text(format_tum_trajectory(TumTrajectory(np.arange(200) / 30.0, np.column_stack([gt[:, :2], np.zeros(200)]),
