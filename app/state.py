@@ -107,6 +107,9 @@ class AppState:
         self.tuning = Tuning.from_settings(self.settings)
         self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=True)
         self.solution = solve(self.frontend, self.settings.association, self.settings.backend)
+        # Every re-solve starts from this first (incremental iSAM2) trajectory, so the same parameters give
+        # the same result whatever was tried before (and a reopened session shows what was saved).
+        self.initial = self.solution
         self.ground_truth = self.sequence.ground_truth
         known_start = self.sequence.world is not None and self.frontend.odometry_source == "wheel"
         self.alignment = "none" if known_start else "se2"
@@ -186,7 +189,7 @@ class AppState:
             self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=False)
         association = replace(self.settings.association, threshold=tuning.threshold)
         frontend = filter_confidence(self.frontend, tuning.min_confidence)
-        solution = resolve(frontend, self.solution.trajectory, association, tuning.backend_settings(self.settings.backend),
+        solution = resolve(frontend, self.initial.trajectory, association, tuning.backend_settings(self.settings.backend),
                            covariances=True)  # for the map's ellipses; ~15 ms on 900 frames
         self.previous, self.solution, self.tuning = self.solution, solution, tuning
         self.corrected = None

@@ -41,6 +41,10 @@ def test_retune_re_solves_and_keeps_the_previous_solution(state: AppState) -> No
     assert not np.allclose(state.solution.trajectory, before.trajectory)
     changed = changed_association_frames(before.records, state.solution.records)
     assert changed and all(0 <= f < state.frames for f in changed)
+    # The same parameters give the same trajectory whatever was tried before.
+    again = state.retune(replace(base, threshold=3.0))
+    assert again.ate_after == pytest.approx(loose.ate_after)
+    assert np.allclose(state.solution.trajectory, before.trajectory)
     state.retune(base)
 
 
@@ -77,6 +81,8 @@ def test_session_round_trip_and_refusals(state: AppState, drift_sequence: Path, 
     assert data["kind"] == "slamscope-session" and data["schema"] == 1 and data["tuning"]["threshold"] == 0.7
     reopened, session = open_session(path, cache_dir=state.cache_dir)
     assert reopened.frame == 40 and reopened.tuning.threshold == 0.7
+    # Shows what was saved (the cached front-end keeps 6 decimals, hence the tolerance).
+    assert np.allclose(reopened.solution.trajectory, state.solution.trajectory, atol=1e-4)
     assert [(b.frame, b.note) for b in reopened.bookmarks] == [(12, "box cut by the edge")]
     # A damaged file gives one line and is never overwritten.
     damaged = tmp_path / "damaged.json"
