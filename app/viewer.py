@@ -188,7 +188,7 @@ class Viewer:
         """Re-solve now and redraw (the worker calls this; tests and the benchmark may too)."""
         with self.lock:
             change = self.state.retune(tuning)
-            self._labels_drawn.clear()
+            self._clear_labels()  # the re-solved map has other landmarks, at other places
             self._draw_tuning(change)
             self.show(self.state.frame, force=True)
         self._update_correction()
@@ -243,9 +243,7 @@ class Viewer:
                         self.layer_boxes[k].value = bool(on)
             finally:
                 self._syncing = False
-            for k in self._labels_drawn:
-                self.server.scene.remove_by_name(f"/map/labels/{k}")
-            self._labels_drawn = set()
+            self._clear_labels()
             self._draw_static()
             self._draw_bookmarks()
             self._draw_ate_text()
@@ -428,6 +426,11 @@ class Viewer:
         for k in self._labels_drawn - shown:
             scene.remove_by_name(f"/map/labels/{k}")
         self._labels_drawn = shown
+
+    def _clear_labels(self) -> None:
+        for k in self._labels_drawn:
+            self.server.scene.remove_by_name(f"/map/labels/{k}")
+        self._labels_drawn = set()
 
     def _plot_series(self) -> tuple:
         return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke="#1e6ee6", width=1.5),
