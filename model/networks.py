@@ -23,12 +23,7 @@ class RecurrentRegressor(nn.Module):
             self.lstms.append(nn.LSTM(size, units, batch_first=True, bidirectional=bidirectional))
             size = units * (2 if bidirectional else 1)
         self.dropout = nn.Dropout(dropout)
-        blocks: list[nn.Module] = []
-        for width in head:
-            blocks += [nn.Linear(size, width), _activation(activation)]
-            size = width
-        blocks += [nn.Linear(size, 3), nn.Sigmoid()]
-        self.head = nn.Sequential(*blocks)
+        self.head = nn.Sequential(*_dense(size, head, activation))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         for lstm in self.lstms:
@@ -42,16 +37,19 @@ class FeedForwardRegressor(nn.Module):
 
     def __init__(self, window: int, hidden: tuple[int, ...], activation: str) -> None:
         super().__init__()
-        blocks: list[nn.Module] = [nn.Flatten()]
-        size = 3 * window
-        for width in hidden:
-            blocks += [nn.Linear(size, width), _activation(activation)]
-            size = width
-        blocks += [nn.Linear(size, 3), nn.Sigmoid()]
-        self.net = nn.Sequential(*blocks)
+        self.net = nn.Sequential(nn.Flatten(), *_dense(3 * window, hidden, activation))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+def _dense(size: int, widths: tuple[int, ...], activation: str) -> list[nn.Module]:
+    """Dense layers of `widths` with `activation`, then the output: dense 3, sigmoid (in [0.05, 0.95])."""
+    blocks: list[nn.Module] = []
+    for width in widths:
+        blocks += [nn.Linear(size, width), _activation(activation)]
+        size = width
+    return [*blocks, nn.Linear(size, 3), nn.Sigmoid()]
 
 
 def _activation(name: str) -> nn.Module:
