@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 
 from slam.geometry import base_to_camera_matrix, planar_to_matrix
+from slam.mapping import depth_points
 from slam.types import Camera, FrameRecord
 
 PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
@@ -57,13 +58,9 @@ def camera_in_world(pose: np.ndarray) -> np.ndarray:
 def frame_cloud(depth: np.ndarray, rgb: np.ndarray | None, camera: Camera, pose: np.ndarray, stride: int = 4,
                 max_depth: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
     """The frame's depth back-projected into the world at `pose`: points (M,3) float32, colours (M,3) uint8."""
-    grid = camera.normalized_grid()[::stride, ::stride]
-    z = depth[::stride, ::stride]
-    ok = (z > 0) & (z < max_depth)
-    pts = np.column_stack([grid[ok][:, 0] * z[ok], grid[ok][:, 1] * z[ok], z[ok], np.ones(ok.sum())])
-    world = (pts @ camera_in_world(pose).T)[:, :3].astype(np.float32)
-    colours = rgb[::stride, ::stride][ok] if rgb is not None else np.full((len(world), 3), 180, np.uint8)
-    return world, colours.astype(np.uint8)
+    world, valid = depth_points(depth, camera, pose, stride, max_depth)
+    colours = rgb[::stride, ::stride].reshape(-1, 3)[valid] if rgb is not None else np.full((len(world), 3), 180, np.uint8)
+    return world.astype(np.float32), colours.astype(np.uint8)
 
 
 def cluster_points(record: FrameRecord, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -18,7 +18,7 @@ from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, yaw_poses
 from slam.metrics import associate
 from slam.pipeline import load_records
 from slam.sources import Sequence, open_sequence
-from slam.types import FrameRecord
+from slam.types import Camera, FrameRecord
 
 TRAJECTORIES = {"estimate": "estimate.txt", "odometry": "odometry.txt", "groundtruth": "groundtruth.txt",
                 "corrected": "corrected.txt"}
@@ -185,12 +185,26 @@ def landmark_position_errors(landmarks: list[tuple[str, np.ndarray, int]], world
             "true_objects": len(objects)}
 
 
+def depth_points(depth: np.ndarray, camera: Camera, pose: np.ndarray, stride: int = 2,
+                 max_range: float = 4.5) -> tuple[np.ndarray, np.ndarray]:
+    """A depth frame back-projected through the camera and the mount into the world at the planar base
+    `pose`: points (M,3), and which of the strided pixels (flattened, row-major) they came from."""
+    rays = camera.normalized_grid()[::stride, ::stride].reshape(-1, 2)
+    z = depth[::stride, ::stride].reshape(-1).astype(np.float64)
+    valid = (z > 0) & (z < max_range)
+    cam = np.column_stack([rays[valid, 0] * z[valid], rays[valid, 1] * z[valid], z[valid]])
+    base = cam @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    world = np.column_stack([pose[0] + c * base[:, 0] - s * base[:, 1], pose[1] + s * base[:, 0] + c * base[:, 1],
+                             base[:, 2]])
+    return world, valid
+
+
 def depth_cloud(sequence: Sequence, indices: list[int], poses: np.ndarray, voxel: float = 0.05, stride: int = 2,
                 max_range: float = 4.5, progress: bool = False) -> o3d.geometry.PointCloud:
     """The depth frames `indices` back-projected through the camera and the mount from the planar
     base `poses` (one per index), coloured by their RGB, voxel-downsampled (voxel metres)."""
     camera = sequence.camera
-    rays = camera.normalized_grid()[::stride, ::stride].reshape(-1, 2)
     merged = o3d.geometry.PointCloud()
     batch: list[tuple[np.ndarray, np.ndarray]] = []
 
@@ -209,15 +223,8 @@ def depth_cloud(sequence: Sequence, indices: list[int], poses: np.ndarray, voxel
         if depth.shape != (camera.height, camera.width):
             raise InputError(f"{frame.source}: frame {i}'s depth is {depth.shape[1]}x{depth.shape[0]}, the camera's "
                              f"{camera.width}x{camera.height}")
-        rgb = frame.rgb()
-        z = depth[::stride, ::stride].reshape(-1).astype(np.float64)
-        valid = (z > 0) & (z < max_range)
-        cam = np.column_stack([rays[valid, 0] * z[valid], rays[valid, 1] * z[valid], z[valid]])
-        base = cam @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        world = np.column_stack([pose[0] + c * base[:, 0] - s * base[:, 1], pose[1] + s * base[:, 0] + c * base[:, 1],
-                                 base[:, 2]])
-        colours = rgb[::stride, ::stride].reshape(-1, 3)[valid] / 255.0
+        world, valid = depth_points(depth, camera, pose, stride, max_range)
+        colours = frame.rgb()[::stride, ::stride].reshape(-1, 3)[valid] / 255.0
         batch.append((world, colours))
         if len(batch) >= 10:
             flush()
