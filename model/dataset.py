@@ -78,13 +78,18 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
         for pair in tqdm(pool.imap(simulate_pair, jobs), total=len(jobs), desc="dataset", unit="trajectory",
                          disable=not progress):
             pairs.append(pair)
+    write_dataset(out, pairs, {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames,
+                               "seed": seed, "trajectory_from": trajectory_from})
+    return pairs
+
+
+def write_dataset(out: Path, pairs: list[TrajectoryPair], meta: dict) -> None:
+    """The pairs and dataset.json (`meta` plus each trajectory's name and parameters), atomically."""
     with atomic_directory(out) as tmp:
         for p in pairs:
             p.save(tmp)
-        (tmp / "dataset.json").write_text(to_json({"generator": "slamscope dataset", "world": world, "trajectory": trajectory,
-                                                   "frames": frames, "seed": seed, "trajectory_from": trajectory_from,
-                                                   "trajectories": [{"name": p.name, "params": p.params} for p in pairs]}))
-    return pairs
+        (tmp / "dataset.json").write_text(to_json({**meta, "trajectories": [{"name": p.name, "params": p.params}
+                                                                            for p in pairs]}))
 
 
 def load_dataset(folder: str | Path) -> list[TrajectoryPair]:

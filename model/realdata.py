@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from model.dataset import TrajectoryPair
+from model.dataset import TrajectoryPair, write_dataset
 from slam.errors import InputError
-from slam.fileio import atomic_directory, read_tum_trajectory, to_json
+from slam.fileio import read_tum_trajectory
 from slam.geometry import base_poses_from_camera, matrix_to_quat, quat_to_matrix
+from slam.metrics import associate
 from slam.sources import MAX_STAMP_DIFF, planar_at
 
 
@@ -33,15 +34,13 @@ def pair_from_tum(estimate: str | Path, ground_truth: str | Path, name: str | No
     estimate's stamps; poses with no ground truth within 0.02 s (gaps) are left out."""
     estimate, ground_truth = Path(estimate), Path(ground_truth)
     est, gt = read_tum_trajectory(estimate), read_tum_trajectory(ground_truth)
-    nearest = np.clip(np.searchsorted(gt.stamps, est.stamps), 0, len(gt) - 1)
-    before = np.clip(nearest - 1, 0, len(gt) - 1)
-    pick = np.where(np.abs(gt.stamps[before] - est.stamps) < np.abs(gt.stamps[nearest] - est.stamps), before, nearest)
-    close = np.abs(gt.stamps[pick] - est.stamps) <= MAX_STAMP_DIFF
-    if not close.any():
+    i_gt, i_est = associate(gt.stamps, est.stamps, MAX_STAMP_DIFF)
+    if len(i_est) == 0:
         raise InputError(f"{estimate}: no pose within {MAX_STAMP_DIFF} s of a pose of {ground_truth}")
-    first = int(np.argmax(close))
+    k = int(np.argmin(i_est))
+    first, at = int(i_est[k]), int(i_gt[k])
     t_est = _matrices(est.xyz, est.quat)
-    anchor = _matrices(gt.xyz[pick[first]][None], gt.quat[pick[first]][None])[0] @ np.linalg.inv(t_est[first])
+    anchor = _matrices(gt.xyz[at][None], gt.quat[at][None])[0] @ np.linalg.inv(t_est[first])
     in_world = anchor @ t_est
     slam = base_poses_from_camera(in_world[:, :3, 3], matrix_to_quat(in_world[:, :3, :3]))
     truth = planar_at(gt.stamps, gt.xyz, gt.quat, est.stamps, str(ground_truth), camera_frame=True)
@@ -59,9 +58,5 @@ def write_tum_dataset(out: str | Path, pairs_of_files: list[tuple[str, str]]) ->
     names = [p.name for p in pairs]
     if len(set(names)) != len(names):
         raise InputError(f"two estimates share a file name ({', '.join(names)}); names identify the trajectories")
-    with atomic_directory(out) as tmp:
-        for p in pairs:
-            p.save(tmp)
-        (tmp / "dataset.json").write_text(to_json({"generator": "slamscope dataset --tum", "world": "real",
-                                                   "trajectories": [{"name": p.name, "params": p.params} for p in pairs]}))
+    write_dataset(Path(out), pairs, {"generator": "slamscope dataset --tum", "world": "real"})
     return pairs

@@ -209,3 +209,20 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     fixed = read_tum_trajectory(tmp_path / "fixed.txt")
     assert len(fixed) == 200 and "paper-room" in (tmp_path / "fixed.txt").read_text().splitlines()[0]
+
+
+def test_a_real_estimate_is_anchored_at_its_first_pose(tmp_path: Path) -> None:
+    from conftest import tum_file
+    from test_cli import assert_clean_error, slamscope
+
+    from model.realdata import pair_from_tum
+
+    est, gt = tum_file("freiburg2_pioneer_360-rgbdslam.txt"), tum_file("rgbd_dataset_freiburg2_pioneer_360-groundtruth.txt")
+    pair = pair_from_tum(est, gt)
+    assert np.allclose(pair.slam[0], pair.ground_truth[0], atol=0.01)  # the known start, nothing fitted
+    err = np.linalg.norm(pair.slam[:, :2] - pair.ground_truth[:, :2], axis=1)
+    assert 0.5 < err.mean() < 1.5  # RGBD-SLAM drifts on this sequence (evo, SE(3)-aligned: 0.88 m)
+    shifted = tmp_path / "late.txt"
+    shifted.write_text("\n".join(f"{float(t) + 1000:.4f} " + " ".join(rest) for t, *rest in
+                                 (line.split() for line in est.read_text().splitlines() if line and line[0] != "#")))
+    assert_clean_error(slamscope("dataset", "--tum", str(shifted), str(gt), "--out", str(tmp_path / "ds")), "late.txt")
