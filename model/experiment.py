@@ -16,7 +16,7 @@ import numpy as np
 
 from model.baselines import correct_svr, train_svr
 from model.dataset import TrajectoryPair
-from model.train import TrainSettings, correct, save_checkpoint, train
+from model.train import TrainSettings, correct, mean_ate, save_checkpoint, train
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
            "shallow": "SNN", "deep": "DNN", "svr": "SVM"}
@@ -29,11 +29,6 @@ def split_by_trajectory(pairs: list[TrajectoryPair], seed: int, val: float = 0.1
         raise ValueError(f"need at least {n_test + n_val + 1} trajectories for a split by trajectory, found {len(pairs)}")
     pick = lambda idx: [pairs[i] for i in idx]  # noqa: E731
     return pick(order[n_test + n_val:]), pick(order[n_test:n_test + n_val]), pick(order[:n_test])
-
-
-def mean_ate(est: np.ndarray, gt: np.ndarray, start: int) -> float:
-    """Mean ATE (no alignment: SLAM and ground truth share the world frame) from pose `start` on."""
-    return float(np.linalg.norm(est[start:, :2] - gt[start:, :2], axis=1).mean())
 
 
 def split_named(pairs: list[TrajectoryPair], test_names: list[str], window: int, tail: float = 0.2):

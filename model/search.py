@@ -124,8 +124,7 @@ def train_settings(config: dict, s: SearchSettings):
 
 def validation_ate(model, settings, norm, pairs: list[TrajectoryPair]) -> tuple[float, float]:
     """Mean ATE (corrected, SLAM input) over `pairs`, from pose `window - 1` on, as in experiment.py."""
-    from model.experiment import mean_ate
-    from model.train import correct
+    from model.train import correct, mean_ate
 
     start = settings.window - 1
     fixed = [mean_ate(correct(model, settings, norm, p.slam), p.ground_truth, start) for p in pairs]

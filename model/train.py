@@ -132,6 +132,11 @@ def blend(slam: np.ndarray, fixed: np.ndarray, gain: float) -> np.ndarray:
     return out
 
 
+def mean_ate(est: np.ndarray, gt: np.ndarray, start: int) -> float:
+    """Mean ATE (no alignment: SLAM and ground truth share the world frame) from pose `start` on."""
+    return float(np.linalg.norm(est[start:, :2] - gt[start:, :2], axis=1).mean())
+
+
 def fit_gain(model: nn.Module, settings: TrainSettings, norm: Normaliser, val_pairs) -> tuple[float, dict[str, float]]:
     """The share of the correction with the lowest mean ATE on the validation trajectories."""
     start = settings.window - 1
@@ -140,8 +145,7 @@ def fit_gain(model: nn.Module, settings: TrainSettings, norm: Normaliser, val_pa
         return 1.0, {}
     scores = {}
     for g in GAINS:
-        scores[str(g)] = float(np.mean([np.linalg.norm(blend(p.slam, f, g)[start:, :2] - p.ground_truth[start:, :2],
-                                                       axis=1).mean() for p, f in raw]))
+        scores[str(g)] = float(np.mean([mean_ate(blend(p.slam, f, g), p.ground_truth, start) for p, f in raw]))
     best = min(GAINS, key=lambda g: scores[str(g)])
     return float(best), scores
 
