@@ -142,8 +142,8 @@ class AppState:
     def _alignment(self) -> tuple[np.ndarray, np.ndarray]:
         """SE(2) that puts the SLAM estimate on the ground truth (identity for simulated runs)."""
         gt = self.ground_truth
-        key = id(self.solution)
-        if self._align_cache and self._align_cache[0] == key:
+        # Keyed by the solution object itself: an id() could be reused by a later solution.
+        if self._align_cache and self._align_cache[0] is self.solution:
             return self._align_cache[1]
         rt = (np.eye(3), np.zeros(3))
         if self.alignment == "se2" and gt is not None:
@@ -155,7 +155,7 @@ class AppState:
                     rt = umeyama(est, ref, dims=2)
                 except ValueError:
                     pass
-        self._align_cache = (key, rt)
+        self._align_cache = (self.solution, rt)
         return rt
 
     def aligned(self, poses: np.ndarray) -> np.ndarray:

@@ -457,21 +457,20 @@ class Viewer:
         return (x, slam, corr, now)
 
     def _draw_tuning(self, change) -> None:
-        fmt = lambda v: "n/a" if v is None else f"{v:.3f} m"  # noqa: E731
         self.tuning_status.content = (
-            f"| | before | after |\n|---|---|---|\n| mean ATE | {fmt(change.ate_before)} | **{fmt(change.ate_after)}** |\n"
+            f"| | before | after |\n|---|---|---|\n"
+            f"| mean ATE | {_metres(change.ate_before)} | **{_metres(change.ate_after)}** |\n"
             f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n"
             f"re-solved in {change.seconds:.2f} s{' (segmentation re-run)' if change.frontend_rerun else ''}")
         self._draw_ate_text()
 
     def _draw_ate_text(self) -> None:
         s = self.state
-        fmt = lambda v: "n/a" if v is None else f"{v:.3f} m"  # noqa: E731
-        rows = [f"SLAM mean ATE: **{fmt(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
+        rows = [f"SLAM mean ATE: **{_metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
         if s.alignment == "none":
-            rows.append(f"odometry: {fmt(s.mean_ate(s.solution.odometry))}")
+            rows.append(f"odometry: {_metres(s.mean_ate(s.solution.odometry))}")
         if s.corrected is not None:
-            rows.append(f"corrected ({s.model_name}): **{fmt(s.mean_ate(s.corrected))}**")
+            rows.append(f"corrected ({s.model_name}): **{_metres(s.mean_ate(s.corrected))}**")
         self.ate_text.content = "  \n".join(rows)
 
     def _draw_bookmarks(self) -> None:
@@ -496,6 +495,10 @@ class Viewer:
                                          f"largest {shift.max():.3f} m ({took:.2f} s)")
         self._draw_ate_text()
         self.show(s.frame, force=True)
+
+
+def _metres(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3f} m"
 
 
 def export_state_rerun(state: AppState, out: Path, every: int = 1) -> dict:
