@@ -162,6 +162,18 @@ def planar_at(t: np.ndarray, xyz: np.ndarray, quat: np.ndarray, stamps: np.ndarr
     return out
 
 
+def associated_file_lists(rgb: Path, depth: Path, where: str | Path, rgb_text: str | None = None,
+                          depth_text: str | None = None) -> tuple[np.ndarray, list[str], list[str]]:
+    """rgb.txt and depth.txt (read from disk, or from `*_text`) associated within MAX_STAMP_DIFF: the
+    frames' stamps (the colour images') and each frame's colour and depth file names."""
+    rgb_stamps, rgb_names = read_file_list(rgb, rgb_text)
+    depth_stamps, depth_names = read_file_list(depth, depth_text)
+    i_rgb, i_depth = associate(rgb_stamps, depth_stamps, MAX_STAMP_DIFF)
+    if len(i_rgb) == 0:
+        raise InputError(f"{where}: no rgb.txt and depth.txt timestamps match within {MAX_STAMP_DIFF} s")
+    return rgb_stamps[i_rgb], [rgb_names[i] for i in i_rgb], [depth_names[i] for i in i_depth]
+
+
 class TumFolder:
     """A TUM RGB-D folder: rgb.txt, depth.txt, optional groundtruth.txt (camera frame),
     odometry.txt (base frame), camera.json, world.json and instances/ (simulated)."""
@@ -174,14 +186,9 @@ class TumFolder:
         for required in ("rgb.txt", "depth.txt"):
             if not (self.path / required).is_file():
                 raise InputError(f"{self.path}: no {required}; expected a TUM RGB-D folder (rgb.txt, depth.txt, rgb/, depth/)")
-        rgb_stamps, rgb_names = read_file_list(self.path / "rgb.txt")
-        depth_stamps, depth_names = read_file_list(self.path / "depth.txt")
-        i_rgb, i_depth = associate(rgb_stamps, depth_stamps, MAX_STAMP_DIFF)
-        if len(i_rgb) == 0:
-            raise InputError(f"{self.path}: no rgb.txt and depth.txt timestamps match within {MAX_STAMP_DIFF} s")
-        self.stamps = rgb_stamps[i_rgb]
-        self._rgb = [self.path / rgb_names[i] for i in i_rgb]
-        self._depth = [self.path / depth_names[i] for i in i_depth]
+        self.stamps, rgb_names, depth_names = associated_file_lists(self.path / "rgb.txt", self.path / "depth.txt", self.path)
+        self._rgb = [self.path / n for n in rgb_names]
+        self._depth = [self.path / n for n in depth_names]
         instances = self.path / "instances"
         self._instances = [instances / p.name for p in self._depth] if instances.is_dir() else None
         own = self.path / "camera.json"

@@ -9,12 +9,10 @@ import tarfile
 from pathlib import Path, PurePosixPath
 
 from slam.errors import InputError
-from slam.fileio import read_file_list
-from slam.metrics import associate
 from slam.sources import (
-    MAX_STAMP_DIFF,
     Frame,
     _planar_at,
+    associated_file_lists,
     camera_for,
     decode_depth_png,
     decode_instances,
@@ -48,14 +46,10 @@ class TumArchive:
         if depth_text is None:
             raise InputError(f"{self.path}: no depth.txt inside; expected a TUM RGB-D archive")
         label = f"{self.path}:{prefix}"
-        rgb_stamps, rgb_names = read_file_list(Path(label + "rgb.txt"), rgb_text)
-        depth_stamps, depth_names = read_file_list(Path(label + "depth.txt"), depth_text)
-        i_rgb, i_depth = associate(rgb_stamps, depth_stamps, MAX_STAMP_DIFF)
-        if len(i_rgb) == 0:
-            raise InputError(f"{self.path}: no rgb.txt and depth.txt timestamps match within {MAX_STAMP_DIFF} s")
-        self.stamps = rgb_stamps[i_rgb]
-        self._rgb = [prefix + rgb_names[i] for i in i_rgb]
-        self._depth = [prefix + depth_names[i] for i in i_depth]
+        self.stamps, rgb_names, depth_names = associated_file_lists(Path(label + "rgb.txt"), Path(label + "depth.txt"),
+                                                                    self.path, rgb_text, depth_text)
+        self._rgb = [prefix + n for n in rgb_names]
+        self._depth = [prefix + n for n in depth_names]
         for name in (self._rgb[0], self._depth[0]):
             if name not in members:
                 raise InputError(f"{self.path}: {name} is listed but not in the archive")
