@@ -111,18 +111,13 @@ def _add_to_bag(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_to_bag(args: argparse.Namespace) -> int:
-    import os
-
+    from slam.fileio import atomic_output_file
     from slam.rosbag import write_bag
 
-    if args.out.exists():
-        raise InputError(f"{args.out}: already exists; expected a new bag path")
-    partial = args.out.parent / f".{args.out.name}.partial-{os.getpid()}"
-    try:
+    # A bag is never replaced (slamscope cannot tell its own bags from others'), never half-written.
+    with atomic_output_file(args.out, "bag", [args.sequence]) as partial:
+        partial.unlink()  # the writer refuses an existing file
         write_bag(args.sequence, partial, depth_encoding=args.depth_encoding)
-        os.replace(partial, args.out)  # never a half-written bag under the user's name
-    finally:
-        partial.unlink(missing_ok=True)
     print(f"wrote {args.out}")
     return 0
 
@@ -204,7 +199,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                                 "overrides": init.overrides, "init": str(args.init)})
     test = [t.strip() for t in args.test.split(",")] if args.test else None
     try:
-        results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split, test_names=test)
+        results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split, test_names=test,
+                                 inputs=[args.dataset, args.init])
     except ValueError as e:
         raise InputError(f"{args.dataset}: {e}") from None
     for name in ("table3", "table4"):
@@ -230,13 +226,22 @@ def cmd_correct(args: argparse.Namespace) -> int:
     import numpy as np
 
     from model.train import correct, load_checkpoint
-    from slam.fileio import TumTrajectory, atomic_write_text, format_tum_trajectory, read_tum_trajectory
+    from slam.fileio import (
+        CORRECTED_HEADER,
+        TumTrajectory,
+        check_output,
+        format_tum_trajectory,
+        read_tum_trajectory,
+        write_output_text,
+    )
     from slam.geometry import yaw_poses, yaw_quat
 
     if args.model is None:
         from model.shipped import shipped_model
 
         args.model = shipped_model(args.world)
+    inputs = [args.estimate, args.model, args.model.with_suffix(".json")]
+    check_output(args.out, "corrected", inputs)
     model, settings, norm, meta = load_checkpoint(args.model)
     est = read_tum_trajectory(args.estimate)
     planar = yaw_poses(est.xyz, est.quat)
@@ -245,8 +250,9 @@ def cmd_correct(args: argparse.Namespace) -> int:
     except InputError as e:
         raise InputError(f"{args.estimate}: {e}") from None
     xyz = np.column_stack([fixed[:, :2], est.xyz[:, 2]])
-    header = f"corrected by {args.model.name} ({settings.architecture}, window {settings.window})"
-    atomic_write_text(args.out, format_tum_trajectory(TumTrajectory(est.stamps, xyz, yaw_quat(fixed[:, 2])), header))
+    header = f"{CORRECTED_HEADER}{args.model.name} ({settings.architecture}, window {settings.window})"
+    write_output_text(args.out, "corrected", format_tum_trajectory(TumTrajectory(est.stamps, xyz, yaw_quat(fixed[:, 2])),
+                                                                   header), inputs)
     print(f"corrected {len(fixed) - settings.window + 1} of {len(fixed)} poses; wrote {args.out}")
     if settings.gain < 1.0:
         tail = "; so it leaves the poses as they are)" if settings.gain == 0 else ")"
@@ -309,8 +315,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from slam.fileio import check_output
     from slam.run import RunSettings, run
 
+    check_output(args.out, "run", [args.sequence])  # before the run, not after it
     topics = {}
     for item in args.topic:
         role, sep, topic = item.partition("=")
@@ -441,8 +449,10 @@ def _corrected_poses(run, args: argparse.Namespace) -> tuple:
 
 
 def cmd_export_map(args: argparse.Namespace) -> int:
+    from slam.fileio import check_output
     from slam.mapping import export_map, open_run
 
+    check_output(args.out, "map", [args.run, args.sequence])
     run = open_run(args.run)
     poses, source = None, None
     if args.trajectory == "corrected" and not run.has("corrected"):
@@ -474,11 +484,14 @@ def cmd_score(args: argparse.Namespace) -> int:
     from model.dataset import load_dataset
     from model.experiment import score_models
 
+    from slam.fileio import check_output
+
     checkpoints = {}
     for item in args.model:
         name, _, path = item.rpartition("=")
         checkpoints[name or Path(path).stem] = Path(path)
-    score_models(load_dataset(args.dataset), checkpoints, args.out)
+    check_output(args.out, "scores", [args.dataset, *checkpoints.values()])
+    score_models(load_dataset(args.dataset), checkpoints, args.out, [args.dataset])
     print((args.out / "scores.md").read_text())
     print(f"wrote {args.out}")
     return 0
@@ -566,6 +579,12 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"slamscope: error: {one_line}\n")
         return 2
     except KeyboardInterrupt:
+        from slam.fileio import completed_outputs
+
+        if completed_outputs:  # the interrupt landed after the output was moved into place
+            done = ", ".join(str(p) for p in completed_outputs)
+            sys.stderr.write(f"slamscope: interrupted after the output was complete: {done} is complete\n")
+            return 0
         sys.stderr.write("slamscope: interrupted; nothing was written\n")
         return 130
 

@@ -13,7 +13,6 @@ Timelines: `frame` (the sequence's frame index) and `time` (the frame stamps).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ import rerun as rr
 from tqdm import tqdm
 
 from slam.errors import InputError
+from slam.fileio import RERUN_APPLICATION_ID, atomic_output_file, check_output
 from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, yaw_quat
 from slam.mapping import RunFolder, label_colour, open_run
 from slam.types import Camera
@@ -60,25 +60,23 @@ def _log_static(rec: rr.RecordingStream, camera: Camera, world: dict | None) -> 
 
 def export_rerun(rundir: Path, out: Path, every: int = 1, sequence_path: Path | None = None,
                  progress: bool = True) -> dict:
-    """Write the recording to a temporary file beside `out`, then rename it into place."""
+    """Write the recording to a temporary file beside `out`, then rename it into place (it may
+    replace only an earlier slamscope recording: see slam.fileio.check_output)."""
     if every < 1:
         raise InputError(f"--every must be at least 1, found {every}")
+    inputs = [rundir, sequence_path]
+    check_output(out, "recording", inputs)
     run = open_run(rundir)
     sequence = run.sequence(sequence_path)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    rec = rr.RecordingStream("slamscope")
-    try:
-        rec.save(tmp)
-        logged = _log_run(rec, run, sequence, every, progress)
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, out)
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_output_file(out, "recording", [*inputs, getattr(sequence, "path", None)]) as tmp:
+        rec = rr.RecordingStream(RERUN_APPLICATION_ID)  # the id check_output recognises a recording of ours by
+        try:
+            rec.save(tmp)
+            logged = _log_run(rec, run, sequence, every, progress)
+            rec.flush()
+        finally:
+            rec.disconnect()
     return {"frames_logged": logged, "frames": len(run.records), "bytes": out.stat().st_size}
 
 

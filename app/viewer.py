@@ -507,7 +507,7 @@ def export_state_rerun(state: AppState, out: Path, every: int = 1) -> dict:
     import tempfile
 
     from app.export_rerun import export_rerun
-    from slam.fileio import atomic_write_text, format_tum_trajectory
+    from slam.fileio import CORRECTED_HEADER, atomic_write_text, format_tum_trajectory
     from slam.run import planar_tum, write_run
 
     with tempfile.TemporaryDirectory(prefix="slamscope-export-") as tmp:
@@ -516,7 +516,7 @@ def export_state_rerun(state: AppState, out: Path, every: int = 1) -> dict:
         fixed = state.correct()
         if fixed is not None:
             atomic_write_text(rundir / "corrected.txt", format_tum_trajectory(planar_tum(state.solution.stamps, fixed),
-                                                                              f"corrected by {state.model_name}"))
+                                                                              f"{CORRECTED_HEADER}{state.model_name}"))
         path = getattr(state.sequence, "path", None)
         return export_rerun(rundir, out, every, sequence_path=Path(path) if path else None, progress=False)
 

@@ -64,6 +64,10 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
     `workers` processes; written atomically to `out`."""
     from tqdm import tqdm
 
+    from slam.fileio import check_output
+
+    inputs = [*(trajectory_from or []), world if world.endswith(".json") else None]
+    check_output(out, "dataset", inputs)  # before the minutes of simulation, not after
     kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
     jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
              "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
@@ -79,13 +83,13 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
                          disable=not progress):
             pairs.append(pair)
     write_dataset(out, pairs, {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames,
-                               "seed": seed, "trajectory_from": trajectory_from})
+                               "seed": seed, "trajectory_from": trajectory_from}, inputs)
     return pairs
 
 
-def write_dataset(out: Path, pairs: list[TrajectoryPair], meta: dict) -> None:
+def write_dataset(out: Path, pairs: list[TrajectoryPair], meta: dict, inputs: list[str | Path] | None = None) -> None:
     """The pairs and dataset.json (`meta` plus each trajectory's name and parameters), atomically."""
-    with atomic_directory(out) as tmp:
+    with atomic_directory(out, "dataset", inputs or []) as tmp:
         for p in pairs:
             p.save(tmp)
         (tmp / "dataset.json").write_text(to_json({**meta, "trajectories": [{"name": p.name, "params": p.params}

@@ -17,6 +17,7 @@ import numpy as np
 from model.baselines import correct_svr, train_svr
 from model.dataset import TrajectoryPair
 from model.train import TrainSettings, correct, mean_ate, save_checkpoint, train
+from slam.fileio import atomic_directory
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
            "shallow": "SNN", "deep": "DNN", "svr": "SVM"}
@@ -53,8 +54,16 @@ def split_named(pairs: list[TrajectoryPair], test_names: list[str], window: int,
 
 
 def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
-                   split: str = "trajectory", progress: bool = True, test_names: list[str] | None = None) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
+                   split: str = "trajectory", progress: bool = True, test_names: list[str] | None = None,
+                   inputs: list[Path | str | None] | None = None) -> dict:
+    """Every method trained and scored; the tables, plots and the stacked LSTM's checkpoint are
+    built in a temporary folder and moved to `out` when complete (`inputs`: never inside it)."""
+    with atomic_directory(out, "experiment", inputs or []) as tmp:
+        return _run_experiment(pairs, tmp, methods, base, split, progress, test_names)
+
+
+def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
+                    split: str, progress: bool, test_names: list[str] | None) -> dict:
     if test_names:
         split = "named test trajectories, validation on the last 20% of the others"
         train_p, val_p, test_p = split_named(pairs, test_names, base.window)
@@ -113,7 +122,8 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
     return results
 
 
-def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out: Path) -> list[dict]:
+def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out: Path,
+                 inputs: list[Path | str | None] | None = None) -> list[dict]:
     """Trained models on trajectories none of them saw (another world, another system): mean ATE
     per trajectory of the SLAM input and of each model's correction, as Markdown and CSV in `out`."""
     from model.train import load_checkpoint
@@ -130,9 +140,9 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
                 row[f"{name} (gain 1)"] = mean_ate(correct(model, raw, norm, p.slam), p.ground_truth, start)
         rows.append(row)
     rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
-    out.mkdir(parents=True, exist_ok=True)
-    _write_table(out / "scores", rows, "Mean ATE (m) per trajectory: each model with the gain fitted on its own "
-                 "validation set, and with all of its correction (gain 1)")
+    with atomic_directory(out, "scores", [*(inputs or []), *checkpoints.values()]) as tmp:
+        _write_table(tmp / "scores", rows, "Mean ATE (m) per trajectory: each model with the gain fitted on its own "
+                     "validation set, and with all of its correction (gain 1)")
     return rows
 
 

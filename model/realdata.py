@@ -58,5 +58,6 @@ def write_tum_dataset(out: str | Path, pairs_of_files: list[tuple[str, str]]) ->
     names = [p.name for p in pairs]
     if len(set(names)) != len(names):
         raise InputError(f"two estimates share a file name ({', '.join(names)}); names identify the trajectories")
-    write_dataset(Path(out), pairs, {"generator": "slamscope dataset --tum", "world": "real"})
+    write_dataset(Path(out), pairs, {"generator": "slamscope dataset --tum", "world": "real"},
+                  [f for pair in pairs_of_files for f in pair])
     return pairs

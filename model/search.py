@@ -24,6 +24,7 @@ import numpy as np
 from model.dataset import TrajectoryPair
 from model.windows import ENCODINGS
 from slam.errors import InputError
+from slam.fileio import atomic_directory
 
 # kind -> (architecture in model.networks.build, LSTM layers)
 KINDS = {"vanilla": ("vanilla", 1), "stacked2": ("stacked", 2), "stacked3": ("stacked", 3), "bidirectional": ("bidirectional", 1)}
@@ -185,17 +186,23 @@ def check_inputs(pairs: list[TrajectoryPair], grid: Grid, s: SearchSettings) -> 
 def run_search(dataset: Path, out: Path, grid: Grid, s: SearchSettings, address: str | None = None,
                verbose: int = 1) -> dict:
     """Every configuration of `grid` as a Ray Tune trial; ranked tables written to `out`."""
-    import ray
-    from ray import tune
-
     from model.dataset import load_dataset
 
     pairs = load_dataset(dataset)
     if not pairs:
         raise InputError(f"{dataset}: the dataset has no trajectories")
     train_p, val_p, test_p = check_inputs(pairs, grid, s)
-    out = Path(out).absolute()
-    out.mkdir(parents=True, exist_ok=True)
+    # Ray's trial folders are written into the temporary folder too: `out` appears only when complete.
+    with atomic_directory(Path(out).absolute(), "search", [dataset]) as tmp:
+        return _run_search(dataset, tmp, pairs, (train_p, val_p, test_p), grid, s, address, verbose)
+
+
+def _run_search(dataset: Path, out: Path, pairs: list, split: tuple, grid: Grid, s: SearchSettings, address: str | None,
+                verbose: int) -> dict:
+    import ray
+    from ray import tune
+
+    train_p, val_p, test_p = split
     started = not ray.is_initialized()
     if started:
         if address:

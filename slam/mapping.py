@@ -288,7 +288,7 @@ def export_map(run: RunFolder, trajectory: str, out: Path, voxel: float = 0.05, 
         summary["landmark_error"] = {**errors, "min_observations": MIN_OBSERVATIONS}
     lm_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array([lm.position for lm in landmarks]).reshape(-1, 3)))
     lm_cloud.colors = o3d.utility.Vector3dVector(np.array([label_colour(lm.label) for lm in landmarks]).reshape(-1, 3) / 255.0)
-    with atomic_directory(out) as tmp:
+    with atomic_directory(out, "map", [run.path, getattr(sequence, "path", None)]) as tmp:
         for name, pc in (("map.ply", cloud), ("landmarks.ply", lm_cloud)):
             if not o3d.io.write_point_cloud(str(tmp / name), pc):
                 raise InputError(f"{out / name}: open3d could not write the point cloud")

@@ -128,7 +128,7 @@ def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out
     if lm_err:
         metrics["landmark_error"] = lm_err
     metrics["timing"] = timing
-    with atomic_directory(out) as tmp:
+    with atomic_directory(out, "run", [getattr(sequence, "path", None)]) as tmp:
         stamps = solution.stamps
         (tmp / "estimate.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.trajectory),
                                                                 "slamscope iSAM2 estimate: robot base in the world"))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,6 +15,25 @@ from slam.sim.simulate import SimulationSettings, simulate
 REPO = Path(__file__).resolve().parent.parent
 SHARED_DATA = REPO.parent / "shared" / "data"
 TUM = SHARED_DATA / "tum"
+
+
+def slamscope(*args: str, cache: Path | None = None) -> subprocess.CompletedProcess:
+    """The real command line in a subprocess (SLAMSCOPE_CACHE set to `cache` when given)."""
+    env = dict(os.environ)
+    if cache is not None:
+        env["SLAMSCOPE_CACHE"] = str(cache)
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, cwd=REPO, env=env,
+                          timeout=600)
+
+
+def assert_clean_error(result: subprocess.CompletedProcess, *needles: str) -> None:
+    """Exit code 2 and one line on stderr, no traceback, holding every needle."""
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
 
 
 def tum_file(name: str) -> Path:

@@ -2,35 +2,15 @@
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from conftest import tum_file
+from conftest import assert_clean_error, slamscope, tum_file
 
-REPO = Path(__file__).resolve().parent.parent
-
-
-def slamscope(*args: str, cache: Path | None = None) -> subprocess.CompletedProcess:
-    env = dict(os.environ)
-    if cache is not None:
-        env["SLAMSCOPE_CACHE"] = str(cache)
-    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, cwd=REPO, env=env,
-                          timeout=600)
-
-
-def assert_clean_error(result: subprocess.CompletedProcess, *needles: str) -> None:
-    assert result.returncode == 2, result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert "Traceback" not in result.stderr
-    for needle in needles:
-        assert needle in lines[0], lines[0]
+__all__ = ["assert_clean_error", "slamscope"]  # other test modules still import them from here
 
 
 def test_simulate_run_evaluate_end_to_end(tmp_path: Path) -> None:
@@ -102,7 +82,9 @@ def test_wrong_depth_png_type_leaves_an_existing_run_untouched(tmp_path: Path, s
     name = (seq / "depth.txt").read_text().splitlines()[30].split()[1]
     cv2.imwrite(str(seq / name), np.zeros((480, 640, 3), np.uint8))
     out = tmp_path / "run"
-    out.mkdir()
+    out.mkdir()  # an earlier run folder (as written before output markers), which a run may replace
+    for name in ("settings.json", "estimate.txt"):
+        (out / name).write_text("{}\n")
     (out / "metrics.json").write_text("{\"previous\": true}\n")
     assert_clean_error(slamscope("run", str(seq), "--out", str(out), "--quiet", cache=tmp_path / "cache"), name,
                        "16-bit single-channel depth PNG", "uint8 with 3 channel")

@@ -66,7 +66,8 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: bool = Tru
     renderer = Renderer(world, camera, settings.depth_noise)
     odometry = noisy_odometry(poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
     names = [f"{t:.6f}.png" for t in stamps]
-    with atomic_directory(out) as tmp:
+    world_file = settings.world if settings.world.endswith(".json") else None
+    with atomic_directory(out, "sequence", [settings.trajectory_from, world_file]) as tmp:
         for sub in ("rgb", "depth", "instances"):
             (tmp / sub).mkdir()
         with tqdm(total=len(poses), desc="simulate", unit="frame", disable=not progress) as bar:
