@@ -8,6 +8,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
+from app.argtypes import COUNT, NON_NEGATIVE, PORT, POSITIVE, PROBABILITY, SYSTEMATIC_ERROR, ZERO_OR_MORE, integer
 from slam.errors import InputError
 
 
@@ -23,10 +24,10 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
                    "(objects placed around the trajectory)")
     p.add_argument("--trajectory", default="loop", help="loop or random")
     p.add_argument("--trajectory-from", metavar="FILE", help="a TUM ground truth to drive along instead")
-    p.add_argument("--frames", type=int, default=900, help="frames at 30 Hz (with --trajectory-from: at most)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--wheel-radius-error", type=float, help="systematic odometry error (fraction)")
-    p.add_argument("--wheelbase-error", type=float, help="systematic odometry error (fraction)")
+    p.add_argument("--frames", type=COUNT, default=900, help="frames at 30 Hz (with --trajectory-from: at most)")
+    p.add_argument("--seed", type=ZERO_OR_MORE, default=0)
+    p.add_argument("--wheel-radius-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (fraction)")
+    p.add_argument("--wheelbase-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (fraction)")
     p.add_argument("--out", required=True, type=Path)
     p.set_defaults(func=cmd_simulate)
 
@@ -38,20 +39,21 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--detector", default="auto", help="auto (simulated for simulated sequences, else yolo), simulated, "
                    "yolo (YOLOv3-tiny) or onnx:PATH (a YOLOv5/YOLOv8 export; give --classes)")
     p.add_argument("--classes", help="class names of an ONNX detector, one a line")
-    p.add_argument("--yolo-size", type=int, help="YOLO input size in pixels (default 416; ONNX 640)")
-    p.add_argument("--confidence", type=float, help="detection confidence threshold (default 0.25)")
+    p.add_argument("--yolo-size", type=integer(32, 4096, what="a size in pixels from 32 to 4096"),
+                   help="YOLO input size in pixels (default 416; ONNX 640)")
+    p.add_argument("--confidence", type=PROBABILITY, help="detection confidence threshold (default 0.25)")
     p.add_argument("--camera", type=Path, help="intrinsics file (JSON, or TUM's 'fx fy cx cy d0..d4')")
     p.add_argument("--topic", action="append", default=[], metavar="ROLE=TOPIC",
                    help="ROS bag topic for a role: rgb, depth, camera_info, odometry, tf (repeatable)")
-    p.add_argument("--assoc-threshold", type=float, help="metres (default 1.0)")
+    p.add_argument("--assoc-threshold", type=POSITIVE, help="metres (default 1.0)")
     p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
     p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
-    p.add_argument("--miss-rate", type=float, help="simulated detector: probability of missing an object")
-    p.add_argument("--box-jitter", type=float, help="simulated detector: box edge sigma, pixels")
-    p.add_argument("--false-positives", type=float, help="simulated detector: expected false boxes per frame")
-    p.add_argument("--label-confusion", type=float, help="simulated detector: probability of a wrong label")
-    p.add_argument("--detector-seed", type=int, help="simulated detector: seed of its noise")
-    p.add_argument("--cluster-tolerance", type=float, help="metres between points of one cluster")
+    p.add_argument("--miss-rate", type=PROBABILITY, help="simulated detector: probability of missing an object")
+    p.add_argument("--box-jitter", type=NON_NEGATIVE, help="simulated detector: box edge sigma, pixels")
+    p.add_argument("--false-positives", type=NON_NEGATIVE, help="simulated detector: expected false boxes per frame")
+    p.add_argument("--label-confusion", type=PROBABILITY, help="simulated detector: probability of a wrong label")
+    p.add_argument("--detector-seed", type=ZERO_OR_MORE, help="simulated detector: seed of its noise")
+    p.add_argument("--cluster-tolerance", type=POSITIVE, help="metres between points of one cluster")
     p.add_argument("--align", choices=("none", "se2", "se3"), help="alignment for the ATE in metrics.json")
     p.add_argument("--cache-dir", type=Path, help="front-end cache (default ~/.cache/slamscope)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the front-end cache")
@@ -64,16 +66,16 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("ground_truth", type=Path)
     p.add_argument("estimate", type=Path)
     p.add_argument("--align", choices=("none", "se2", "se3"), default="none")
-    p.add_argument("--t-max-diff", type=float, default=0.02, help="seconds for timestamp association")
-    p.add_argument("--rpe-delta", type=int, default=1, help="frames between the poses of an RPE pair")
+    p.add_argument("--t-max-diff", type=NON_NEGATIVE, default=0.02, help="seconds for timestamp association")
+    p.add_argument("--rpe-delta", type=COUNT, default=1, help="frames between the poses of an RPE pair")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.set_defaults(func=cmd_evaluate)
 
 
 def _add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="simulate the built-in paper-room demo (cached), run SLAM on it, print the ATE")
-    p.add_argument("--frames", type=int, default=900)
-    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--frames", type=COUNT, default=900)
+    p.add_argument("--seed", type=ZERO_OR_MORE, default=7)
     p.add_argument("--out", type=Path, help="run folder (default: in the cache)")
     p.set_defaults(func=cmd_demo)
 
@@ -128,12 +130,12 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trajectory", default="mixed", help="loop, random or mixed (both in turn)")
     p.add_argument("--trajectory-from", action="append", default=[], metavar="FILE",
                    help="real ground truths to drive along, in turn (repeatable; use with --world around)")
-    p.add_argument("--count", type=int, default=18)
-    p.add_argument("--frames", type=int, default=1200)
-    p.add_argument("--seed", type=int, default=100)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--wheelbase-error", type=float, help="systematic odometry error (default 0.03)")
-    p.add_argument("--wheel-radius-error", type=float, help="systematic odometry error (default 0.01)")
+    p.add_argument("--count", type=COUNT, default=18)
+    p.add_argument("--frames", type=integer(2), default=1200)
+    p.add_argument("--seed", type=ZERO_OR_MORE, default=100)
+    p.add_argument("--workers", type=COUNT, default=2)
+    p.add_argument("--wheelbase-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.03)")
+    p.add_argument("--wheel-radius-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.01)")
     p.add_argument("--tum", nargs=2, action="append", default=[], metavar=("ESTIMATE", "GROUND_TRUTH"),
                    help="instead of simulating: another system's real trajectory and its ground truth, TUM format "
                    "(repeatable); the estimate is anchored at its first pose")
@@ -168,12 +170,12 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", choices=("trajectory", "random-windows"), default="trajectory",
                    help="by whole trajectories (the headline), or the paper's random split (test windows overlap)")
     p.add_argument("--encoding", choices=("absolute", "relative"), default="absolute")
-    p.add_argument("--window", type=int, default=30)
-    p.add_argument("--stride", type=int, default=1, help="poses between training windows")
-    p.add_argument("--epochs", type=int, default=1000)
-    p.add_argument("--patience", type=int, default=20)
-    p.add_argument("--minutes", type=float, help="wall-clock budget per network")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--window", type=integer(2), default=30)
+    p.add_argument("--stride", type=COUNT, default=1, help="poses between training windows")
+    p.add_argument("--epochs", type=COUNT, default=1000)
+    p.add_argument("--patience", type=COUNT, default=20)
+    p.add_argument("--minutes", type=POSITIVE, help="wall-clock budget per network")
+    p.add_argument("--seed", type=ZERO_OR_MORE, default=0)
     p.add_argument("--test", help="test on these trajectories (comma-separated names) and validate on the last 20%% "
                    "of each other one, instead of a seeded split")
     p.add_argument("--init", type=Path, help="fine-tune from this checkpoint (its window, encoding and normalisation)")
@@ -274,13 +276,13 @@ def _add_search(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--heads", help="dense layers before the output, 0-3, e.g. 1,2")
     p.add_argument("--activations", help="some of sigmoid,swish,tanh,relu,linear")
     p.add_argument("--encoding", choices=("absolute", "relative"), default="absolute")
-    p.add_argument("--stride", type=int, default=1, help="poses between training windows")
-    p.add_argument("--epochs", type=int, default=1000)
-    p.add_argument("--patience", type=int, default=20)
-    p.add_argument("--minutes", type=float, help="wall-clock training budget per trial")
-    p.add_argument("--seed", type=int, default=0, help="of the split by trajectory and of training")
-    p.add_argument("--cpus-per-trial", type=float, default=1.0)
-    p.add_argument("--gpus-per-trial", type=float, default=0.0)
+    p.add_argument("--stride", type=COUNT, default=1, help="poses between training windows")
+    p.add_argument("--epochs", type=COUNT, default=1000)
+    p.add_argument("--patience", type=COUNT, default=20)
+    p.add_argument("--minutes", type=POSITIVE, help="wall-clock training budget per trial")
+    p.add_argument("--seed", type=ZERO_OR_MORE, default=0, help="of the split by trajectory and of training")
+    p.add_argument("--cpus-per-trial", type=POSITIVE, default=1.0)
+    p.add_argument("--gpus-per-trial", type=NON_NEGATIVE, default=0.0)
     p.add_argument("--address", help="an existing Ray cluster (e.g. auto or ray://host:10001; slamscope must be "
                    "installed on its nodes); default: a local Ray on this machine's CPUs")
     p.add_argument("--quiet", action="store_true", help="no Ray Tune progress reports")
@@ -389,7 +391,7 @@ def _add_export_rerun(sub: argparse._SubParsersAction) -> None:
                        "landmarks and trajectories frame by frame")
     p.add_argument("run", type=Path, help="run folder (what 'slamscope run --out' wrote)")
     p.add_argument("--out", type=Path, required=True, help="recording to write (.rrd)")
-    p.add_argument("--every", type=int, default=1, help="log every Nth frame (default 1; the recording is about "
+    p.add_argument("--every", type=COUNT, default=1, help="log every Nth frame (default 1; the recording is about "
                    "0.4 MB a frame, mostly depth)")
     p.add_argument("--sequence", type=Path, help="where the run's sequence is now, if it has moved")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -411,8 +413,8 @@ def _add_export_map(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run", type=Path, help="run folder (what 'slamscope run --out' wrote)")
     p.add_argument("--trajectory", choices=("estimate", "corrected", "odometry", "groundtruth"), default="estimate")
     p.add_argument("--out", type=Path, required=True, help="folder to write map.ply, landmarks.ply and map.json")
-    p.add_argument("--voxel", type=float, default=0.05, help="voxel size of the cloud, metres (default 0.05)")
-    p.add_argument("--every", type=int, default=10, help="depth frames for the cloud: every Nth (default 10)")
+    p.add_argument("--voxel", type=POSITIVE, default=0.05, help="voxel size of the cloud, metres (default 0.05)")
+    p.add_argument("--every", type=COUNT, default=10, help="depth frames for the cloud: every Nth (default 10)")
     p.add_argument("--model", type=Path, help="--trajectory corrected without RUNDIR/corrected.txt: correct "
                    "estimate.txt with this checkpoint (default: the shipped model for --world)")
     p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
@@ -483,12 +485,13 @@ def _add_score(sub: argparse._SubParsersAction) -> None:
 def cmd_score(args: argparse.Namespace) -> int:
     from model.dataset import load_dataset
     from model.experiment import score_models
-
     from slam.fileio import check_output
 
     checkpoints = {}
     for item in args.model:
         name, _, path = item.rpartition("=")
+        if not path:
+            raise InputError(f"--model {item!r}: expected NAME=CKPT or CKPT, a checkpoint path")
         checkpoints[name or Path(path).stem] = Path(path)
     check_output(args.out, "scores", [args.dataset, *checkpoints.values()])
     score_models(load_dataset(args.dataset), checkpoints, args.out, [args.dataset])
@@ -502,10 +505,10 @@ def _add_app(sub: argparse._SubParsersAction) -> None:
     p.add_argument("target", nargs="?", type=Path,
                    help="a sequence (folder, .tgz, bag), a run folder or a session .json; default: the built-in demo")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: loopback only)")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=PORT, default=8080)
     p.add_argument("--model", help="correction model: a shipped model's name or a checkpoint")
-    p.add_argument("--demo-frames", type=int, default=900)
-    p.add_argument("--demo-seed", type=int, default=7)
+    p.add_argument("--demo-frames", type=integer(2), default=900)
+    p.add_argument("--demo-seed", type=ZERO_OR_MORE, default=7)
     p.add_argument("--exit-after", type=float, help=argparse.SUPPRESS)  # seconds; for smoke tests
     p.set_defaults(func=cmd_app)
 
