@@ -206,3 +206,24 @@ def test_check_output_follows_links(tmp_path: Path) -> None:
         check_output(link, "run", [data])
     with pytest.raises(InputError, match="not slamscope's output"):
         check_output(link, "run")
+
+
+def test_the_apps_export_and_session_save_refuse_a_foreign_file(short_sequence: Path, tmp_path: Path) -> None:
+    from app.session import session_of, write_session
+    from app.state import AppState
+    from app.viewer import export_state_rerun
+    from slam.errors import InputError
+
+    state = AppState.open(short_sequence, cache_dir=tmp_path / "cache")
+    foreign = tmp_path / "talk.rrd"
+    foreign.write_bytes(b"RRF2 a recording of another application")
+    with pytest.raises(InputError, match="not a slamscope rerun recording"):
+        export_state_rerun(state, foreign, every=60)
+    assert foreign.read_bytes() == b"RRF2 a recording of another application"
+    notes = tmp_path / "notes.json"
+    notes.write_text('{"mine": true}\n')
+    with pytest.raises(InputError):
+        write_session(session_of(state, str(short_sequence)), notes)
+    assert notes.read_text() == '{"mine": true}\n'
+    export_state_rerun(state, tmp_path / "ok.rrd", every=60)
+    export_state_rerun(state, tmp_path / "ok.rrd", every=60)  # its own earlier recording
