@@ -9,10 +9,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from sklearn.multioutput import MultiOutputRegressor
+from sklearn.neighbors import KDTree
 from sklearn.svm import SVR
 
 from model.train import TrainSettings, windows_of
 from model.windows import Normaliser, decode_outputs, encode_inputs, window_indices
+from slam.geometry import wrap_angle
 
 
 @dataclass
@@ -42,4 +44,38 @@ def correct_svr(model: SvrModel, slam: np.ndarray) -> np.ndarray:
     out = model.normaliser.inverse(model.regressor.predict(x))
     fixed = slam.copy()
     fixed[ends] = decode_outputs(slam, out, s.window, s.encoding, ends)
+    return fixed
+
+
+@dataclass
+class NearestNeighbourModel:
+    """The memorisation ceiling: each window gets the correction (ground truth - SLAM) of the
+    training window whose last SLAM position is nearest. It knows nothing but where the robot was,
+    so whatever it gains on a split shows how much that split rewards remembering training poses."""
+
+    tree: KDTree
+    corrections: np.ndarray  # (M, 3): ground truth - SLAM at each training window's last pose
+    window: int
+
+
+def train_nearest(train_pairs, window: int) -> NearestNeighbourModel:
+    keys, corrections = [], []
+    for p in train_pairs:
+        ends = window_indices(len(p.slam), window)
+        keys.append(p.slam[ends, :2])
+        delta = p.ground_truth[ends] - p.slam[ends]
+        delta[:, 2] = wrap_angle(delta[:, 2])
+        corrections.append(delta)
+    if not keys or not sum(len(k) for k in keys):
+        raise ValueError(f"no training trajectory is longer than the window ({window} poses)")
+    return NearestNeighbourModel(KDTree(np.concatenate(keys)), np.concatenate(corrections), window)
+
+
+def correct_nearest(model: NearestNeighbourModel, slam: np.ndarray) -> np.ndarray:
+    ends = window_indices(len(slam), model.window)
+    fixed = slam.copy()
+    if len(ends):
+        nearest = model.tree.query(slam[ends, :2], k=1, return_distance=False)[:, 0]
+        fixed[ends] = slam[ends] + model.corrections[nearest]
+        fixed[ends, 2] = wrap_angle(fixed[ends, 2])
     return fixed

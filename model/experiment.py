@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from model.baselines import correct_svr, train_svr
+from model.baselines import correct_nearest, correct_svr, train_nearest, train_svr
 from model.dataset import TrajectoryPair
 from model.train import TrainSettings, correct, mean_ate, save_checkpoint, train
+from model.windows import window_indices
 from slam.fileio import atomic_directory
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
@@ -62,6 +63,13 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
         return _run_experiment(pairs, tmp, methods, base, split, progress, test_names)
 
 
+NEAREST = "1-NN (memorisation ceiling)"
+SPLITS = ("trajectory", "random-windows")
+RANDOM_WINDOWS = ("random windows, 70/15/15 over single windows as the paper (LEAKY: test windows share poses with "
+                  "training windows, so this measures memorisation)")
+MAX_SCORED_TRAIN_WINDOWS = 3000  # Table IV's train row under the per-window split: a seeded sample
+
+
 def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
                     split: str, progress: bool, test_names: list[str] | None) -> dict:
     if test_names:
@@ -70,11 +78,28 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
     elif split == "trajectory":
         train_p, val_p, test_p = split_by_trajectory(pairs, base.seed)
     else:
-        train_p, val_p, test_p = _random_window_split(pairs, base)
+        split = RANDOM_WINDOWS
+        train_p, val_p, test_p = random_window_split(pairs, base.window, base.seed)
     start = base.window - 1
-    results: dict = {"split": split, "train": [p.name for p in train_p], "validation": [p.name for p in val_p],
-                     "test": [p.name for p in test_p], "window": base.window, "methods": {}}
+    per_window = split == RANDOM_WINDOWS
+    results: dict = {"split": split, "window": base.window, "methods": {}}
+    if per_window:  # tens of thousands of single windows: the trajectories they came from, and counts
+        results.update({f"{name}_windows": len(group) for name, group in (("train", train_p), ("validation", val_p),
+                                                                           ("test", test_p))})
+        results["trajectories"] = sorted({_source(p) for p in pairs})
+    else:
+        results.update({"train": [p.name for p in train_p], "validation": [p.name for p in val_p],
+                        "test": [p.name for p in test_p]})
+    scored_train = train_p
+    if per_window and len(train_p) > MAX_SCORED_TRAIN_WINDOWS:
+        pick = np.random.default_rng(base.seed).choice(len(train_p), MAX_SCORED_TRAIN_WINDOWS, replace=False)
+        scored_train = [train_p[i] for i in sorted(pick)]
+    scored = scored_train + val_p + test_p
     corrected: dict[str, dict[str, np.ndarray]] = {}
+    # The memorisation ceiling sits beside every method, whatever --methods says.
+    nearest = train_nearest(train_p, base.window)
+    corrected["nearest"] = {p.name: correct_nearest(nearest, p.slam) for p in scored}
+    names = {**METHODS, "nearest": NEAREST}
     for method in methods:
         settings = replace(base, architecture=method if method != "svr" else "stacked")
         if method == "svr":
@@ -88,27 +113,28 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
             raw = replace(trained.settings, gain=1.0)
             corrected[f"{method} raw"] = {p.name: correct(trained.model, raw, trained.normaliser, p.slam) for p in test_p}
             if method == "stacked":
-                save_checkpoint(trained, out / "stacked.pt", {"dataset": results["train"], "validation": results["validation"],
-                                                              "test": results["test"]})
-        corrected[method] = {p.name: fix(p.slam) for p in train_p + val_p + test_p}
+                save_checkpoint(trained, out / "stacked.pt", {k: results[k] for k in ("split", "train", "validation", "test",
+                                                                                      "trajectories") if k in results})
+        corrected[method] = {p.name: fix(p.slam) for p in scored}
         results["methods"][method] = {"meta": {k: v for k, v in meta.items() if k != "history"}}
-    # Table III: mean ATE per test trajectory.
+    columns = ["nearest", *methods]
+    # Table III: mean ATE per test trajectory (under the per-window split: over its test windows).
     table3 = []
-    for p in test_p:
-        row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
-        for m in methods:
-            row[METHODS[m]] = mean_ate(corrected[m][p.name], p.ground_truth, start)
+    for source, group in _by_source(test_p).items():
+        row = {"trajectory": source, "SLAM input": _mean(group, None, start)}
+        for m in columns:
+            row[names[m]] = _mean(group, corrected[m], start)
         # The networks' own output, before the gain fitted on validation scales it.
         for m in methods:
             if f"{m} raw" in corrected:
-                row[f"{METHODS[m]} (gain 1)"] = mean_ate(corrected[f"{m} raw"][p.name], p.ground_truth, start)
+                row[f"{names[m]} (gain 1)"] = _mean(group, corrected[f"{m} raw"], start)
         table3.append(row)
-    # Table IV: mean ATE over the train / validation / test sets, SLAM input and stacked LSTM.
+    # Table IV: mean ATE over the train / validation / test sets.
     table4 = []
-    for name, group in (("train", train_p), ("validation", val_p), ("test", test_p)):
-        row = {"set": name, "SLAM input": float(np.mean([mean_ate(p.slam, p.ground_truth, start) for p in group]))}
-        for m in methods:
-            row[METHODS[m]] = float(np.mean([mean_ate(corrected[m][p.name], p.ground_truth, start) for p in group]))
+    for name, group in (("train", scored_train), ("validation", val_p), ("test", test_p)):
+        row = {"set": name, "SLAM input": _mean(group, None, start)}
+        for m in columns:
+            row[names[m]] = _mean(group, corrected[m], start)
         table4.append(row)
     results["table3"], results["table4"] = table3, table4
     gains = {METHODS[m]: results["methods"][m]["meta"]["gain"] for m in methods if "gain" in results["methods"][m]["meta"]}
@@ -117,9 +143,26 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
     _write_table(out / "table4", table4, f"Table IV: mean ATE (m) per set (split: {split})")
     if "stacked" in methods:
         # The plots show the network's own output (gain 1), which the fitted gain may scale down to nothing.
-        results["theta_pearson_r"] = _plots(out, test_p, corrected.get("stacked raw", corrected["stacked"]), start)
+        fixed = corrected.get("stacked raw", corrected["stacked"])
+        results["theta_pearson_r"] = _plots(out, [] if per_window else test_p, fixed, start, test_p)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     return results
+
+
+def _source(p: TrajectoryPair) -> str:
+    return str(p.params.get("source", p.name)) if isinstance(p.params, dict) else p.name
+
+
+def _by_source(pairs: list[TrajectoryPair]) -> dict[str, list[TrajectoryPair]]:
+    groups: dict[str, list[TrajectoryPair]] = {}
+    for p in pairs:
+        groups.setdefault(_source(p), []).append(p)
+    return groups
+
+
+def _mean(group: list[TrajectoryPair], fixed: dict[str, np.ndarray] | None, start: int) -> float:
+    """Mean over the group of each pair's mean ATE (a single window's: the error at its last pose)."""
+    return float(np.mean([mean_ate(p.slam if fixed is None else fixed[p.name], p.ground_truth, start) for p in group]))
 
 
 def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out: Path,
@@ -146,18 +189,24 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
     return rows
 
 
-def _random_window_split(pairs: list[TrajectoryPair], base: TrainSettings):
-    """The paper's split, for comparison only: consecutive blocks of each trajectory's poses are
-    dealt 70/15/15, so windows at block edges see poses of another set."""
-    rng = np.random.default_rng(base.seed)
-    sets: dict[str, list[TrajectoryPair]] = {"train": [], "validation": [], "test": []}
+def random_window_split(pairs: list[TrajectoryPair], window: int, seed: int, shares=(0.7, 0.15, 0.15)):
+    """The paper's split, for comparison only: every single window (the current pose and the
+    `window - 1` before it) is dealt to train / validation / test at random, so a test window's
+    poses are, all but one, inputs of training windows too. Each window becomes a pair of `window`
+    poses (views into the trajectory, not copies) whose last pose is the one scored; its source
+    trajectory is kept in params["source"]."""
+    rng = np.random.default_rng(seed)
+    sets: tuple[list[TrajectoryPair], ...] = ([], [], [])
     for p in pairs:
-        blocks = np.array_split(np.arange(len(p.slam)), 20)
-        for k, idx in enumerate(blocks):
-            which = rng.choice(["train", "validation", "test"], p=[0.7, 0.15, 0.15])
-            lo, hi = max(0, idx[0] - base.window + 1), idx[-1] + 1
-            sets[which].append(TrajectoryPair(f"{p.name}-b{k}", p.stamps[lo:hi], p.slam[lo:hi], p.ground_truth[lo:hi], p.params))
-    return sets["train"], sets["validation"], sets["test"]
+        ends = window_indices(len(p.slam), window)
+        which = rng.choice(3, size=len(ends), p=list(shares))
+        for e, k in zip(ends, which, strict=True):
+            lo = e - window + 1
+            sets[k].append(TrajectoryPair(f"{p.name}-w{e}", p.stamps[lo:e + 1], p.slam[lo:e + 1], p.ground_truth[lo:e + 1],
+                                          {"source": p.name}))
+    if not all(sets):
+        raise ValueError(f"too few windows of {window} poses for a 70/15/15 split by window")
+    return sets
 
 
 def _write_table(stem: Path, rows: list[dict], title: str) -> None:
@@ -172,14 +221,15 @@ def _write_table(stem: Path, rows: list[dict], title: str) -> None:
     stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
-def _plots(out: Path, test_p: list[TrajectoryPair], fixed: dict[str, np.ndarray], start: int) -> float:
+def _plots(out: Path, plotted: list[TrajectoryPair], fixed: dict[str, np.ndarray], start: int,
+           scored: list[TrajectoryPair]) -> float:
+    """A trajectory plot per pair of `plotted`; theta's regression over every pair of `scored`."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    thetas_true, thetas_pred = [], []
-    for p in test_p:
+    for p in plotted:
         c = fixed[p.name]
         fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5))
         a.plot(p.ground_truth[:, 0], p.ground_truth[:, 1], "k-", label="ground truth")
@@ -197,6 +247,9 @@ def _plots(out: Path, test_p: list[TrajectoryPair], fixed: dict[str, np.ndarray]
         fig.tight_layout()
         fig.savefig(out / f"trajectory-{p.name}.png", dpi=90)
         plt.close(fig)
+    thetas_true, thetas_pred = [], []
+    for p in scored:
+        c = fixed[p.name]
         thetas_true.append(p.ground_truth[start:, 2])
         thetas_pred.append(p.ground_truth[start:, 2] + np.angle(np.exp(1j * (c[start:, 2] - p.ground_truth[start:, 2]))))
     t, q = np.concatenate(thetas_true), np.concatenate(thetas_pred)

@@ -121,9 +121,30 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
         assert (tmp_path / name).exists(), name
     assert {"SLAM input", "Stacked LSTM", "SNN", "SVM"} <= set(results["table3"][0])
     assert [r["set"] for r in results["table4"]] == ["train", "validation", "test"]
-    assert -1.0 <= results["theta_pearson_r"] <= 1.0
+    assert results["theta_pearson_r"] > 0.5  # headings along circles: even 3 epochs follow them
+    assert "1-NN (memorisation ceiling)" in results["table3"][0]
     labelled = run_experiment(pairs, tmp_path / "random", ["shallow"], base, split="random-windows", progress=False)
-    assert labelled["split"] == "random-windows" and "random-windows" in (tmp_path / "random" / "table3.md").read_text()
+    assert "LEAKY" in labelled["split"] and "LEAKY" in (tmp_path / "random" / "table3.md").read_text()
+    # One row per source trajectory, not per window.
+    assert sorted(r["trajectory"] for r in labelled["table3"]) == sorted(p.name for p in pairs)
+
+
+def test_random_window_split_deals_single_windows_and_rewards_memorising() -> None:
+    from model.baselines import correct_nearest, train_nearest
+    from model.experiment import random_window_split
+    from model.train import mean_ate
+
+    pairs = _pairs(4, 6)
+    train_p, val_p, test_p = random_window_split(pairs, window=10, seed=0)
+    every = [(p.params["source"], p.name) for p in train_p + val_p + test_p]
+    assert len(every) == len(set(every)) == sum(len(p.slam) - 9 for p in pairs)  # each window in exactly one set
+    assert all(len(p.slam) == 10 for p in test_p)
+    assert 0.6 < len(train_p) / len(every) < 0.8 and 0.1 < len(test_p) / len(every) < 0.2
+    # The bias of _pairs is learnable by memorising where the robot was: the 1-NN ceiling removes most of it.
+    nearest = train_nearest(train_p, 10)
+    before = np.mean([mean_ate(p.slam, p.ground_truth, 9) for p in test_p])
+    after = np.mean([mean_ate(correct_nearest(nearest, p.slam), p.ground_truth, 9) for p in test_p])
+    assert after < 0.2 * before, (before, after)
 
 
 def test_correct_command(tmp_path: Path) -> None:
