@@ -323,8 +323,8 @@ class Viewer:
     def _draw_static(self) -> None:
         scene = self.server.scene
         world = self.state.sequence.world
-        if world and len(world.get("bounds", ())) == 2:
-            (x0, y0), (x1, y1) = world["bounds"]
+        if world and len(world.get("bounds", ())) == 4:  # worlds store [x0, y0, x1, y1]
+            x0, y0, x1, y1 = world["bounds"]
         else:  # the area the robot drove, with a margin
             path = self.state.aligned(self.state.solution.trajectory)[:, :2]
             (x0, y0), (x1, y1) = path.min(axis=0) - 2.0, path.max(axis=0) + 2.0

@@ -1,1 +1,2 @@
-"""Error reduction for semantic SLAM trajectories (stacked LSTM and baselines); see issue 4."""
+"""Error reduction for semantic SLAM trajectories (the paper's stacked LSTM and its baselines):
+windows, networks, training, experiments, the architecture search and the shipped models."""

@@ -1,10 +1,12 @@
 """Frames and transforms: planar poses, SE(3) from TUM quaternions, the base-to-camera mount.
 
-Conventions (see DESIGN.md): world z up; base x forward, y left, z up; camera optical frame
+Conventions (README, "Frames and conventions"): world z up; base x forward, y left, z up; camera optical frame
 z forward, x right, y down. Quaternions are TUM's order (qx, qy, qz, qw).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -148,3 +150,38 @@ def interpolate_planar(stamps: np.ndarray, pose: np.ndarray, query: np.ndarray) 
     )
     out[:, 2] = wrap_angle(out[:, 2])
     return out
+
+
+# The planar robot model (camera at a fixed height, level) is taken to hold while the camera stays
+# within these of it; a handheld capture goes well beyond.
+PLANAR_HEIGHT_TOLERANCE = 0.3  # metres off the camera's mean height
+PLANAR_TILT_TOLERANCE = 20.0  # degrees of pitch or roll
+
+
+@dataclass
+class Planarity:
+    """How far a camera's poses (optical frame in a z-up world) stray from the planar model."""
+
+    height_offset: float  # metres: the largest distance from the mean height
+    pitch: float  # degrees: the largest elevation of the optical axis, up or down
+    roll: float  # degrees: the largest tilt of the image's x axis
+
+    @property
+    def holds(self) -> bool:
+        return (self.height_offset <= PLANAR_HEIGHT_TOLERANCE and self.pitch <= PLANAR_TILT_TOLERANCE
+                and self.roll <= PLANAR_TILT_TOLERANCE)
+
+    def as_dict(self) -> dict:
+        return {"height_offset_max_m": round(self.height_offset, 4), "pitch_max_deg": round(self.pitch, 2),
+                "roll_max_deg": round(self.roll, 2), "planar": self.holds}
+
+
+def planarity(xyz: np.ndarray, quat: np.ndarray) -> Planarity:
+    """Planarity of camera optical-frame poses (N,3 positions, N,4 quaternions) in a z-up world."""
+    r = quat_to_matrix(quat)
+    # Optical axis (column 2) and image x axis (column 0) in the world: their z parts are the sines
+    # of pitch and roll; both are 0 for the level mount.
+    pitch = np.degrees(np.arcsin(np.clip(r[:, 2, 2], -1, 1)))
+    roll = np.degrees(np.arcsin(np.clip(r[:, 2, 0], -1, 1)))
+    z = xyz[:, 2]
+    return Planarity(float(np.max(np.abs(z - z.mean()))), float(np.max(np.abs(pitch))), float(np.max(np.abs(roll))))
