@@ -10,6 +10,7 @@ from pathlib import Path
 
 from app.argtypes import COUNT, NON_NEGATIVE, PORT, POSITIVE, PROBABILITY, SYSTEMATIC_ERROR, ZERO_OR_MORE, integer
 from slam.errors import InputError
+from slam.presets import PRESETS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,6 +29,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=ZERO_OR_MORE, default=0)
     p.add_argument("--wheel-radius-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (fraction)")
     p.add_argument("--wheelbase-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (fraction)")
+    p.add_argument("--preset", choices=PRESETS, help="paper: the paper's odometry error (wheelbase 10 %%, wheel radius "
+                   "5 %%); flags given with it override its values")
     p.add_argument("--out", required=True, type=Path)
     p.set_defaults(func=cmd_simulate)
 
@@ -55,6 +58,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--detector-seed", type=ZERO_OR_MORE, help="simulated detector: seed of its noise")
     p.add_argument("--cluster-tolerance", type=POSITIVE, help="metres between points of one cluster")
     p.add_argument("--align", choices=("none", "se2", "se3"), help="alignment for the ATE in metrics.json")
+    p.add_argument("--preset", choices=PRESETS, help="paper: the paper's SLAM set-up (no robust kernel, a detector "
+                   "missing 30 %% with 8 px box jitter); flags given with it override its values")
     p.add_argument("--cache-dir", type=Path, help="front-end cache (default ~/.cache/slamscope)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the front-end cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -136,6 +141,7 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=COUNT, default=2)
     p.add_argument("--wheelbase-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.03)")
     p.add_argument("--wheel-radius-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.01)")
+    p.add_argument("--preset", choices=PRESETS, help="simulate and run each trajectory with this preset (see simulate, run)")
     p.add_argument("--tum", nargs=2, action="append", default=[], metavar=("ESTIMATE", "GROUND_TRUTH"),
                    help="instead of simulating: another system's real trajectory and its ground truth, TUM format "
                    "(repeatable); the estimate is anchored at its first pose")
@@ -156,7 +162,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise InputError(f"--count must be at least 1, found {args.count}")
     pairs = build_dataset(args.out, args.world, args.count, args.frames, args.seed, args.trajectory, args.workers,
                           trajectory_from=args.trajectory_from or None,
-                          odometry_errors=(args.wheelbase_error, args.wheel_radius_error))
+                          odometry_errors=(args.wheelbase_error, args.wheel_radius_error), preset=args.preset)
     print(summary(pairs))
     print(f"wrote {args.out}")
     return 0
@@ -168,7 +174,8 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--methods", default="stacked,vanilla,bidirectional,shallow,deep,svr")
     p.add_argument("--split", choices=("trajectory", "random-windows"), default="trajectory",
-                   help="by whole trajectories (the headline), or the paper's random split (test windows overlap)")
+                   help="by whole trajectories (the headline), or the paper's: single windows dealt 70/15/15 at random "
+                   "(LEAKY: test windows share poses with training ones; labelled so in every table)")
     p.add_argument("--encoding", choices=("absolute", "relative"), default="absolute")
     p.add_argument("--window", type=integer(2), default=30)
     p.add_argument("--stride", type=COUNT, default=1, help="poses between training windows")
@@ -307,6 +314,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     settings = SimulationSettings(world=args.world, trajectory=args.trajectory, trajectory_from=args.trajectory_from,
                                   frames=args.frames, seed=args.seed)
+    if args.preset:
+        from slam.presets import apply_simulation_preset
+
+        apply_simulation_preset(settings, args.preset)
     if args.wheel_radius_error is not None:
         settings.odometry_noise.wheel_radius_error = args.wheel_radius_error
     if args.wheelbase_error is not None:
@@ -329,6 +340,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         topics[role] = topic
     s = RunSettings(align=args.align, detector_name=args.detector, classes=args.classes, camera_file=args.camera,
                     topics=topics or None)
+    if args.preset:
+        from slam.presets import apply_run_preset
+
+        apply_run_preset(s, args.preset)
     if args.yolo_size is not None:
         s.yolo.input_size = args.yolo_size
     if args.confidence is not None:

@@ -39,16 +39,20 @@ class TrajectoryPair:
 def simulate_pair(job: dict) -> TrajectoryPair:
     """Simulate in memory (no images written), run the front-end and iSAM2, return the pair."""
     from slam.pipeline import solve
+    from slam.presets import apply_run_preset, apply_simulation_preset
     from slam.run import RunSettings, frontend_for
     from slam.sim.simulate import SimulatedSequence, SimulationSettings
 
     settings = SimulationSettings(world=job["world"], trajectory=job["trajectory"], frames=job["frames"], seed=job["seed"],
                                   trajectory_from=job.get("trajectory_from"))
+    run_settings = RunSettings()
+    if job.get("preset"):
+        apply_simulation_preset(settings, job["preset"])
+        apply_run_preset(run_settings, job["preset"])
     for key in ("wheelbase_error", "wheel_radius_error"):
         if job.get(key) is not None:
             setattr(settings.odometry_noise, key, job[key])
     sequence = SimulatedSequence(settings)
-    run_settings = RunSettings()
     run_settings.detector.seed = job["seed"]
     frontend = frontend_for(sequence, run_settings, cache_dir=None, progress=False)
     solution = solve(frontend, run_settings.association, run_settings.backend)
@@ -59,7 +63,8 @@ def simulate_pair(job: dict) -> TrajectoryPair:
 
 def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, trajectory: str = "loop",
                   workers: int = 2, progress: bool = True, trajectory_from: list[str] | None = None,
-                  odometry_errors: tuple[float | None, float | None] = (None, None)) -> list[TrajectoryPair]:
+                  odometry_errors: tuple[float | None, float | None] = (None, None),
+                  preset: str | None = None) -> list[TrajectoryPair]:
     """`count` trajectories with seeds seed, seed+1, ... ("mixed": loop and random in turn), run on
     `workers` processes; written atomically to `out`."""
     from tqdm import tqdm
@@ -71,7 +76,7 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
     kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
     jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
              "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
-             "wheel_radius_error": odometry_errors[1]} for k in range(count)]
+             "wheel_radius_error": odometry_errors[1], "preset": preset} for k in range(count)]
     if trajectory_from:  # real paths (e.g. TUM ground truths) in turn, each with its own seeds
         for k, job in enumerate(jobs):
             source = trajectory_from[k % len(trajectory_from)]
@@ -83,7 +88,7 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
                          disable=not progress):
             pairs.append(pair)
     write_dataset(out, pairs, {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames,
-                               "seed": seed, "trajectory_from": trajectory_from}, inputs)
+                               "seed": seed, "trajectory_from": trajectory_from, "preset": preset}, inputs)
     return pairs
 
 

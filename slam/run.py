@@ -34,6 +34,7 @@ class RunSettings:
     classes: str | None = None  # class names file for an ONNX detector
     camera_file: Path | None = None  # intrinsics that override the sequence's
     topics: dict[str, str] | None = None  # ROS bag topic names that override the TUM ones
+    preset: str | None = None  # slam.presets: the bundle the settings started from
 
 
 def make_detector(sequence: Sequence, settings: RunSettings, cache_dir: Path | None) -> Detector:

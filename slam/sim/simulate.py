@@ -32,6 +32,7 @@ class SimulationSettings:
     start_time: float = 0.0
     depth_noise: DepthNoise = field(default_factory=DepthNoise)
     odometry_noise: OdometryNoise = field(default_factory=OdometryNoise)
+    preset: str | None = None  # slam.presets: the bundle the noise settings started from
 
     def as_dict(self) -> dict:
         return asdict(self)

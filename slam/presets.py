@@ -1,0 +1,55 @@
+"""Named bundles of settings. `paper` reproduces the error sources and SLAM set-up of Azzam et al.
+(2021) rather than our own, better SLAM: the defaults stay ours.
+
+Where each setting comes from (the paper's section on the simulated data and SLAM back-end):
+* odometry: the standard odometry motion model (rot1, trans, rot2 with alpha1..alpha4) of the
+  paper's Fig. 3, with a systematic part large enough to drift as its trajectories do (wheelbase
+  error 10 %, wheel radius error 5 %; the paper gives no figures, these put the SLAM error in its
+  Table III band of 0.17-0.71 m);
+* measurements: the centroid of the visible part of an occluded object (our segmentation always
+  does this) with sigmas set from the object's size (our ObservationSettings always do this);
+  a detector that misses 30 % of visible objects and whose box edges jitter by 8 px, so that
+  the visible parts, and with them the centroids, change from frame to frame;
+* back-end: Gaussian noise as the paper assumes, so no robust kernel on the landmark factors.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from slam.errors import InputError
+
+if TYPE_CHECKING:
+    from slam.run import RunSettings
+    from slam.sim.simulate import SimulationSettings
+
+PRESETS = ("paper",)
+
+PAPER_ODOMETRY = {"wheelbase_error": 0.10, "wheel_radius_error": 0.05}
+PAPER_DETECTOR = {"miss_rate": 0.3, "box_jitter": 8.0}
+PAPER_BACKEND = {"robust": "none"}
+
+
+def _check(name: str) -> None:
+    if name not in PRESETS:
+        raise InputError(f"--preset {name!r}: unknown; expected one of {', '.join(PRESETS)}")
+
+
+def apply_simulation_preset(settings: SimulationSettings, name: str) -> SimulationSettings:
+    """The preset's odometry error sources; flags given after it override single values."""
+    _check(name)
+    for key, value in PAPER_ODOMETRY.items():
+        setattr(settings.odometry_noise, key, value)
+    settings.preset = name
+    return settings
+
+
+def apply_run_preset(settings: RunSettings, name: str) -> RunSettings:
+    """The preset's detector noise and back-end; flags given after it override single values."""
+    _check(name)
+    for key, value in PAPER_DETECTOR.items():
+        setattr(settings.detector, key, value)
+    for key, value in PAPER_BACKEND.items():
+        setattr(settings.backend, key, value)
+    settings.preset = name
+    return settings
