@@ -45,7 +45,12 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--yolo-size", type=integer(32, 4096, what="a size in pixels from 32 to 4096"),
                    help="YOLO input size in pixels (default 416; ONNX 640)")
     p.add_argument("--confidence", type=PROBABILITY, help="detection confidence threshold (default 0.25)")
-    p.add_argument("--camera", type=Path, help="intrinsics file (JSON, or TUM's 'fx fy cx cy d0..d4')")
+    p.add_argument("--camera", type=Path, help="intrinsics file (JSON, an ORB-SLAM2 settings .yaml, or TUM's "
+                   "'fx fy cx cy d0..d4')")
+    p.add_argument("--depth-scale", type=POSITIVE, metavar="N", help="depth PNG units per metre (default: the camera "
+                   "file's depth_scale / DepthMapFactor, else 5000 as TUM; RealSense: 1000)")
+    p.add_argument("--restamp", type=POSITIVE, metavar="HZ", help="stamp frame i at i / HZ seconds (for lists whose "
+                   "timestamps are not increasing); ground truth and odometry files are then not used")
     p.add_argument("--topic", action="append", default=[], metavar="ROLE=TOPIC",
                    help="ROS bag topic for a role: rgb, depth, camera_info, odometry, tf (repeatable)")
     p.add_argument("--assoc-threshold", type=POSITIVE, help="metres (default 1.0)")
@@ -339,7 +344,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise InputError(f"--topic {item!r}: expected ROLE=TOPIC, e.g. rgb=/camera/rgb/image_color")
         topics[role] = topic
     s = RunSettings(align=args.align, detector_name=args.detector, classes=args.classes, camera_file=args.camera,
-                    topics=topics or None)
+                    topics=topics or None, depth_scale=args.depth_scale, restamp=args.restamp)
     if args.preset:
         from slam.presets import apply_run_preset
 
@@ -369,7 +374,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     metrics, errors = run(args.sequence, args.out, s, cache_dir=args.cache_dir, use_cache=not args.no_cache,
                           progress=not args.quiet)
     if metrics["odometry_source"] != "wheel":
-        print(f"odometry: {metrics['odometry_source']} (the sequence has no wheel odometry)")
+        failures = metrics.get("visual_odometry", {}).get("failures", 0)
+        print(f"odometry: {metrics['odometry_source']} (the sequence has no wheel odometry; it failed on {failures} "
+              f"of {metrics['frames']} frames, which got a weak motion prior)")
     print(f"{metrics['frames']} frames, {metrics['landmarks']} landmarks, {metrics['observations']} observations "
           f"(front-end {metrics['timing']['frontend_s']} s, back-end {metrics['timing']['backend_s']} s)")
     for name, err in errors.items():

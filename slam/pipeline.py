@@ -15,10 +15,10 @@ import numpy as np
 from tqdm import tqdm
 
 from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator
-from slam.backend import BackendSettings, ISAM2Backend, batch_solve
+from slam.backend import BackendSettings, ISAM2Backend, Repair, batch_solve
 from slam.detect import Detector
-from slam.geometry import between, compose
-from slam.segment import ObservationSettings, Segmenter, observe
+from slam.geometry import between, compose, matrix_to_quat
+from slam.segment import ObservationSettings, Segmenter, observe, plausible_range
 from slam.sources import Sequence
 from slam.types import Association, Cluster, Detection, FrameRecord, Observation
 
@@ -85,18 +85,25 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
         for i in range(len(sequence)):
             frame = sequence.frame(i)
             depth = frame.depth()
+            failure, camera_pose = None, None
             if vo is not None:
-                pose = compose(pose, vo.step(frame.rgb(), depth))[0]
+                step = vo.step(frame.rgb(), depth)
+                pose, failure = compose(pose, step.delta)[0], step.failure
+                camera_pose = np.concatenate([vo.camera_pose[:3, 3], matrix_to_quat(vo.camera_pose[:3, :3])])
             if i in cached:
                 detections = cached[i]
             else:
                 detections = cached[i] = detector.detect(frame)
                 fresh = True
             clusters = [segmenter.segment(depth, d) for d in detections]
-            observations = [observe(c, k, detections[k].label, observation) for k, c in enumerate(clusters) if c is not None]
+            # A cluster at a range no camera measures (bad depth) is kept in the record but not observed.
+            observations = [o for o in (observe(c, k, detections[k].label, observation)
+                                        for k, c in enumerate(clusters) if c is not None)
+                            if plausible_range(o, observation)]
             odo = pose.copy() if odometry is None else odometry[i].copy()
             records.append(FrameRecord(i, frame.stamp, odo, detections, clusters, observations,
-                                       ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy()))
+                                       ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy(),
+                                       odometry_failure=failure, camera_pose=camera_pose))
             bar.update()
     if det_file is not None and fresh:
         save_detections(cached, det_file)
@@ -172,7 +179,8 @@ def load_records(folder: Path) -> list[FrameRecord]:
                 [Association(a["observation"], a["landmark"], a["new"], np.nan if a["distance"] is None else a["distance"])
                  for a in d["associations"]],
                 vec(d["estimate"]), vec(d["ground_truth"]),
-                {int(k): np.array(v) for k, v in d.get("landmarks", {}).items()}))
+                {int(k): np.array(v) for k, v in d.get("landmarks", {}).items()},
+                d.get("odometry_failure"), vec(d.get("camera_pose"))))
     return records
 
 
@@ -198,6 +206,7 @@ class Solution:
     landmarks: list[Landmark]
     settings: dict = field(default_factory=dict)
     pose_covariances: np.ndarray | None = None  # (N,3,3) marginals of x, y, theta after the last frame
+    repairs: list[Repair] = field(default_factory=list)  # what the back-end did about indeterminate systems
 
     @property
     def odometry(self) -> np.ndarray:
@@ -228,7 +237,13 @@ def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
         if associator.settings.mahalanobis and landmarks.ids:
             landmarks.covariances = isam.landmark_covariances()
         assocs = associator.associate(r.observations, guess, landmarks, next_id)
-        estimate = isam.add_frame(delta, guess, r.observations, assocs)
+        estimate = isam.add_frame(delta, guess, r.observations, assocs, weak=r.odometry_failure is not None)
+        if isam.dropped:  # a repair took these observations out of the graph: they are not associated either
+            assocs = [a for a in assocs if a.landmark not in isam.dropped]
+        if isam.removed & set(landmarks.ids):  # ... and left these landmarks with no observation at all
+            keep = [j for j, k in enumerate(landmarks.ids) if k not in isam.removed]
+            landmarks.ids, landmarks.labels = [landmarks.ids[j] for j in keep], [landmarks.labels[j] for j in keep]
+            landmarks.positions = isam.landmark_positions()
         for a in assocs:
             counts[a.landmark] = counts.get(a.landmark, 0) + 1
             if a.new:
@@ -245,7 +260,7 @@ def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
     positions, covs = isam.landmark_positions(), isam.landmark_covariances()
     final = [Landmark(k, landmarks.labels[j], positions[j], covs[j], counts[k], first[k]) for j, k in enumerate(landmarks.ids)]
     settings = {"associator": associator.settings_dict(), "backend": isam.settings_dict()}
-    return Solution(out, isam.trajectory(), final, settings, isam.pose_covariances())
+    return Solution(out, isam.trajectory(), final, settings, isam.pose_covariances(), isam.repairs)
 
 
 def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
@@ -289,13 +304,16 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
     sums = {k: sums[row[k]] for k in landmarks.ids}
     guess = {k: sums[k] / counts[k] for k in landmarks.ids}
     settings = backend or BackendSettings()
-    trajectory, positions, covs = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], poses,
-                                              [r.observations for r in records], all_assocs, guess, settings,
-                                              covariances=covariances)
-    out = [replace(r, associations=a, estimate=trajectory[i], landmarks={x.landmark: positions[x.landmark] for x in a})
+    weak = np.array([r.odometry_failure is not None for r in records[1:]], dtype=bool)
+    batch = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], poses, [r.observations for r in records],
+                        all_assocs, guess, settings, covariances=covariances, weak=weak)
+    trajectory, positions, covs = batch.poses, batch.landmarks, batch.covariances
+    # A landmark a repair left unobserved is gone from the map, and so are its associations.
+    out = [replace(r, associations=[x for x in a if x.landmark in positions], estimate=trajectory[i],
+                   landmarks={x.landmark: positions[x.landmark] for x in a if x.landmark in positions})
            for i, (r, a) in enumerate(zip(records, all_assocs, strict=True))]
     nan = np.full((2, 2), np.nan)
     final = [Landmark(k, landmarks.labels[j], positions[k], covs.get(k, nan), counts[k], first[k])
-             for j, k in enumerate(landmarks.ids)]
+             for j, k in enumerate(landmarks.ids) if k in positions]
     return Solution(out, trajectory, final, {"associator": associator.settings_dict(),
-                                             "backend": {"name": "batch-lm", **asdict(settings)}})
+                                             "backend": {"name": "batch-lm", **asdict(settings)}}, repairs=batch.repairs)

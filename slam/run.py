@@ -11,13 +11,13 @@ import numpy as np
 from slam.associate import AssociationSettings
 from slam.backend import BackendSettings
 from slam.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
-from slam.errors import InputError
+from slam.errors import InputError, warn
 from slam.fileio import TumTrajectory, atomic_directory, format_tum_trajectory, to_json
-from slam.geometry import yaw_quat
+from slam.geometry import Planarity, planarity, yaw_quat
 from slam.metrics import TrajectoryError, ate, rpe
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, run_frontend, save_records, solve
 from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
-from slam.sources import Sequence, open_sequence
+from slam.sources import Sequence, depth_scale_hint, open_sequence
 from slam.yolo import YoloSettings
 
 
@@ -34,7 +34,15 @@ class RunSettings:
     classes: str | None = None  # class names file for an ONNX detector
     camera_file: Path | None = None  # intrinsics that override the sequence's
     topics: dict[str, str] | None = None  # ROS bag topic names that override the TUM ones
+    depth_scale: float | None = None  # depth PNG units per metre (None: the camera file's, else TUM's 5000)
+    restamp: float | None = None  # Hz: stamp frame i at i / restamp (lists whose stamps are unusable)
     preset: str | None = None  # slam.presets: the bundle the settings started from
+
+
+def open_run_sequence(path: str | Path, settings: RunSettings) -> Sequence:
+    """The sequence read the way the run settings say (camera file, bag topics, depth scale,
+    re-stamping): the one way a run, the app and the exports open a run's sequence."""
+    return open_sequence(path, settings.camera_file, settings.topics, settings.depth_scale, settings.restamp)
 
 
 def make_detector(sequence: Sequence, settings: RunSettings, cache_dir: Path | None) -> Detector:
@@ -110,8 +118,50 @@ def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
     return landmark_position_errors([(lm.label, lm.position, lm.observations) for lm in solution.landmarks], world)
 
 
+def camera_planarity(sequence: Sequence, solution: Solution) -> tuple[str, Planarity] | None:
+    """How far the camera strays from the planar robot model, and from what: the ground truth's camera
+    poses where the sequence has them, else the visual odometry's SE(3) estimate (relative to the
+    first frame, taken as level); None with wheel odometry and no 3-D ground truth."""
+    truth = getattr(sequence, "ground_truth_camera", None)  # TUM folders and archives keep it
+    if truth is not None and len(truth):
+        return "ground truth", planarity(truth.xyz, truth.quat)
+    poses = np.array([r.camera_pose for r in solution.records if r.camera_pose is not None])
+    if len(poses):
+        return "visual odometry", planarity(poses[:, :3], poses[:, 3:])
+    return None
+
+
+def planarity_warning(sequence: Sequence, found: tuple[str, Planarity] | None) -> str | None:
+    if found is None or found[1].holds:
+        return None
+    source, p = found
+    return (f"{sequence.name}: the camera is not on a planar robot (from the {source}): it moves {p.height_offset:.2f} m "
+            f"off its mean height, pitches up to {p.pitch:.0f} deg and rolls up to {p.roll:.0f} deg (the model allows "
+            "0.3 m and 20 deg); the run goes on with the planar model, so expect larger errors")
+
+
+def robustness_metrics(solution: Solution) -> dict:
+    """What the run did about bad input: visual odometry failures (weak motion priors), observations
+    rejected for their range, back-end repairs. Empty where nothing happened and there is no visual odometry."""
+    out: dict = {}
+    failed = [(r.index, r.odometry_failure) for r in solution.records if r.odometry_failure is not None]
+    if any(r.camera_pose is not None for r in solution.records) or failed:
+        reasons: dict[str, int] = {}
+        for _, why in failed:
+            kind = why.split(" (")[0]
+            reasons[kind] = reasons.get(kind, 0) + 1
+        out["visual_odometry"] = {"failures": len(failed), "frames": [i for i, _ in failed], "reasons": reasons}
+    clusters = sum(c is not None for r in solution.records for c in r.clusters)
+    rejected = clusters - sum(len(r.observations) for r in solution.records)
+    if rejected:
+        out["observations_rejected"] = rejected  # clusters at a range no camera measures
+    if solution.repairs:
+        out["backend_repairs"] = [r.as_dict() for r in solution.repairs]
+    return out
+
+
 def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict,
-              odometry_source: str = "wheel") -> dict:
+              odometry_source: str = "wheel", warnings: list[str] | None = None) -> dict:
     # Simulated wheel odometry starts at the true first pose, so the run lives in the world frame;
     # anything else (visual odometry, a real robot's odom frame) is aligned in the plane first.
     known_start = sequence.world is not None and odometry_source == "wheel"
@@ -128,6 +178,12 @@ def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out
     lm_err = landmark_errors(solution, sequence.world) if align == "none" else None
     if lm_err:
         metrics["landmark_error"] = lm_err
+    metrics.update(robustness_metrics(solution))
+    found = camera_planarity(sequence, solution)
+    if found is not None:
+        metrics["planarity"] = {"source": found[0], **found[1].as_dict()}
+    if warnings:
+        metrics["warnings"] = warnings
     metrics["timing"] = timing
     with atomic_directory(out, "run", [getattr(sequence, "path", None)]) as tmp:
         stamps = solution.stamps
@@ -153,15 +209,27 @@ def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None
         progress: bool = True) -> tuple[dict, dict[str, TrajectoryError]]:
     """Front-end (cached unless use_cache is False), back-end, outputs; returns metrics and ATEs."""
     settings = settings or RunSettings()
-    sequence = open_sequence(sequence_path, settings.camera_file, settings.topics)
+    sequence = open_run_sequence(sequence_path, settings)
+    # Warned as soon as found (a long front-end follows) and kept in metrics.json.
+    warnings = [warn(w) for w in [*getattr(sequence, "warnings", []), depth_scale_hint(sequence)] if w]
     cache_dir = (cache_dir or default_cache_dir()) if use_cache else None
     t0 = time.perf_counter()
     frontend = frontend_for(sequence, settings, cache_dir, progress)
     t1 = time.perf_counter()
     solution = solve(frontend, settings.association, settings.backend, progress)
     t2 = time.perf_counter()
+    failed = [r.index for r in solution.records if r.odometry_failure is not None]
+    if failed:
+        shown = ", ".join(map(str, failed[:8])) + (", ..." if len(failed) > 8 else "")
+        warnings.append(warn(f"{sequence.name}: visual odometry failed on {len(failed)} of {len(solution.records)} "
+                             f"frames ({shown}); they have a weak motion prior"))
+    warnings += [f"frame {r.frame}: the back-end found an indeterminate system near {r.variable}; {r.action}"
+                 for r in solution.repairs]  # (warned by the back-end as it found them)
+    planar = planarity_warning(sequence, camera_planarity(sequence, solution))
+    if planar:
+        warnings.append(warn(planar))
     timing = {"frontend_s": round(t1 - t0, 3), "backend_s": round(t2 - t1, 3)}
-    metrics = write_run(solution, sequence, settings, Path(out), timing, frontend.odometry_source)
+    metrics = write_run(solution, sequence, settings, Path(out), timing, frontend.odometry_source, warnings)
     return metrics, trajectory_errors(solution, metrics["alignment"])
 
 

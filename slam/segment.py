@@ -108,6 +108,18 @@ class ObservationSettings:
     sigma_range_per_size: float = 0.25  # added per metre of the object's size
     sigma_lateral_base: float = 0.03  # metres across the line of sight
     sigma_lateral_per_size: float = 0.2
+    # Ranges (from the base origin, metres) an RGB-D camera cannot have measured an object at: nearer
+    # than its minimum depth (the camera itself is 0.10 m ahead of the base) or farther than any reads.
+    # Such an observation comes from bad depth (a wrong depth scale, a finger on the lens), and one
+    # at range ~0 leaves the landmark's bearing, and with it the back-end's system, indeterminate.
+    min_range: float = 0.25
+    max_range: float = 10.0
+
+
+def plausible_range(obs: Observation, settings: ObservationSettings) -> bool:
+    """Whether an observation's range is one the camera can have measured (and its numbers finite)."""
+    values = (obs.range, obs.bearing, obs.sigma_range, obs.sigma_bearing)
+    return bool(np.isfinite(values).all()) and settings.min_range <= obs.range <= settings.max_range
 
 
 def observe(cluster: Cluster, detection_index: int, label: str, settings: ObservationSettings) -> Observation:

@@ -10,26 +10,32 @@ from pathlib import Path, PurePosixPath
 
 from slam.errors import InputError
 from slam.sources import (
+    ASSOCIATION_FILES,
     Frame,
-    _planar_at,
     associated_file_lists,
+    camera_file_from_dict,
     camera_for,
     decode_depth_png,
     decode_instances,
     decode_rgb,
+    depth_scale_for,
+    load_camera_file,
     read_accelerometer,
+    reading_digest,
+    recorded_poses,
 )
 
 
 class TumArchive:
-    def __init__(self, path: str | Path, camera_file: Path | None = None) -> None:
+    def __init__(self, path: str | Path, camera_file: Path | None = None, depth_scale: float | None = None,
+                 restamp: float | None = None) -> None:
         self.path = Path(path)
         try:
             index = tarfile.open(self.path, "r:*")
             members = {m.name: m for m in index.getmembers() if m.isfile()}
         except (tarfile.TarError, OSError, EOFError) as e:
             raise InputError(f"{self.path}: not a readable archive ({e})") from None
-        lists = sorted(n for n in members if PurePosixPath(n).name == "rgb.txt")
+        lists = sorted(n for n in members if PurePosixPath(n).name in ("rgb.txt", *ASSOCIATION_FILES))
         if not lists:
             raise InputError(f"{self.path}: no rgb.txt inside; expected a TUM RGB-D archive")
         prefix = str(PurePosixPath(lists[0]).parent)
@@ -42,37 +48,46 @@ class TumArchive:
             m = members.get(prefix + name)
             return None if m is None else index.extractfile(m).read().decode()
 
-        rgb_text, depth_text = text("rgb.txt"), text("depth.txt")
-        if depth_text is None:
-            raise InputError(f"{self.path}: no depth.txt inside; expected a TUM RGB-D archive")
         label = f"{self.path}:{prefix}"
-        self.stamps, rgb_names, depth_names = associated_file_lists(Path(label + "rgb.txt"), Path(label + "depth.txt"),
-                                                                    self.path, rgb_text, depth_text)
+        association = next((n for n in ASSOCIATION_FILES if prefix + n in members), None)
+        rgb_text, depth_text = text("rgb.txt"), text("depth.txt")
+        if association is None and (rgb_text is None or depth_text is None):
+            missing = "rgb.txt" if rgb_text is None else "depth.txt"
+            raise InputError(f"{self.path}: no {missing} inside; expected a TUM RGB-D archive")
+        self.stamps, rgb_names, depth_names = associated_file_lists(
+            Path(label + "rgb.txt"), Path(label + "depth.txt"), self.path, rgb_text, depth_text,
+            associations=None if association is None else Path(label + association),
+            associations_text=None if association is None else text(association), restamp=restamp)
         self._rgb = [prefix + n for n in rgb_names]
         self._depth = [prefix + n for n in depth_names]
         for name in (self._rgb[0], self._depth[0]):
             if name not in members:
                 raise InputError(f"{self.path}: {name} is listed but not in the archive")
         cam = text("camera.json")
-        if camera_file is None and cam is not None:
-            from slam.types import Camera
-
-            self.camera = Camera.from_dict(json.loads(cam))
+        if camera_file is not None:
+            intrinsics = load_camera_file(camera_file)
         else:
-            self.camera = camera_for(self.name, camera_file)
+            intrinsics = None if cam is None else camera_file_from_dict(json.loads(cam), label + "camera.json")
+        self.camera = camera_for(self.name) if intrinsics is None else intrinsics.camera
+        self.depth_scale = depth_scale_for(depth_scale, intrinsics)
+        self._digest = reading_digest(self.camera, camera_file, self.depth_scale, restamp)
         world = text("world.json")  # simulated sequences packed as archives keep their world and instance ids
         self.world = None if world is None else json.loads(world)
         self._instances = [prefix + "instances/" + PurePosixPath(n).name for n in self._depth]
         if self._instances[0] not in members:
             self._instances = None
-        gt = text("groundtruth.txt")
-        self.ground_truth = None if gt is None else _planar_at(Path(label + "groundtruth.txt"), self.stamps,
-                                                               "ground truth", True, gt)
-        odo = text("odometry.txt")
-        self.odometry = None if odo is None else _planar_at(Path(label + "odometry.txt"), self.stamps, "odometry", False, odo)
+
+        def listed(name: str) -> tuple[Path, str | None] | None:
+            content = text(name)
+            return None if content is None else (Path(label + name), content)
+
+        poses = recorded_poses(self.path, self.stamps, restamp, listed)
+        self.ground_truth, self.ground_truth_camera = poses.ground_truth, poses.ground_truth_camera
+        self.odometry, self.warnings = poses.odometry, poses.warnings
         self.odometry_source = "wheel" if self.odometry is not None else "none"
         acc = text("accelerometer.txt")
-        self.accelerometer = None if acc is None else read_accelerometer(Path(label + "accelerometer.txt"), acc)
+        self.accelerometer = None if acc is None or restamp is not None else read_accelerometer(
+            Path(label + "accelerometer.txt"), acc)
         index.close()
         # One reader per image kind: each only ever seeks forward while frames are read in order.
         self._readers: dict[str, tarfile.TarFile] = {}
@@ -97,12 +112,14 @@ class TumArchive:
         inst = self._instances[index] if self._instances else None
         return Frame(index, float(self.stamps[index]), str(self.path),
                      lambda: decode_rgb(self._read("rgb", rgb), f"{self.path}:{rgb}"),
-                     lambda: decode_depth_png(self._read("depth", depth), f"{self.path}:{depth}"),
+                     lambda: decode_depth_png(self._read("depth", depth), f"{self.path}:{depth}", self.depth_scale),
                      None if inst is None else (lambda: decode_instances(self._read("instances", inst), f"{self.path}:{inst}")))
 
     def fingerprint(self) -> str:
         st = self.path.stat()
         h = hashlib.sha256(f"{self.path.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode())
+        if self._digest:
+            h.update(self._digest.encode())
         return h.hexdigest()[:16]
 
 

@@ -151,12 +151,16 @@ class FrameRecord:
     ground_truth: np.ndarray | None = None
     # Positions (x, y) of the landmarks observed in this frame, right after its update.
     landmarks: dict[int, np.ndarray] = field(default_factory=dict)
+    # Visual odometry only: why it failed here (the back-end then gives this frame a weak motion
+    # prior), and the camera's SE(3) pose (x y z qx qy qz qw, optical frame) for the planarity check.
+    odometry_failure: str | None = None
+    camera_pose: np.ndarray | None = None
 
     def as_dict(self) -> dict:
         def vec(v: np.ndarray | None) -> list[float] | None:
             return None if v is None else [round(float(x), 6) for x in v]
 
-        return {
+        out = {
             "index": self.index,
             "stamp": self.stamp,
             "odometry": vec(self.odometry),
@@ -168,3 +172,9 @@ class FrameRecord:
             "associations": [a.as_dict() for a in self.associations],
             "landmarks": {str(k): vec(v) for k, v in self.landmarks.items()},
         }
+        # Written only where there is one, so that wheel-odometry records stay as they were.
+        if self.odometry_failure is not None:
+            out["odometry_failure"] = self.odometry_failure
+        if self.camera_pose is not None:
+            out["camera_pose"] = vec(self.camera_pose)
+        return out
