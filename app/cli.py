@@ -539,9 +539,11 @@ def cmd_app(args: argparse.Namespace) -> int:
     import time
 
     from app.session import open_session
-    from app.state import AppState
+    from app.state import AppState, load_model
     from app.viewer import serve
 
+    if args.model:
+        load_model(args.model)  # a bad --model is refused before the front-end runs and the server starts
     session_file, layers = None, None
     if args.target is None:
         from app.demo import demo_sequence

@@ -52,8 +52,13 @@ def _dense(size: int, widths: tuple[int, ...], activation: str) -> list[nn.Modul
     return [*blocks, nn.Linear(size, 3), nn.Sigmoid()]
 
 
+_ACTIVATION_LAYERS: dict[str, type[nn.Module]] = {"sigmoid": nn.Sigmoid, "relu": nn.ReLU, "tanh": nn.Tanh, "swish": nn.SiLU,
+                                                  "linear": nn.Identity}
+ACTIVATIONS = tuple(_ACTIVATION_LAYERS)
+
+
 def _activation(name: str) -> nn.Module:
-    return {"sigmoid": nn.Sigmoid(), "relu": nn.ReLU(), "tanh": nn.Tanh(), "swish": nn.SiLU(), "linear": nn.Identity()}[name]
+    return _ACTIVATION_LAYERS[name]()
 
 
 def build(architecture: str, window: int, **overrides) -> nn.Module:

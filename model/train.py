@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import time
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -13,8 +14,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from model.networks import build, parameter_count
-from model.windows import Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
+from model.networks import ACTIVATIONS, ARCHITECTURES, build, parameter_count
+from model.windows import ENCODINGS, Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
+from slam.checks import is_int, is_number, quoted
 from slam.errors import InputError
 
 
@@ -191,23 +193,97 @@ def save_checkpoint(trained: Trained, path: Path, extra: dict | None = None) -> 
 
 
 def load_checkpoint(path: str | Path) -> tuple[nn.Module, TrainSettings, Normaliser, dict]:
+    """A checkpoint (`path`, a state dict) and its metadata (the .json beside it); anything wrong with
+    either is one InputError naming the file."""
+    from slam.fileio import read_json
+
     path = Path(path)
     meta_path = path.with_suffix(".json")
-    if not path.exists():
+    if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
-    if not meta_path.exists():
+    if not meta_path.is_file():
         raise InputError(f"{meta_path}: the checkpoint's metadata (window, normalisation) is missing")
-    meta = json.loads(meta_path.read_text())
-    known = TrainSettings.__dataclass_fields__
-    settings = TrainSettings(**{k: v for k, v in meta["settings"].items() if k in known})
-    model = build(settings.architecture, settings.window, **settings.overrides)
+    meta = read_json(meta_path)
+    settings, norm = _checkpoint_metadata(meta, meta_path)
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        model = build(settings.architecture, settings.window, **settings.overrides)
+    except (TypeError, ValueError, KeyError, RuntimeError) as e:
+        raise InputError(f"{meta_path}: its \"settings\" do not make a {settings.architecture} network "
+                         f"({_first_line(e)})") from None
+    # torch warns before some of its errors (e.g. on a TorchScript archive): kept back, so that a refused
+    # checkpoint gives one line, and shown as usual when the checkpoint loads.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:  # a file that is not a torch checkpoint, or a damaged one
+            raise InputError(f"{path}: not a readable checkpoint ({type(e).__name__}: {_first_line(e)}); expected a "
+                             "state dict saved by slamscope") from None
+    for w in caught:
+        warnings.warn(w.message, w.category, stacklevel=2)
+    try:
         model.load_state_dict(state)
-    except RuntimeError as e:
-        first = str(e).strip().splitlines()[0]
+    except (RuntimeError, TypeError, AttributeError, KeyError, ValueError) as e:
         arch = settings.architecture
-        raise InputError(f"{path}: does not fit a {arch} network of window {settings.window} ({first})") from None
-    except Exception as e:  # a file that is not a torch checkpoint
-        raise InputError(f"{path}: not a readable checkpoint ({type(e).__name__})") from None
-    return model, settings, Normaliser.from_dict(meta["normaliser"]), meta
+        raise InputError(f"{path}: does not fit a {arch} network of window {settings.window} ({_first_line(e)})") from None
+    return model, settings, norm, meta
+
+
+def _first_line(e: BaseException) -> str:
+    """The first sentence of a library's message (torch's run to paragraphs)."""
+    text = str(e).strip()
+    return text.splitlines()[0].split(". ")[0][:160] if text else type(e).__name__
+
+
+# Generous bounds on a checkpoint's sizes (the paper's search tops out at 512 units and windows of 90):
+# a damaged file must not make a network that exhausts memory.
+MAX_WINDOW, MAX_UNITS, MAX_LAYERS, MAX_HEAD = 1000, 2048, 8, 8
+
+
+# What each network override (model.networks.RecurrentRegressor's arguments) may be: a test and its words.
+OVERRIDES = {
+    "units": (lambda v: is_int(v) and 1 <= v <= MAX_UNITS, f"an integer 1-{MAX_UNITS}"),
+    "layers": (lambda v: is_int(v) and 1 <= v <= MAX_LAYERS, f"an integer 1-{MAX_LAYERS}"),
+    "head": (lambda v: isinstance(v, list | tuple) and len(v) <= MAX_HEAD and all(is_int(w) and 1 <= w <= MAX_UNITS for w in v),
+             f"a list of at most {MAX_HEAD} integers 1-{MAX_UNITS}"),
+    "dropout": (lambda v: is_number(v) and 0.0 <= v < 1.0, "a number in [0, 1)"),
+    "bidirectional": (lambda v: isinstance(v, bool), "true or false"),
+    "activation": (lambda v: v in ACTIVATIONS, f"one of {', '.join(ACTIVATIONS)}"),
+}
+
+
+def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Normaliser]:
+    """The TrainSettings and Normaliser of a checkpoint's metadata, every value that using it reads checked."""
+
+    def bad(key: str, expected: str, found: object) -> InputError:
+        return InputError(f"{where}: {key} must be {expected}, found {quoted(found)}")
+
+    if not isinstance(meta, dict) or not isinstance(meta.get("settings"), dict):
+        raise InputError(f"{where}: no \"settings\" object; expected the checkpoint's metadata as save_checkpoint "
+                         "writes it (settings, normaliser)")
+    s = meta["settings"]
+    defaults = TrainSettings()
+    checks = {
+        "architecture": (lambda v: v in ARCHITECTURES, f"one of {', '.join(ARCHITECTURES)}"),
+        "window": (lambda v: is_int(v) and 1 <= v <= MAX_WINDOW, f"an integer 1-{MAX_WINDOW}"),
+        "encoding": (lambda v: v in ENCODINGS, f"one of {', '.join(ENCODINGS)}"),
+        "gain": (lambda v: is_number(v) and 0.0 <= v <= 1.0, "a number 0-1"),
+        "overrides": (lambda v: isinstance(v, dict), "an object"),
+    }
+    for key, (ok, expected) in checks.items():
+        if not ok(s.get(key, getattr(defaults, key))):
+            raise bad(f"settings.{key}", expected, s[key])
+    for key, value in s.get("overrides", {}).items():
+        if key not in OVERRIDES:
+            raise bad("settings.overrides", f"some of {', '.join(OVERRIDES)}", key)
+        ok, expected = OVERRIDES[key]
+        if not ok(value):
+            raise bad(f"settings.overrides.{key}", expected, value)
+    settings = TrainSettings(**{k: v for k, v in s.items() if k in TrainSettings.__dataclass_fields__})
+    norm = meta.get("normaliser")
+    limits = [norm.get(k) if isinstance(norm, dict) else None for k in ("lo", "hi")]
+    if not all(isinstance(v, list) and len(v) == 3 and all(is_number(x) for x in v) for v in limits):
+        raise bad("normaliser", 'an object {"lo": [3 numbers], "hi": [3 numbers]}', norm)
+    if not all(hi > lo for lo, hi in zip(*limits, strict=True)):
+        raise bad("normaliser", "hi above lo in each of x, y and theta", norm)
+    return settings, Normaliser.from_dict(norm)

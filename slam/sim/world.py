@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
+from slam.checks import is_int, is_number, quoted
 from slam.errors import InputError
 from slam.fileio import read_json
 
@@ -84,25 +85,64 @@ def builtin_worlds() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
 
 
-def world_from_dict(d: dict, source: str) -> World:
-    try:
-        objects = [
-            WorldObject(int(o["id"]), str(o["label"]), float(o["x"]), float(o["y"]), float(o.get("yaw", 0.0)),
-                        tuple(float(s) for s in o["size"]), float(o.get("elevation", 0.0)))
-            for o in d["objects"]
-        ]
-        world = World(str(d["name"]), tuple(float(b) for b in d["bounds"]), objects,
-                      float(d.get("wall_height", 2.5)), d.get("routes") or {})
-    except (KeyError, TypeError, ValueError) as e:
-        raise InputError(
-            f"{source}: not a world file (expected name, bounds and objects with id, label, x, y, size): {e}"
-        ) from None
-    for o in world.objects:
-        if o.label not in LABEL_COLOURS:
-            raise InputError(f"{source}: object {o.id} has unknown label {o.label!r}; expected one of {', '.join(LABEL_COLOURS)}")
-        if o.id < 1:
-            raise InputError(f"{source}: object ids must be >= 1 (0 is the walls and floor), found {o.id}")
-    return world
+MAX_INSTANCE_ID = 65535  # instance ids are written as 16-bit PNGs
+
+
+def _numbers(v: object, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(is_number(x) for x in v)
+
+
+def world_from_dict(d: object, source: str) -> World:
+    """A world from its JSON, every value checked first: a bad file is one line naming it (and the
+    object), not an error deep inside open3d's mesh building or the renderer."""
+    if not isinstance(d, dict) or any(k not in d for k in ("name", "bounds", "objects")):
+        raise InputError(f"{source}: not a world file (expected a JSON object with name, bounds and objects)")
+    if not isinstance(d["name"], str):
+        raise InputError(f"{source}: \"name\" must be a string, found {quoted(d['name'])}")
+    bounds = d["bounds"]
+    if not _numbers(bounds, 4):
+        raise InputError(f"{source}: \"bounds\" must be 4 numbers [xmin, ymin, xmax, ymax], found {quoted(bounds)}")
+    if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
+        raise InputError(f"{source}: \"bounds\" {bounds} are inverted or empty; expected xmin < xmax and ymin < ymax")
+    wall_height = d.get("wall_height", 2.5)
+    if not is_number(wall_height) or wall_height <= 0:
+        raise InputError(f"{source}: \"wall_height\" must be a positive number (metres), found {quoted(wall_height)}")
+    routes = d.get("routes") or {}
+    if not isinstance(routes, dict):
+        raise InputError(f"{source}: \"routes\" must be an object of named waypoint lists, found {quoted(routes)}")
+    for name, points in routes.items():
+        if not isinstance(points, list) or len(points) < 2 or not all(_numbers(p, 2) for p in points):
+            raise InputError(f"{source}: route {quoted(name)} must be a list of at least 2 [x, y] waypoints")
+    if not isinstance(d["objects"], list):
+        raise InputError(f"{source}: \"objects\" must be a list, found {quoted(d['objects'])}")
+    objects = [_object_from_dict(o, k, source) for k, o in enumerate(d["objects"])]
+    ids = [o.id for o in objects]
+    if len(set(ids)) != len(ids):
+        twice = next(i for i in ids if ids.count(i) > 1)
+        raise InputError(f"{source}: object id {twice} is used twice; expected every object's id to be its own")
+    return World(d["name"], tuple(float(b) for b in bounds), objects, float(wall_height), routes)
+
+
+def _object_from_dict(o: object, k: int, source: str) -> WorldObject:
+    where = f"{source}: objects[{k}]"
+    if not isinstance(o, dict) or any(key not in o for key in ("id", "label", "x", "y", "size")):
+        raise InputError(f"{where}: expected an object with id, label, x, y and size (and yaw, elevation)")
+    oid = o["id"]
+    if not is_int(oid) or not 1 <= oid <= MAX_INSTANCE_ID:
+        raise InputError(f"{where}: id must be an integer 1-{MAX_INSTANCE_ID} (0 is the walls and floor), found {quoted(oid)}")
+    where = f"{source}: object {oid}"
+    if not isinstance(o["label"], str) or o["label"] not in LABEL_COLOURS:
+        raise InputError(f"{where} has unknown label {quoted(o['label'])}; expected one of {', '.join(LABEL_COLOURS)}")
+    for key in ("x", "y", "yaw", "elevation"):
+        if not is_number(o.get(key, 0.0)):
+            raise InputError(f"{where}: {key} must be a number, found {quoted(o[key])}")
+    size = o["size"]
+    if not _numbers(size, 3) or min(size) <= 0:
+        raise InputError(f"{where}: size must be 3 positive numbers [width, depth, height] (metres), found {quoted(size)}")
+    if o.get("elevation", 0.0) < 0:
+        raise InputError(f"{where}: elevation must be at least 0 (metres above the floor), found {quoted(o['elevation'])}")
+    return WorldObject(oid, o["label"], float(o["x"]), float(o["y"]), float(o.get("yaw", 0.0)),
+                       tuple(float(s) for s in size), float(o.get("elevation", 0.0)))
 
 
 def load_world(name_or_path: str) -> World:
