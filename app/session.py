@@ -8,12 +8,16 @@ overwritten. The sequence is a path (relative paths are taken from the session f
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from app.state import AppState, Bookmark, Tuning
+from app.state import AppState, Bookmark, Tuning, load_model
+from slam.checks import is_int, is_number, quoted
 from slam.errors import InputError
 from slam.fileio import atomic_write_text
+from slam.metrics import ALIGNMENTS
+from slam.run import RunSettings
 
 SCHEMA = 1
 KIND = "slamscope-session"
@@ -36,6 +40,8 @@ class Session:
 
 
 def read_session(path: str | Path) -> Session:
+    """A session file with every value checked (type and range): a bad one is one InputError naming the
+    file and the key, before anything is computed or served."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -45,23 +51,103 @@ def read_session(path: str | Path) -> Session:
         raise InputError(f"{path}: cannot read the session ({e})") from None
     except json.JSONDecodeError as e:
         raise InputError(f"{path}: line {e.lineno}: not a slamscope session (damaged JSON: {e.msg})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not a slamscope session (JSON nested too deeply)") from None
     if not isinstance(data, dict) or data.get("kind") != KIND:
         raise InputError(f"{path}: not a slamscope session (expected \"kind\": \"{KIND}\")")
     schema = data.get("schema")
-    if not isinstance(schema, int):
-        raise InputError(f"{path}: expected an integer \"schema\", found {schema!r}")
+    if not is_int(schema):
+        raise InputError(f"{path}: expected an integer \"schema\", found {quoted(schema)}")
     if schema > SCHEMA:
         raise InputError(f"{path}: written by a newer slamscope (session schema {schema}; this one reads up to {SCHEMA})")
     if "sequence" not in data:
         raise InputError(f"{path}: expected the session's \"sequence\"")
-    known = Session.__dataclass_fields__
-    try:
-        session = Session(**{k: v for k, v in data.items() if k in known})
-        session.frame = int(session.frame)
-        session.bookmarks = [{"frame": int(b["frame"]), "note": str(b.get("note", ""))} for b in session.bookmarks]
-    except (TypeError, ValueError, KeyError) as e:
-        raise InputError(f"{path}: a field has the wrong type ({e})") from None
+    session = Session(**{k: v for k, v in data.items() if k in Session.__dataclass_fields__})
+
+    def bad(key: str, expected: str, found: object) -> InputError:
+        return InputError(f"{path}: \"{key}\" must be {expected}, found {quoted(found)}")
+
+    _check_sequence(session.sequence, bad)
+    _check_settings(session.settings, bad)
+    session.tuning = Tuning.checked(session.tuning, str(path))
+    for key in ("model", "title", "description"):
+        if not isinstance(getattr(session, key), str):
+            raise bad(key, "a string", getattr(session, key))
+    if not is_int(session.frame) or session.frame < 0:
+        raise bad("frame", "a frame number (an integer, 0 or more)", session.frame)
+    if not isinstance(session.bookmarks, list):
+        raise bad("bookmarks", "a list of {\"frame\": N, \"note\": \"...\"}", session.bookmarks)
+    for k, b in enumerate(session.bookmarks):
+        if not isinstance(b, dict) or not is_int(b.get("frame")) or b["frame"] < 0 or not isinstance(b.get("note", ""), str):
+            raise bad(f"bookmarks[{k}]", "{\"frame\": a frame number, \"note\": a string}", b)
+    session.bookmarks = [{"frame": b["frame"], "note": b.get("note", "")} for b in session.bookmarks]
+    if not isinstance(session.layers, dict) or not all(isinstance(v, bool) for v in session.layers.values()):
+        raise bad("layers", "an object of layer names and true or false", session.layers)
     return session
+
+
+def _check_sequence(sequence: object, bad: Callable[[str, str, object], InputError]) -> None:
+    """A path, or the built-in demo's spec {"demo": {"frames": N, "seed": N, ...}}."""
+    if isinstance(sequence, str):
+        if not sequence:
+            raise bad("sequence", "a path or {\"demo\": {...}}", sequence)
+        return
+    demo = sequence.get("demo") if isinstance(sequence, dict) else None
+    if not isinstance(demo, dict):
+        raise bad("sequence", "a path or {\"demo\": {\"frames\": N, \"seed\": N}}", sequence)
+    for key, ok, expected in (("frames", lambda v: is_int(v) and v >= 2, "an integer, 2 or more"),
+                              ("seed", lambda v: is_int(v) and v >= 0, "an integer, 0 or more"),
+                              ("trajectory", lambda v: isinstance(v, str), "a string"),
+                              ("world", lambda v: isinstance(v, str), "a string")):
+        if key in demo and not ok(demo[key]):
+            raise bad(f"sequence.demo.{key}", expected, demo[key])
+
+
+# Run settings whose default is None: what else each may be.
+_OPTIONAL_SETTINGS = {"align": (lambda v: v in ALIGNMENTS, f"null or one of {', '.join(ALIGNMENTS)}"),
+                      "classes": (lambda v: isinstance(v, str), "null or a path"),
+                      "camera_file": (lambda v: isinstance(v, str), "null or a path"),
+                      "topics": (lambda v: isinstance(v, dict) and all(isinstance(t, str) for t in v.values()),
+                                 "null or an object of roles and topic names")}
+
+
+def _check_settings(settings: object, bad: Callable[[str, str, object], InputError]) -> None:
+    """A session's "settings" (RunSettings as a dict): each known value of its default's type, numbers
+    finite and not negative (they are sizes, rates, sigmas, thresholds and seeds)."""
+    if not isinstance(settings, dict):
+        raise bad("settings", "an object of run settings", settings)
+    defaults = asdict(RunSettings())
+    for group, value in settings.items():
+        if group not in defaults:
+            continue  # a newer slamscope's; left out when read
+        default = defaults[group]
+        if isinstance(default, dict):
+            if not isinstance(value, dict):
+                raise bad(f"settings.{group}", "an object", value)
+            for key, v in value.items():
+                if key in default:
+                    _check_setting(f"settings.{group}.{key}", v, default[key], bad)
+        elif default is None:
+            ok, expected = _OPTIONAL_SETTINGS.get(group, (lambda v: isinstance(v, str), "null or a string"))
+            if value is not None and not ok(value):
+                raise bad(f"settings.{group}", expected, value)
+        else:
+            _check_setting(f"settings.{group}", value, default, bad)
+
+
+def _check_setting(key: str, value: object, default: object,
+                   bad: Callable[[str, str, object], InputError]) -> None:
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad(key, "true or false", value)
+    elif isinstance(default, int):
+        if not is_int(value) or value < 0:
+            raise bad(key, "an integer, 0 or more", value)
+    elif isinstance(default, float):
+        if not is_number(value) or value < 0:
+            raise bad(key, "a number, 0 or more", value)
+    elif isinstance(default, str) and not isinstance(value, str):
+        raise bad(key, "a string", value)
 
 
 def check_writable(path: Path) -> None:
@@ -97,6 +183,10 @@ def open_session(path: str | Path, cache_dir: Path | None = None) -> tuple[AppSt
 
     path = Path(path)
     session = read_session(path)
+    try:  # before the front-end runs: a session naming a bad model is refused at once
+        load_model(session.model or "none")
+    except InputError as e:
+        raise InputError(f"{path}: its \"model\": {e}") from None
     settings = run_settings_from_dict(session.settings)
     state = AppState.open(sequence_path(session, path), settings, cache_dir)
     if session.tuning:

@@ -9,15 +9,23 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from slam.backend import BackendSettings
+from slam.checks import is_number, quoted
 from slam.errors import InputError
 from slam.metrics import umeyama
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, resolve, solve
 from slam.run import RunSettings, frontend_for
 from slam.sources import Sequence, open_sequence
+
+if TYPE_CHECKING:  # torch is imported only when a model is used
+    from torch import nn
+
+    from model.train import TrainSettings
+    from model.windows import Normaliser
 
 ODOMETRY_SIGMAS = ("odom_sigma_xy", "odom_sigma_xy_per_m", "odom_sigma_theta", "odom_sigma_theta_per_rad",
                    "odom_sigma_theta_per_m")
@@ -37,6 +45,10 @@ class Tuning:
     box_jitter: float = 3.0  # simulated detector, pixels
 
     FRONTEND = ("cluster_tolerance", "miss_rate", "box_jitter")
+    # Each parameter's range: what the viewer's sliders offer, and so what a session may hold.
+    RANGES = {"threshold": (0.05, 3.0), "odometry_noise": (0.1, 10.0), "measurement_noise": (0.1, 10.0),
+              "min_confidence": (0.0, 1.0), "cluster_tolerance": (0.02, 0.3), "miss_rate": (0.0, 0.9),
+              "box_jitter": (0.0, 20.0)}
 
     @classmethod
     def from_settings(cls, s: RunSettings) -> Tuning:
@@ -59,6 +71,22 @@ class Tuning:
     @classmethod
     def from_dict(cls, d: dict) -> Tuning:
         return cls(**{k: float(v) for k, v in d.items() if k in cls.__dataclass_fields__})
+
+    @classmethod
+    def checked(cls, d: object, where: str) -> dict[str, float]:
+        """The known parameters of `d` (a session's "tuning"), each a number within RANGES, else one
+        InputError naming `where` and the key; keys of a newer slamscope are left out."""
+        if not isinstance(d, dict):
+            raise InputError(f"{where}: \"tuning\" must be an object of live parameters, found {quoted(d)}")
+        out = {}
+        for key, value in d.items():
+            if key not in cls.RANGES:
+                continue
+            lo, hi = cls.RANGES[key]
+            if not is_number(value) or not lo <= value <= hi:
+                raise InputError(f"{where}: \"tuning\" \"{key}\" must be a number {lo}-{hi}, found {quoted(value)}")
+            out[key] = float(value)
+        return out
 
 
 @dataclass
@@ -88,6 +116,22 @@ def filter_confidence(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
     return FrontEnd(records, frontend.settings, frontend.key)
 
 
+def load_model(name: str) -> tuple[nn.Module, TrainSettings, Normaliser] | None:
+    """A correction model by name: "none" (None), a shipped model's name, or a checkpoint path. Loaded
+    here, so that a missing or damaged one is one InputError before anything uses it."""
+    if name == "none":
+        return None
+    from model.train import load_checkpoint
+
+    path = Path(name)
+    if not path.suffix:
+        from model.shipped import shipped_model
+
+        path = shipped_model(name)
+    model, settings, norm, _ = load_checkpoint(path)
+    return model, settings, norm
+
+
 @dataclass
 class AppState:
     sequence: Sequence
@@ -102,6 +146,7 @@ class AppState:
     model_name: str = "none"  # "none", a shipped model's name, or a checkpoint path
     corrected: np.ndarray | None = field(init=False, default=None)
     last_change: Change | None = field(init=False, default=None)
+    model: tuple[nn.Module, TrainSettings, Normaliser] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.tuning = Tuning.from_settings(self.settings)
@@ -199,23 +244,19 @@ class AppState:
         return change
 
     def set_model(self, name: str) -> None:
-        self.model_name = name
+        """Use a correction model by name (see load_model); a bad one is refused here, with the model unchanged."""
+        model = load_model(name)
+        self.model_name, self.model = name, model
         self.corrected = None
 
     def correct(self) -> np.ndarray | None:
         """The LSTM-corrected poses of the current solution (computed once per solution and model)."""
-        if self.model_name == "none":
+        if self.model is None:
             return None
         if self.corrected is None:
-            from model.train import correct, load_checkpoint
+            from model.train import correct
 
-            path = Path(self.model_name)
-            if not path.suffix:
-                from model.shipped import shipped_model
-
-                path = shipped_model(self.model_name)
-            model, settings, norm, _ = load_checkpoint(path)
-            self.corrected = correct(model, settings, norm, self.solution.trajectory)
+            self.corrected = correct(*self.model, self.solution.trajectory)
         return self.corrected
 
     def clamp(self, frame: int) -> int:

@@ -88,19 +88,19 @@ class Viewer:
             self.bookmark_list = gui.add_markdown("")
             self.nav_status = gui.add_markdown("")
         with gui.add_folder("Live tuning"):
-            t = s.tuning
+            t, r = s.tuning, Tuning.RANGES
             self.sliders = {
-                "threshold": gui.add_slider("association threshold (m)", 0.05, 3.0, 0.05, t.threshold),
-                "odometry_noise": gui.add_slider("odometry noise ×", 0.1, 10.0, 0.1, t.odometry_noise),
-                "measurement_noise": gui.add_slider("measurement noise ×", 0.1, 10.0, 0.1, t.measurement_noise),
-                "min_confidence": gui.add_slider("detection confidence", 0.0, 1.0, 0.05, t.min_confidence),
-                "cluster_tolerance": gui.add_slider("cluster tolerance (m)", 0.02, 0.3, 0.01, t.cluster_tolerance,
-                                                    hint="re-runs segmentation (seconds)"),
+                "threshold": gui.add_slider("association threshold (m)", *r["threshold"], 0.05, t.threshold),
+                "odometry_noise": gui.add_slider("odometry noise ×", *r["odometry_noise"], 0.1, t.odometry_noise),
+                "measurement_noise": gui.add_slider("measurement noise ×", *r["measurement_noise"], 0.1, t.measurement_noise),
+                "min_confidence": gui.add_slider("detection confidence", *r["min_confidence"], 0.05, t.min_confidence),
+                "cluster_tolerance": gui.add_slider("cluster tolerance (m)", *r["cluster_tolerance"], 0.01,
+                                                    t.cluster_tolerance, hint="re-runs segmentation (seconds)"),
             }
             if s.sequence.world is not None and s.settings.detector_name in ("auto", "simulated"):
-                self.sliders["miss_rate"] = gui.add_slider("sim. miss rate", 0.0, 0.9, 0.05, t.miss_rate,
+                self.sliders["miss_rate"] = gui.add_slider("sim. miss rate", *r["miss_rate"], 0.05, t.miss_rate,
                                                            hint="re-runs the simulated detector (seconds)")
-                self.sliders["box_jitter"] = gui.add_slider("sim. box jitter (px)", 0.0, 20.0, 0.5, t.box_jitter)
+                self.sliders["box_jitter"] = gui.add_slider("sim. box jitter (px)", *r["box_jitter"], 0.5, t.box_jitter)
             self.tuning_status = gui.add_markdown("")
         with gui.add_folder("Correction model"):
             from model.shipped import shipped_models
