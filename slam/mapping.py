@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from slam.errors import InputError
 from slam.fileio import TumTrajectory, atomic_directory, read_json, read_tum_trajectory, to_json
-from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, yaw_poses
+from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, wrap_angle, yaw_poses
 from slam.metrics import associate
 from slam.pipeline import load_records
 from slam.sources import Sequence, open_sequence
@@ -23,6 +23,9 @@ from slam.types import Camera, FrameRecord
 TRAJECTORIES = {"estimate": "estimate.txt", "odometry": "odometry.txt", "groundtruth": "groundtruth.txt",
                 "corrected": "corrected.txt"}
 STAMP_MATCH = 1e-3  # seconds: the run's files write stamps to the microsecond
+# Metres and radians: a run's records hold the sequence's poses rounded to 1e-6; odometry noise and other
+# trajectories differ by far more.
+POSE_MATCH = 1e-4
 MIN_OBSERVATIONS = 3  # landmarks seen fewer times are not scored against the true objects (as metrics.json)
 
 # A fixed palette (tab10) so a label has the same colour in every export.
@@ -79,11 +82,48 @@ class RunFolder:
             override = Path(where)
         camera_file = self.settings.get("camera_file")
         sequence = open_sequence(override, Path(camera_file) if camera_file else None, self.settings.get("topics"))
-        last = self.records[-1]
-        if len(sequence) <= last.index or abs(float(sequence.stamps[last.index]) - last.stamp) > STAMP_MATCH:
-            raise InputError(f"{override}: does not match the run {self.path} (its frame {last.index} is not at "
-                             f"t = {last.stamp:.6f}); expected the sequence the run was made from")
+        self.check_sequence(sequence, override)
         return sequence
+
+    def check_sequence(self, sequence: Sequence, where: Path) -> None:
+        """Refuse a sequence the run was not made from, by the data itself: at every frame of the run the
+        sequence's stamp, wheel odometry and ground truth must be what the run recorded. A moved or
+        copied sequence passes; another simulation with the same frame times (every simulated sequence
+        starts at t = 0, 30 Hz) differs in its odometry noise and trajectory, and is refused."""
+        index = np.array([r.index for r in self.records])
+
+        def refuse(frame: int, what: str) -> InputError:
+            return InputError(f"{where}: does not match the run {self.path} (at its frame {frame} {what}); "
+                              "expected the sequence the run was made from")
+
+        if len(sequence) <= index.max():
+            raise refuse(int(index.max()), f"the sequence has only {len(sequence)} frames")
+        stamps = np.asarray(sequence.stamps)[index]
+        off = np.abs(stamps - self.stamps) > STAMP_MATCH
+        if off.any():
+            k = int(np.argmax(off))
+            raise refuse(int(index[k]), f"the sequence is at t = {stamps[k]:.6f}, the run at t = {self.stamps[k]:.6f}")
+        # The pipeline uses the sequence's wheel odometry whenever it has one (visual odometry otherwise),
+        # so a run's odometry is the sequence's, copied, at each frame.
+        pairs = []
+        if sequence.odometry is not None:
+            pairs.append(("odometry", np.array([r.odometry for r in self.records]), np.asarray(sequence.odometry)[index]))
+        if sequence.ground_truth is not None:
+            ran = [k for k, r in enumerate(self.records) if r.ground_truth is not None]
+            pairs.append(("ground truth", np.array([self.records[k].ground_truth for k in ran]).reshape(-1, 3),
+                          np.asarray(sequence.ground_truth)[index[ran]]))
+        for what, recorded, here in pairs:
+            diff = np.abs(recorded - here)
+            diff[:, 2] = np.abs(wrap_angle(recorded[:, 2] - here[:, 2]))
+            off = ~(diff <= POSE_MATCH).all(axis=1)  # nan (no pose there in the sequence) is a mismatch too
+            if off.any():
+                k = int(np.argmax(off))
+                frame = int(index[k]) if what == "odometry" else int(index[ran[k]])
+                raise refuse(frame, f"its {what} is {_pose(here[k])}, the run's {_pose(recorded[k])}")
+
+
+def _pose(p: np.ndarray) -> str:
+    return f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})"
 
 
 def open_run(path: str | Path) -> RunFolder:
