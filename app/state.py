@@ -18,8 +18,8 @@ from slam.checks import is_number, quoted
 from slam.errors import InputError
 from slam.metrics import umeyama
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, resolve, solve
-from slam.run import RunSettings, frontend_for
-from slam.sources import Sequence, open_sequence
+from slam.run import RunSettings, frontend_for, open_run_sequence
+from slam.sources import Sequence
 
 if TYPE_CHECKING:  # torch is imported only when a model is used
     from torch import nn
@@ -176,7 +176,7 @@ class AppState:
             if not path.exists():
                 raise InputError(f"{path}: the run's sequence is not there any more")
         settings = settings or RunSettings()
-        sequence = open_sequence(path, settings.camera_file, settings.topics)
+        sequence = open_run_sequence(path, settings)
         return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir())
 
     # -- what is drawn ------------------------------------------------------------------------

@@ -17,7 +17,8 @@ from slam.fileio import TumTrajectory, atomic_directory, read_json, read_tum_tra
 from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, wrap_angle, yaw_poses
 from slam.metrics import associate
 from slam.pipeline import load_records
-from slam.sources import Sequence, open_sequence
+from slam.run import open_run_sequence, run_settings_from_dict
+from slam.sources import Sequence
 from slam.types import Camera, FrameRecord
 
 TRAJECTORIES = {"estimate": "estimate.txt", "odometry": "odometry.txt", "groundtruth": "groundtruth.txt",
@@ -80,8 +81,7 @@ class RunFolder:
                 raise InputError(f"{self.path}: its sequence {where!r} is not there (moved, or simulated in memory); "
                                  "pass --sequence PATH")
             override = Path(where)
-        camera_file = self.settings.get("camera_file")
-        sequence = open_sequence(override, Path(camera_file) if camera_file else None, self.settings.get("topics"))
+        sequence = open_run_sequence(override, run_settings_from_dict(self.settings))
         self.check_sequence(sequence, override)
         return sequence
 
