@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from model.dataset import TrajectoryPair
+from slam.geometry import wrap_angle
 from slam.run import RunSettings, run
 from slam.sim.simulate import SimulationSettings, simulate
 
@@ -34,6 +40,40 @@ def assert_clean_error(result: subprocess.CompletedProcess, *needles: str) -> No
     assert "Traceback" not in result.stderr
     for needle in needles:
         assert needle in lines[0], lines[0]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, poll: float = 0.05) -> bool:
+    """Poll `condition` until it holds or `timeout` seconds pass; whether it held."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll)
+    return True
+
+
+def circle(n: int = 400, turns: float = 2.0) -> np.ndarray:
+    """Planar poses along a circle of radius 3 m, heading along it."""
+    t = np.linspace(0, 2 * np.pi * turns, n)
+    return np.column_stack([3 * np.cos(t), 3 * np.sin(t), wrap_angle(t + np.pi / 2)])
+
+
+def circle_pairs(seed: int, count: int) -> list[TrajectoryPair]:
+    """`count` circular trajectories whose SLAM estimate carries a constant bias a network can learn."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        gt = circle(300, 1.5 + 0.2 * k)
+        slam = gt + np.array([0.3, -0.2, 0.0]) + rng.normal(0, 0.01, gt.shape)
+        slam[:, 2] = wrap_angle(slam[:, 2])
+        out.append(TrajectoryPair(f"t{k}", np.arange(len(gt)) / 30.0, slam, gt, {}))
+    return out
 
 
 def tum_file(name: str) -> Path:

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_cli import assert_clean_error, slamscope
+from conftest import assert_clean_error, free_port, slamscope, wait_until
 
 from app.navigator import changed_association_frames, next_frame, unclustered_frames
 from app.session import open_session, read_session, session_of, write_session
@@ -19,15 +19,22 @@ from app.state import AppState, Bookmark
 from slam.errors import InputError
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
-def state(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> AppState:
+def opened_state(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> AppState:
     return AppState.open(drift_sequence, cache_dir=tmp_path_factory.mktemp("appcache"))
+
+
+@pytest.fixture()
+def state(opened_state: AppState) -> Iterator[AppState]:
+    """The module's state (its front-end runs once), put back as it was after each test, so that
+    no test depends on what another tuned before it."""
+    s = opened_state
+    tuning, frame, bookmarks, model = s.tuning, s.frame, list(s.bookmarks), s.model_name
+    yield s
+    if s.tuning != tuning:
+        s.retune(tuning)
+    s.frame, s.bookmarks = frame, bookmarks
+    s.set_model(model or "none")
 
 
 def test_retune_re_solves_and_keeps_the_previous_solution(state: AppState) -> None:
@@ -116,13 +123,10 @@ def test_viewer_steps_tunes_and_saves(state: AppState, drift_sequence: Path, tmp
         assert not np.array_equal(first, viewer.rgb_image.image)
         before = state.solution.trajectory.copy()
         viewer.sliders["threshold"].value = 0.05
-        deadline = time.monotonic() + 20
-        while state.tuning.threshold != pytest.approx(0.05) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(0.3)
-        assert state.tuning.threshold == pytest.approx(0.05)
-        assert not np.allclose(before, state.solution.trajectory)
-        assert "before" in viewer.tuning_status.content and "after" in viewer.tuning_status.content
+        # Done when the re-solved solution is drawn and its before/after summary shown.
+        assert wait_until(lambda: state.tuning.threshold == pytest.approx(0.05) and "after" in viewer.tuning_status.content
+                          and not np.allclose(before, state.solution.trajectory), timeout=20)
+        assert "before" in viewer.tuning_status.content
         target = viewer.navigate("largest-error")
         assert target == state.frame
         viewer.add_bookmark("look here")

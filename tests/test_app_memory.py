@@ -6,7 +6,7 @@ from __future__ import annotations
 import tracemalloc
 from pathlib import Path
 
-from test_app import free_port
+from conftest import free_port
 
 from app.state import AppState
 

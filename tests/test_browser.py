@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_app import free_port
+from conftest import free_port
 
 from app.state import AppState
 

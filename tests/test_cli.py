@@ -10,8 +10,6 @@ import numpy as np
 import pytest
 from conftest import assert_clean_error, slamscope, tum_file
 
-__all__ = ["assert_clean_error", "slamscope"]  # other test modules still import them from here
-
 
 def test_simulate_run_evaluate_end_to_end(tmp_path: Path) -> None:
     seq, out = tmp_path / "seq", tmp_path / "run"
@@ -83,8 +81,8 @@ def test_wrong_depth_png_type_leaves_an_existing_run_untouched(tmp_path: Path, s
     cv2.imwrite(str(seq / name), np.zeros((480, 640, 3), np.uint8))
     out = tmp_path / "run"
     out.mkdir()  # an earlier run folder (as written before output markers), which a run may replace
-    for name in ("settings.json", "estimate.txt"):
-        (out / name).write_text("{}\n")
+    for own in ("settings.json", "estimate.txt"):
+        (out / own).write_text("{}\n")
     (out / "metrics.json").write_text("{\"previous\": true}\n")
     assert_clean_error(slamscope("run", str(seq), "--out", str(out), "--quiet", cache=tmp_path / "cache"), name,
                        "16-bit single-channel depth PNG", "uint8 with 3 channel")

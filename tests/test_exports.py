@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import pytest
-from test_cli import assert_clean_error, slamscope
+from conftest import assert_clean_error, slamscope
 
 from slam.mapping import landmark_position_errors, open_run, poses_at_frames, reproject_landmarks
 from slam.sources import open_sequence
@@ -186,8 +186,8 @@ def test_corrected_map_needs_corrected_txt_or_a_model(drift_run: tuple[Path, dic
 
 
 @pytest.mark.parametrize("args,needles", [
-    (["--voxel", "0"], ["--voxel must be positive"]),
-    (["--every", "0"], ["--every must be at least 1"]),
+    (["--voxel", "0"], ["argument --voxel", "above 0"]),
+    (["--every", "0"], ["argument --every", "at least 1"]),
 ])
 def test_export_map_bad_options(drift_run: tuple[Path, dict], tmp_path: Path, args: list[str], needles: list[str]) -> None:
     assert_clean_error(slamscope("export-map", str(drift_run[0]), "--out", str(tmp_path / "m"), *args), *needles)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import circle, circle_pairs
 
-from model.dataset import TrajectoryPair
 from model.networks import build, parameter_count
 from model.train import TrainSettings, correct, load_checkpoint, save_checkpoint, train
 from model.windows import Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
@@ -28,13 +28,8 @@ def test_the_papers_network_has_about_850k_parameters() -> None:
     assert parameter_count(build("shallow", 30)) == 90 * 512 + 512 + 512 * 3 + 3
 
 
-def _circle(n: int = 400, turns: float = 2.0) -> np.ndarray:
-    t = np.linspace(0, 2 * np.pi * turns, n)
-    return np.column_stack([3 * np.cos(t), 3 * np.sin(t), wrap_angle(t + np.pi / 2)])
-
-
 def test_windows_keep_theta_continuous_across_pi() -> None:
-    gt = _circle()
+    gt = circle()
     slam = gt.copy()
     x = encode_inputs(slam, 30, "absolute")
     assert x.shape == (len(gt) - 29, 30, 3)
@@ -59,26 +54,15 @@ def test_normaliser_maps_to_the_papers_range_and_back() -> None:
     assert np.allclose(Normaliser.from_dict(n.as_dict()).forward(x), z)
 
 
-def _pairs(seed: int, count: int) -> list[TrajectoryPair]:
-    rng = np.random.default_rng(seed)
-    out = []
-    for k in range(count):
-        gt = _circle(300, 1.5 + 0.2 * k)
-        slam = gt + np.array([0.3, -0.2, 0.0]) + rng.normal(0, 0.01, gt.shape)  # a bias a network can learn
-        slam[:, 2] = wrap_angle(slam[:, 2])
-        out.append(TrajectoryPair(f"t{k}", np.arange(len(gt)) / 30.0, slam, gt, {}))
-    return out
-
-
 def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path: Path) -> None:
     settings = TrainSettings(architecture="stacked", window=10, stride=2, epochs=40, batch=50, learning_rate=3e-3,
                              patience=40, seed=1, overrides={"units": 32, "head": (32,)})
-    trained = train(_pairs(0, 4), _pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 4), circle_pairs(1, 1), settings, progress=False)
     assert trained.history[-1]["train_mae"] < trained.history[0]["train_mae"]
-    test = _pairs(2, 1)[0]
+    test = circle_pairs(2, 1)[0]
     fixed = correct(trained.model, trained.settings, trained.normaliser, test.slam)
     # The applied share of the correction is fitted on validation: gain 0 scores exactly the SLAM input.
-    val = _pairs(1, 1)[0]
+    val = circle_pairs(1, 1)[0]
     assert 0.0 <= trained.settings.gain <= 1.0 and trained.metadata["gain"] == trained.settings.gain
     slam_val = np.linalg.norm(val.slam[9:, :2] - val.ground_truth[9:, :2], axis=1).mean()
     by_gain = trained.metadata["val_mean_ate_by_gain"]
@@ -97,7 +81,7 @@ def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path:
 
 def test_a_checkpoint_of_the_wrong_shape_is_refused(tmp_path: Path) -> None:
     settings = TrainSettings(architecture="shallow", window=10, epochs=1, patience=1)
-    trained = train(_pairs(0, 1), _pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 1), circle_pairs(1, 1), settings, progress=False)
     save_checkpoint(trained, tmp_path / "m.pt")
     meta = (tmp_path / "m.json").read_text().replace('"window": 10', '"window": 20')
     (tmp_path / "m.json").write_text(meta)
@@ -111,7 +95,7 @@ def test_a_checkpoint_of_the_wrong_shape_is_refused(tmp_path: Path) -> None:
 def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
     from model.experiment import run_experiment, split_by_trajectory
 
-    pairs = _pairs(3, 7)
+    pairs = circle_pairs(3, 7)
     train_p, val_p, test_p = split_by_trajectory(pairs, seed=0)
     assert not {p.name for p in train_p} & {p.name for p in test_p} and len(test_p) == 1 and len(val_p) == 1
     base = TrainSettings(window=10, stride=3, epochs=3, patience=3, seed=0, overrides={"units": 16, "head": (16,)})
@@ -134,13 +118,13 @@ def test_random_window_split_deals_single_windows_and_rewards_memorising() -> No
     from model.experiment import random_window_split
     from model.train import mean_ate
 
-    pairs = _pairs(4, 6)
+    pairs = circle_pairs(4, 6)
     train_p, val_p, test_p = random_window_split(pairs, window=10, seed=0)
     every = [(p.params["source"], p.name) for p in train_p + val_p + test_p]
     assert len(every) == len(set(every)) == sum(len(p.slam) - 9 for p in pairs)  # each window in exactly one set
     assert all(len(p.slam) == 10 for p in test_p)
     assert 0.6 < len(train_p) / len(every) < 0.8 and 0.1 < len(test_p) / len(every) < 0.2
-    # The bias of _pairs is learnable by memorising where the robot was: the 1-NN ceiling removes most of it.
+    # The bias of circle_pairs is learnable by memorising where the robot was: the 1-NN ceiling removes most of it.
     nearest = train_nearest(train_p, 10)
     before = np.mean([mean_ate(p.slam, p.ground_truth, 9) for p in test_p])
     after = np.mean([mean_ate(correct_nearest(nearest, p.slam), p.ground_truth, 9) for p in test_p])
@@ -148,15 +132,15 @@ def test_random_window_split_deals_single_windows_and_rewards_memorising() -> No
 
 
 def test_correct_command(tmp_path: Path) -> None:
-    from test_cli import assert_clean_error, slamscope
+    from conftest import assert_clean_error, slamscope
 
     from slam.fileio import TumTrajectory, format_tum_trajectory, read_tum_trajectory
     from slam.geometry import yaw_quat
 
     settings = TrainSettings(architecture="shallow", window=10, epochs=2, patience=2)
-    trained = train(_pairs(0, 2), _pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 2), circle_pairs(1, 1), settings, progress=False)
     save_checkpoint(trained, tmp_path / "m.pt")
-    p = _pairs(4, 1)[0]
+    p = circle_pairs(4, 1)[0]
     est = tmp_path / "est.txt"
     est.write_text(format_tum_trajectory(TumTrajectory(p.stamps, np.column_stack([p.slam[:, :2], np.zeros(len(p.slam))]),
                                                        yaw_quat(p.slam[:, 2]))))
@@ -193,9 +177,9 @@ def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> Non
 
     settings = TrainSettings(architecture="shallow", window=10, stride=2, epochs=30, batch=50, learning_rate=3e-3,
                              patience=30, seed=0)
-    trained = train(_pairs(0, 3), _pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 3), circle_pairs(1, 1), settings, progress=False)
     save_checkpoint(trained, tmp_path / "snn.pt")
-    unseen = _pairs(5, 2)
+    unseen = circle_pairs(5, 2)
     rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores")
     assert [r["trajectory"] for r in rows] == ["t0", "t1", "mean"]
     gain = load_checkpoint(tmp_path / "snn.pt")[1].gain
@@ -204,7 +188,7 @@ def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> Non
 
 
 def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
-    from test_cli import slamscope
+    from conftest import slamscope
 
     from model.shipped import shipped_model, shipped_models
     from slam.fileio import TumTrajectory, format_tum_trajectory, read_tum_trajectory
@@ -219,10 +203,10 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
             assert key in meta, key
         assert meta["settings"]["window"] == settings.window and 0.0 <= settings.gain <= 1.0
         raw = replace(settings, gain=1.0)
-        poses = _circle(120)
+        poses = circle(120)
         exact, fast = correct(model, raw, norm, poses), correct(model, raw, norm, poses, bf16=True)
         assert np.abs(fast[:, :2] - exact[:, :2]).max() < 0.01  # bfloat16: millimetres for the relative encoding
-    gt = _circle(200)
+    gt = circle(200)
     est = tmp_path / "est.txt"
     est.write_text(format_tum_trajectory(TumTrajectory(np.arange(200) / 30.0, np.column_stack([gt[:, :2], np.zeros(200)]),
                                                        yaw_quat(gt[:, 2]))))
@@ -233,8 +217,7 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
 
 
 def test_a_real_estimate_is_anchored_at_its_first_pose(tmp_path: Path) -> None:
-    from conftest import tum_file
-    from test_cli import assert_clean_error, slamscope
+    from conftest import assert_clean_error, slamscope, tum_file
 
     from model.realdata import pair_from_tum
 

@@ -148,12 +148,12 @@ def test_to_bag_never_replaces_a_file(short_sequence: Path, tmp_path: Path, caps
 
 
 def test_model_commands_check_before_they_work(tmp_path: Path, capsys) -> None:
-    from test_model import _pairs
+    from conftest import circle_pairs
 
     from model.dataset import write_dataset
 
     dataset = tmp_path / "dataset"
-    write_dataset(dataset, _pairs(3, 80), {"generator": "test"})
+    write_dataset(dataset, circle_pairs(3, 80), {"generator": "test"})
     folder = precious(tmp_path / "precious")
     before = tree_digest(folder)
     refused(capsys, ["experiment", str(dataset), "--out", str(folder), "--methods", "shallow"], "not slamscope's output")

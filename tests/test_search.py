@@ -8,14 +8,13 @@ import math
 from pathlib import Path
 
 import pytest
-from test_cli import assert_clean_error, slamscope
-from test_model import _pairs
+from conftest import assert_clean_error, circle_pairs, slamscope
 
 
 def _dataset(folder: Path, count: int = 5) -> Path:
     """Short synthetic trajectories written the way model/dataset.py writes them."""
     folder.mkdir(parents=True)
-    pairs = _pairs(0, count)
+    pairs = circle_pairs(0, count)
     for p in pairs:
         p.save(folder)
     (folder / "dataset.json").write_text(json.dumps({"generator": "test", "trajectories": [{"name": p.name, "params": {}}

@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bagfixture import write_bag
-from conftest import tum_file
-from test_cli import assert_clean_error, slamscope
+from conftest import assert_clean_error, slamscope, tum_file
 
 from slam.errors import InputError
 from slam.run import RunSettings, run
