@@ -10,7 +10,12 @@ Where each setting comes from (the paper's section on the simulated data and SLA
   does this) with sigmas set from the object's size (our ObservationSettings always do this);
   a detector that misses 30 % of visible objects and whose box edges jitter by 8 px, so that
   the visible parts, and with them the centroids, change from frame to frame;
-* back-end: Gaussian noise as the paper assumes, so no robust kernel on the landmark factors.
+* back-end: Gaussian noise as the paper assumes, so no robust kernel on the landmark factors, and
+  odometry sigmas of about half the motion model's random part (a tenth of our defaults, which
+  cover the systematic part as well): a back-end that believes its wheels and does not model the
+  systematic drift. The paper gives no back-end sigmas; with these, 900-frame random drives in
+  paper-room land at 0.165-0.275 m (seeds 1-4: 0.212, 0.165, 0.257, 0.275 m, odometry alone
+  0.21-0.30 m) where our own back-end gets 0.07-0.12 m on the same frames.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ PRESETS = ("paper",)
 
 PAPER_ODOMETRY = {"wheelbase_error": 0.10, "wheel_radius_error": 0.05}
 PAPER_DETECTOR = {"miss_rate": 0.3, "box_jitter": 8.0}
-PAPER_BACKEND = {"robust": "none"}
+PAPER_BACKEND = {"robust": "none", "odom_sigma_xy": 0.0002, "odom_sigma_xy_per_m": 0.005, "odom_sigma_theta": 0.0002,
+                 "odom_sigma_theta_per_rad": 0.005, "odom_sigma_theta_per_m": 0.003}
 
 
 def _check(name: str) -> None:
