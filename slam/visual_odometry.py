@@ -145,7 +145,7 @@ class RgbdOdometry:
         step = float(np.linalg.norm(cam_motion[:3, 3]))
         turn = float(np.arccos(np.clip((np.trace(cam_motion[:3, :3]) - 1) / 2, -1, 1)))
         if step > s.max_step or turn > s.max_turn:
-            return self._failed(f"jump of {step:.2f} m, {np.degrees(turn):.0f} deg in one frame", current)
+            return self._failed(f"jump ({step:.2f} m, {np.degrees(turn):.0f} deg in one frame)", current)
         fit = self.fitness(previous[1], current[1], t_cur_prev)
         if fit < s.min_fitness:
             return self._failed(f"depth does not confirm the registration (fitness {fit:.2f})", current)

@@ -283,7 +283,7 @@ def test_an_odometry_jump_beyond_a_frames_reach_is_a_failure(base: Path) -> None
     vo = RgbdOdometry(seq.camera, VisualOdometrySettings(max_step=0.01))
     assert vo.step(seq.frame(0).rgb(), seq.frame(0).depth()).failure is None
     step = vo.step(seq.frame(6).rgb(), seq.frame(6).depth())
-    assert step.failure is not None and step.failure.startswith("jump of") and np.all(step.delta == 0)
+    assert step.failure is not None and step.failure.startswith("jump (") and np.all(step.delta == 0)
     assert vo.failures == 1
 
 
