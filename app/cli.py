@@ -9,6 +9,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from app.argtypes import COUNT, NON_NEGATIVE, PORT, POSITIVE, PROBABILITY, SYSTEMATIC_ERROR, ZERO_OR_MORE, integer
+from model.windows import ENCODINGS
 from slam.errors import InputError
 from slam.presets import PRESETS
 
@@ -181,7 +182,9 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", choices=("trajectory", "random-windows"), default="trajectory",
                    help="by whole trajectories (the headline), or the paper's: single windows dealt 70/15/15 at random "
                    "(LEAKY: test windows share poses with training ones; labelled so in every table)")
-    p.add_argument("--encoding", choices=("absolute", "relative"), default="absolute")
+    p.add_argument("--encoding", choices=ENCODINGS, default="residual",
+                   help="residual (default: a zero-initialised correction on the last pose), relative, or absolute "
+                   "(the paper's output, the reference)")
     p.add_argument("--window", type=integer(2), default=30)
     p.add_argument("--stride", type=COUNT, default=1, help="poses between training windows")
     p.add_argument("--epochs", type=COUNT, default=1000)
@@ -287,7 +290,9 @@ def _add_search(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--kinds", help="some of vanilla,stacked2,stacked3,bidirectional")
     p.add_argument("--heads", help="dense layers before the output, 0-3, e.g. 1,2")
     p.add_argument("--activations", help="some of sigmoid,swish,tanh,relu,linear")
-    p.add_argument("--encoding", choices=("absolute", "relative"), default="absolute")
+    p.add_argument("--encoding", choices=ENCODINGS, default="residual",
+                   help="residual (default: a zero-initialised correction on the last pose), relative, or absolute "
+                   "(the paper's output, the reference)")
     p.add_argument("--stride", type=COUNT, default=1, help="poses between training windows")
     p.add_argument("--epochs", type=COUNT, default=1000)
     p.add_argument("--patience", type=COUNT, default=20)

@@ -33,7 +33,7 @@ def train_svr(train_pairs, settings: TrainSettings, max_samples: int = 1500, eps
     # A degree-5 polynomial kernel converges slowly; max_iter bounds libsvm's work (it warns when hit).
     reg = MultiOutputRegressor(SVR(kernel="poly", degree=5, epsilon=epsilon, C=1.0, gamma="scale", max_iter=max_iter,
                                    cache_size=1000))
-    reg.fit(norm.forward(x[pick]).reshape(len(pick), -1), norm.forward(y[pick]))
+    reg.fit(norm.forward(x[pick]).reshape(len(pick), -1), norm.forward_target(y[pick]))
     return SvrModel(reg, settings, norm)
 
 
@@ -41,7 +41,7 @@ def correct_svr(model: SvrModel, slam: np.ndarray) -> np.ndarray:
     s = model.settings
     ends = window_indices(len(slam), s.window)
     x = model.normaliser.forward(encode_inputs(slam, s.window, s.encoding, ends)).reshape(len(ends), -1)
-    out = model.normaliser.inverse(model.regressor.predict(x))
+    out = model.normaliser.inverse_target(model.regressor.predict(x))
     fixed = slam.copy()
     fixed[ends] = decode_outputs(slam, out, s.window, s.encoding, ends)
     return fixed

@@ -77,5 +77,14 @@ def build(architecture: str, window: int, **overrides) -> nn.Module:
     raise ValueError(f"unknown architecture {architecture!r}; expected one of {', '.join(ARCHITECTURES)}")
 
 
+def zero_output_layer(model: nn.Module) -> None:
+    """Zero the last dense layer: every output then starts at sigmoid(0) = 0.5, which the residual
+    encoding's normaliser maps to a correction of zero."""
+    last = [m for m in model.modules() if isinstance(m, nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+
+
 def parameter_count(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())

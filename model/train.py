@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from model.networks import ACTIVATIONS, ARCHITECTURES, build, parameter_count
+from model.networks import ACTIVATIONS, ARCHITECTURES, build, parameter_count, zero_output_layer
 from model.windows import ENCODINGS, Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
 from slam.checks import is_int, is_number, quoted
 from slam.errors import InputError
@@ -23,7 +23,7 @@ from slam.errors import InputError
 @dataclass
 class TrainSettings:
     architecture: str = "stacked"
-    encoding: str = "absolute"
+    encoding: str = "residual"  # model.windows: the paper's "absolute" output is the reference variant
     window: int = 30
     stride: int = 1  # between the last poses of consecutive training windows
     epochs: int = 1000  # the paper's; early stopping ends it sooner
@@ -81,11 +81,15 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
         model = model.to(dev)
     else:
         norm = Normaliser.fit(x_train, y_train, settings.encoding)
-        model = build(settings.architecture, settings.window, **settings.overrides).to(dev)
-    to = lambda a: torch.as_tensor(norm.forward(a), dtype=torch.float32, device=dev)  # noqa: E731
-    xt, yt, xv, yv = to(x_train), to(y_train), to(x_val), to(y_val)
+        model = build(settings.architecture, settings.window, **settings.overrides)
+        if settings.encoding == "residual":
+            zero_output_layer(model)  # starts as the identity: no correction
+        model = model.to(dev)
+    as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=dev)  # noqa: E731
+    xt, xv = as_tensor(norm.forward(x_train)), as_tensor(norm.forward(x_val))
+    yt, yv = as_tensor(norm.forward_target(y_train)), as_tensor(norm.forward_target(y_val))
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
-    loss_fn = nn.L1Loss()
+    loss_fn = training_loss(settings.encoding, norm, dev)
     best, best_state, since, history = np.inf, None, 0, []
     start = time.monotonic()
     bar = tqdm(range(settings.epochs), desc=f"train {settings.architecture}", unit="epoch", disable=not progress)
@@ -120,6 +124,30 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
             "best_val_mae": best, "train_windows": len(xt), "val_windows": len(xv), "device": str(dev),
             "seconds": round(time.monotonic() - start, 1), "gain": gain, "val_mean_ate_by_gain": by_gain}
     return Trained(model, replace(settings, gain=gain), norm, history, meta)
+
+
+THETA_LEVER = 0.1  # metres per radian: theta weighs little in a loss for ATE, which scores x and y only
+
+
+class WeightedL1(nn.Module):
+    """Mean absolute error with a weight per output: the residual encoding's loss in metres (x, y) and
+    THETA_LEVER metres per radian (theta), whatever the normaliser's ranges."""
+
+    def __init__(self, weights: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("weights", weights)
+
+    def forward(self, prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return ((prediction - target).abs() * self.weights).mean()
+
+
+def training_loss(encoding: str, norm: Normaliser, dev: torch.device) -> nn.Module:
+    """The paper's mean absolute error on the normalised outputs, or (residual) one in metres."""
+    if encoding != "residual":
+        return nn.L1Loss()
+    # The mean of |dx|, |dy| (m) and THETA_LEVER |dtheta| (m per rad), whatever the normaliser's ranges.
+    weights = norm.target_units() * np.array([1.0, 1.0, THETA_LEVER])
+    return WeightedL1(torch.as_tensor(weights, dtype=torch.float32, device=dev))
 
 
 GAINS = tuple(round(g, 2) for g in np.linspace(0.0, 1.0, 11))
@@ -175,7 +203,8 @@ def correct(model: nn.Module, settings: TrainSettings, norm: Normaliser, slam: n
     x = torch.as_tensor(norm.forward(encode_inputs(slam, settings.window, settings.encoding, ends)), dtype=dtype)
     out = np.concatenate([net(x[k:k + batch]).float().numpy() for k in range(0, len(x), batch)])
     corrected = slam.copy()
-    corrected[ends] = decode_outputs(slam, norm.inverse(out.astype(np.float64)), settings.window, settings.encoding, ends)
+    corrected[ends] = decode_outputs(slam, norm.inverse_target(out.astype(np.float64)), settings.window, settings.encoding,
+                                     ends)
     return corrected if settings.gain == 1.0 else blend(slam, corrected, settings.gain)
 
 
@@ -286,4 +315,10 @@ def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Norm
         raise bad("normaliser", 'an object {"lo": [3 numbers], "hi": [3 numbers]}', norm)
     if not all(hi > lo for lo, hi in zip(*limits, strict=True)):
         raise bad("normaliser", "hi above lo in each of x, y and theta", norm)
+    targets = [norm.get(k) for k in ("target_lo", "target_hi")]
+    if targets != [None, None]:
+        if not all(isinstance(v, list) and len(v) == 3 and all(is_number(x) for x in v) for v in targets):
+            raise bad("normaliser", 'target_lo and target_hi as [3 numbers] each', norm)
+        if not all(hi > lo for lo, hi in zip(*targets, strict=True)):
+            raise bad("normaliser", "target_hi above target_lo in each of x, y and theta", norm)
     return settings, Normaliser.from_dict(norm)

@@ -8,11 +8,17 @@ window's last SLAM heading plus the wrapped difference to it, so a turn through 
 step instead of a 2 pi jump, and all headings lie within (-2 pi, 2 pi], the fixed range theta is
 normalised over. A prediction's heading is wrapped back to (-pi, pi].
 
-Two encodings:
-- "absolute" (the paper): (x, y, theta) in the world; the output is the corrected pose.
+Three encodings:
+- "absolute" (the paper, kept as the reference): (x, y, theta) in the world; the output is the
+  corrected pose, which the network must learn to reproduce from scratch.
 - "relative" (ours): each pose of the window in the frame of its last pose, and the output is the
   correction (ground truth of the last pose in the last SLAM pose's frame); it does not depend on
   where the room is, so it can carry over to a world it was not trained in.
+- "residual" (ours): the window centred on its last position (world-aligned, so headings and
+  world-frame biases stay visible; where the room is does not), and the output is the correction
+  in the world (ground truth - last SLAM pose), with a normaliser of its own, symmetric about zero
+  (0.5 means "no correction"), from a network whose output layer starts at zero: it starts as the
+  identity (SLAM's pose) instead of first having to learn to copy its input.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ import numpy as np
 from slam.geometry import between, compose, wrap_angle
 
 LOW, HIGH = 0.05, 0.95
-ENCODINGS = ("absolute", "relative")
+ENCODINGS = ("absolute", "relative", "residual")
+RESIDUAL_MARGIN = 1.5  # the correction's range: its largest training value times this
 
 
 def _continuous(theta: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -42,8 +49,10 @@ def encode_inputs(slam: np.ndarray, window: int, encoding: str, ends: np.ndarray
     idx = ends[:, None] + np.arange(-window + 1, 1)[None, :]
     win = slam[idx].copy()  # (M, W, 3)
     last = win[:, -1:, :]
-    if encoding == "absolute":
+    if encoding in ("absolute", "residual"):
         win[:, :, 2] = _continuous(win[:, :, 2], last[:, :, 2])
+        if encoding == "residual":
+            win[:, :, :2] -= last[:, :, :2]
         return win
     rel = between(np.repeat(last[:, 0], window, axis=0), win.reshape(-1, 3)).reshape(win.shape)
     return rel
@@ -56,13 +65,17 @@ def encode_targets(slam: np.ndarray, gt: np.ndarray, window: int, encoding: str,
         out = truth.copy()
         out[:, 2] = _continuous(truth[:, 2], last[:, 2])
         return out
+    if encoding == "residual":
+        out = truth - last
+        out[:, 2] = wrap_angle(out[:, 2])
+        return out
     return between(last, truth)
 
 
 def decode_outputs(slam: np.ndarray, outputs: np.ndarray, window: int, encoding: str, ends: np.ndarray) -> np.ndarray:
     """Network outputs (denormalised) back to corrected world poses."""
-    if encoding == "absolute":
-        out = outputs.copy()
+    if encoding in ("absolute", "residual"):
+        out = outputs + slam[ends] if encoding == "residual" else outputs.copy()
         out[:, 2] = wrap_angle(out[:, 2])
         return out
     return compose(slam[ends], outputs)
@@ -70,20 +83,28 @@ def decode_outputs(slam: np.ndarray, outputs: np.ndarray, window: int, encoding:
 
 @dataclass
 class Normaliser:
-    """Maps each of (x, y, theta) linearly from [lo, hi] to [0.05, 0.95]; kept in the model."""
+    """Maps each of (x, y, theta) linearly from [lo, hi] to [0.05, 0.95]; kept in the model. The
+    targets share it, except in the residual encoding, whose correction has [target_lo, target_hi]."""
 
     lo: np.ndarray
     hi: np.ndarray
+    target_lo: np.ndarray | None = None
+    target_hi: np.ndarray | None = None
 
     @classmethod
     def fit(cls, inputs: np.ndarray, targets: np.ndarray, encoding: str, margin: float = 0.1) -> Normaliser:
-        values = np.concatenate([inputs.reshape(-1, 3), targets.reshape(-1, 3)])
+        values = inputs.reshape(-1, 3) if encoding == "residual" else np.concatenate([inputs.reshape(-1, 3),
+                                                                                      targets.reshape(-1, 3)])
         lo, hi = values.min(axis=0), values.max(axis=0)
         span = np.maximum(hi - lo, 1e-6)
         lo, hi = lo - margin * span, hi + margin * span
-        if encoding == "absolute":
+        if encoding in ("absolute", "residual"):
             lo[2], hi[2] = -2 * np.pi, 2 * np.pi  # see the module's note on theta
-        return cls(lo, hi)
+        if encoding != "residual":
+            return cls(lo, hi)
+        # Symmetric about zero, so that the zero-initialised output (0.5) is "no correction".
+        reach = np.maximum(np.abs(targets.reshape(-1, 3)).max(axis=0) * RESIDUAL_MARGIN, 1e-3)
+        return cls(lo, hi, -reach, reach)
 
     def forward(self, v: np.ndarray) -> np.ndarray:
         return LOW + (HIGH - LOW) * (v - self.lo) / (self.hi - self.lo)
@@ -91,9 +112,29 @@ class Normaliser:
     def inverse(self, v: np.ndarray) -> np.ndarray:
         return self.lo + (v - LOW) * (self.hi - self.lo) / (HIGH - LOW)
 
+    def _target(self) -> tuple[np.ndarray, np.ndarray]:
+        return (self.lo, self.hi) if self.target_lo is None else (self.target_lo, self.target_hi)
+
+    def forward_target(self, v: np.ndarray) -> np.ndarray:
+        lo, hi = self._target()
+        return LOW + (HIGH - LOW) * (v - lo) / (hi - lo)
+
+    def inverse_target(self, v: np.ndarray) -> np.ndarray:
+        lo, hi = self._target()
+        return lo + (v - LOW) * (hi - lo) / (HIGH - LOW)
+
+    def target_units(self) -> np.ndarray:
+        """Metres (radians for theta) per normalised unit of each target component."""
+        lo, hi = self._target()
+        return (hi - lo) / (HIGH - LOW)
+
     def as_dict(self) -> dict:
-        return {"lo": self.lo.tolist(), "hi": self.hi.tolist(), "range": [LOW, HIGH]}
+        d = {"lo": self.lo.tolist(), "hi": self.hi.tolist(), "range": [LOW, HIGH]}
+        if self.target_lo is not None:
+            d.update(target_lo=self.target_lo.tolist(), target_hi=self.target_hi.tolist())
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> Normaliser:
-        return cls(np.array(d["lo"], float), np.array(d["hi"], float))
+        target = [np.array(d[k], float) if d.get(k) is not None else None for k in ("target_lo", "target_hi")]
+        return cls(np.array(d["lo"], float), np.array(d["hi"], float), *target)

@@ -230,3 +230,30 @@ def test_a_real_estimate_is_anchored_at_its_first_pose(tmp_path: Path) -> None:
     shifted.write_text("\n".join(f"{float(t) + 1000:.4f} " + " ".join(rest) for t, *rest in
                                  (line.split() for line in est.read_text().splitlines() if line and line[0] != "#")))
     assert_clean_error(slamscope("dataset", "--tum", str(shifted), str(gt), "--out", str(tmp_path / "ds")), "late.txt")
+
+
+def test_the_residual_form_starts_as_the_identity_and_decodes_to_the_truth() -> None:
+    from model.networks import zero_output_layer
+    from model.train import training_loss
+
+    pair = circle_pairs(6, 1)[0]
+    ends = window_indices(len(pair.slam), 10)
+    x = encode_inputs(pair.slam, 10, "residual", ends)
+    y = encode_targets(pair.slam, pair.ground_truth, 10, "residual", ends)
+    assert np.allclose(x[:, -1, :2], 0.0)  # centred on the last position, headings kept
+    assert np.allclose(decode_outputs(pair.slam, y, 10, "residual", ends), pair.ground_truth[ends])
+    norm = Normaliser.fit(x, y, "residual")
+    assert np.allclose(norm.forward_target(np.zeros((1, 3))), 0.5)  # "no correction" is the zero output's 0.5
+    assert np.allclose(norm.inverse_target(norm.forward_target(y)), y)
+    for architecture in ("stacked", "shallow"):
+        model = build(architecture, 10, **({"units": 16, "head": (16,)} if architecture == "stacked" else {}))
+        zero_output_layer(model)
+        settings = TrainSettings(architecture=architecture, encoding="residual", window=10)
+        untrained = correct(model, settings, norm, pair.slam)
+        assert np.allclose(untrained, pair.slam, atol=1e-6), architecture  # before training: SLAM's poses
+    # The loss is in metres: predicting no correction costs the mean correction (x, y; theta weighs little).
+    loss = training_loss("residual", norm, torch.device("cpu"))
+    zero = torch.full((len(y), 3), 0.5)
+    value = float(loss(zero, torch.as_tensor(norm.forward_target(y), dtype=torch.float32)))
+    expected = (np.abs(y[:, 0]).mean() + np.abs(y[:, 1]).mean() + 0.1 * np.abs(y[:, 2]).mean()) / 3
+    assert value == pytest.approx(expected, rel=1e-4)
