@@ -610,15 +610,15 @@ def main(argv: list[str] | None = None) -> int:
         one_line = " ".join(str(e).split())  # library messages (tarfile, rosbags) may span lines
         sys.stderr.write(f"slamscope: error: {one_line}\n")
         return 2
+    except OSError as e:  # a folder that cannot be written (read-only, full, a file in the way) deep in a library
+        where = f"{e.filename}: " if e.filename else ""
+        sys.stderr.write(f"slamscope: error: {where}{e.strerror or e}\n")
+        return 2
     except KeyboardInterrupt:
         from slam.fileio import completed_outputs
 
         if completed_outputs:  # the interrupt landed after the output was moved into place
             done = ", ".join(str(p) for p in completed_outputs)
-    except OSError as e:  # a folder that cannot be written (read-only, full, a file in the way) deep in a library
-        where = f"{e.filename}: " if e.filename else ""
-        sys.stderr.write(f"slamscope: error: {where}{e.strerror or e}\n")
-        return 2
             sys.stderr.write(f"slamscope: interrupted after the output was complete: {done} is complete\n")
             return 0
         sys.stderr.write("slamscope: interrupted; nothing was written\n")
