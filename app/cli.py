@@ -380,8 +380,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                           progress=not args.quiet)
     if metrics["odometry_source"] != "wheel":
         failures = metrics.get("visual_odometry", {}).get("failures", 0)
-        print(f"odometry: {metrics['odometry_source']} (the sequence has no wheel odometry; it failed on {failures} "
-              f"of {metrics['frames']} frames, which got a weak motion prior)")
+        print(f"odometry: {metrics['odometry_source']} (the sequence has no wheel odometry); visual odometry failures: "
+              f"{failures} of {metrics['frames']} frames (a weak motion prior there)")
     print(f"{metrics['frames']} frames, {metrics['landmarks']} landmarks, {metrics['observations']} observations "
           f"(front-end {metrics['timing']['frontend_s']} s, back-end {metrics['timing']['backend_s']} s)")
     for name, err in errors.items():

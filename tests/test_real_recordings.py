@@ -112,7 +112,7 @@ def test_realsense_layout_runs_with_depth_scale_and_restamp(realsense: Path, tmp
                   str(realsense / "camera.json"), "--restamp", "30", "--quiet", cache=tmp_path / "cache")
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr and "depth looks like" not in r.stderr
-    assert "odometry: visual" in r.stdout and "failed on 0 of 20 frames" in r.stdout
+    assert "odometry: visual" in r.stdout and "visual odometry failures: 0 of 20 frames" in r.stdout
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["frames"] == FRAMES and metrics["landmarks"] > 0 and metrics["visual_odometry"]["failures"] == 0
     stamps = [rec["stamp"] for rec in _records(out)]
