@@ -19,15 +19,14 @@ from slam.fileio import atomic_write_text
 from slam.metrics import ALIGNMENTS
 from slam.run import RunSettings
 
-SCHEMA = 1
+SCHEMA = 2  # 2: the live parameters live in "settings" only; 1 also had a "tuning" object (still read)
 KIND = "slamscope-session"
 
 
 @dataclass
 class Session:
     sequence: str | dict  # a path, or {"demo": {"frames": 900, "seed": 7}}
-    settings: dict = field(default_factory=dict)  # RunSettings as a dict (detector, segmentation, ...)
-    tuning: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)  # RunSettings as a dict (detector, segmentation, ...), live values too
     model: str = "none"
     frame: int = 0
     bookmarks: list[dict] = field(default_factory=list)
@@ -69,7 +68,9 @@ def read_session(path: str | Path) -> Session:
 
     _check_sequence(session.sequence, bad)
     _check_settings(session.settings, bad)
-    session.tuning = Tuning.checked(session.tuning, str(path))
+    if "tuning" in data:  # schema 1: the live values beside the settings; each now goes to its one home
+        session.settings = _with_live_values(session.settings, Tuning.checked(data["tuning"], str(path)))
+    _check_live_values(session.settings, bad)
     for key in ("model", "title", "description"):
         if not isinstance(getattr(session, key), str):
             raise bad(key, "a string", getattr(session, key))
@@ -84,6 +85,27 @@ def read_session(path: str | Path) -> Session:
     if not isinstance(session.layers, dict) or not all(isinstance(v, bool) for v in session.layers.values()):
         raise bad("layers", "an object of layer names and true or false", session.layers)
     return session
+
+
+def _with_live_values(settings: dict, live: dict[str, float]) -> dict:
+    out = {group: dict(v) if isinstance(v, dict) else v for group, v in settings.items()}
+    for key, value in live.items():
+        stage, name = Tuning.SETTING[key]
+        out.setdefault(stage, {})[name] = value
+    return out
+
+
+def _check_live_values(settings: dict, bad: Callable[[str, str, object], InputError]) -> None:
+    """What the type checks leave to say about the live parameters: the threshold above zero and the
+    rates at most 1 (the viewer's sliders widen to hold any other value a run used)."""
+    for key, (stage, name) in Tuning.SETTING.items():
+        value = settings.get(stage, {}).get(name) if isinstance(settings.get(stage), dict) else None
+        if not is_number(value):
+            continue  # absent (the default), or refused by the type checks
+        if key == "threshold" and value <= 0:
+            raise bad(f"settings.{stage}.{name}", "a distance above 0 (metres)", value)
+        if key in ("min_confidence", "miss_rate") and not 0 <= value <= 1:
+            raise bad(f"settings.{stage}.{name}", "a number 0-1", value)
 
 
 def _check_sequence(sequence: object, bad: Callable[[str, str, object], InputError]) -> None:
@@ -189,8 +211,6 @@ def open_session(path: str | Path, cache_dir: Path | None = None) -> tuple[AppSt
         raise InputError(f"{path}: its \"model\": {e}") from None
     settings = run_settings_from_dict(session.settings)
     state = AppState.open(sequence_path(session, path), settings, cache_dir)
-    if session.tuning:
-        state.retune(Tuning.from_dict({**state.tuning.as_dict(), **session.tuning}))
     state.bookmarks = [Bookmark(b["frame"], b["note"]) for b in session.bookmarks]
     state.frame = state.clamp(session.frame)
     state.set_model(session.model or "none")
@@ -201,7 +221,6 @@ def session_of(state: AppState, sequence: str | dict, layers: dict | None = None
                description: str = "") -> Session:
     from slam.fileio import to_json
 
-    return Session(sequence=sequence, settings=json.loads(to_json(asdict(state.settings))), tuning=state.tuning.as_dict(),
-                   model=state.model_name, frame=state.frame,
-                   bookmarks=[{"frame": b.frame, "note": b.note} for b in state.bookmarks], layers=layers or {},
-                   title=title, description=description)
+    return Session(sequence=sequence, settings=json.loads(to_json(asdict(state.settings))), model=state.model_name,
+                   frame=state.frame, bookmarks=[{"frame": b.frame, "note": b.note} for b in state.bookmarks],
+                   layers=layers or {}, title=title, description=description)

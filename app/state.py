@@ -13,7 +13,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from slam.backend import BackendSettings
 from slam.checks import is_number, quoted
 from slam.errors import InputError
 from slam.metrics import umeyama
@@ -27,22 +26,25 @@ if TYPE_CHECKING:  # torch is imported only when a model is used
     from model.train import TrainSettings
     from model.windows import Normaliser
 
-ODOMETRY_SIGMAS = ("odom_sigma_xy", "odom_sigma_xy_per_m", "odom_sigma_theta", "odom_sigma_theta_per_rad",
-                   "odom_sigma_theta_per_m")
-
-
 @dataclass
 class Tuning:
-    """Everything the user can change live. The first group re-solves from the cached front-end;
-    `FRONTEND` fields re-run segmentation (and the simulated detector), never YOLO."""
+    """Everything the user can change live: a view of the run settings, which are the one home of
+    each value (`SETTING` says where; a session stores the settings only). The first group re-solves
+    from the cached front-end; `FRONTEND` fields re-run segmentation (and the simulated detector),
+    never YOLO."""
 
-    threshold: float = 1.0  # association distance, metres
-    odometry_noise: float = 1.0  # multiplies every odometry sigma
-    measurement_noise: float = 1.0  # multiplies every observation sigma
-    min_confidence: float = 0.25  # detections below it are not observed
-    cluster_tolerance: float = 0.08  # metres
-    miss_rate: float = 0.05  # simulated detector
-    box_jitter: float = 3.0  # simulated detector, pixels
+    threshold: float  # association distance, metres
+    odometry_noise: float  # multiplies every odometry sigma
+    measurement_noise: float  # multiplies every observation sigma
+    min_confidence: float  # observations of boxes below it are left out
+    cluster_tolerance: float  # metres
+    miss_rate: float  # simulated detector
+    box_jitter: float  # simulated detector, pixels
+
+    SETTING = {"threshold": ("association", "threshold"), "odometry_noise": ("backend", "odometry_scale"),
+               "measurement_noise": ("backend", "measurement_scale"), "min_confidence": ("association", "min_confidence"),
+               "cluster_tolerance": ("segmentation", "cluster_tolerance"), "miss_rate": ("detector", "miss_rate"),
+               "box_jitter": ("detector", "box_jitter")}
 
     FRONTEND = ("cluster_tolerance", "miss_rate", "box_jitter")
     # Each parameter's range: what the viewer's sliders offer, and so what a session may hold.
@@ -52,25 +54,32 @@ class Tuning:
 
     @classmethod
     def from_settings(cls, s: RunSettings) -> Tuning:
-        conf = s.detector.min_confidence if s.detector_name in ("auto", "simulated") else s.yolo.confidence
-        return cls(s.association.threshold, 1.0, s.backend.measurement_scale, conf, s.segmentation.cluster_tolerance,
-                   s.detector.miss_rate, s.detector.box_jitter)
+        values = {k: float(getattr(getattr(s, stage), name)) for k, (stage, name) in cls.SETTING.items()}
+        # The confidence filter starts at the detector's own threshold (below it there is nothing to keep).
+        detected = s.detector.min_confidence if s.detector_name in ("auto", "simulated") else s.yolo.confidence
+        values["min_confidence"] = max(values["min_confidence"], detected)
+        return cls(**values)
 
-    def frontend_settings(self, base: RunSettings) -> RunSettings:
-        """The run settings whose front-end this tuning needs."""
-        return replace(base, segmentation=replace(base.segmentation, cluster_tolerance=self.cluster_tolerance),
-                       detector=replace(base.detector, miss_rate=self.miss_rate, box_jitter=self.box_jitter))
+    def applied(self, base: RunSettings) -> RunSettings:
+        """`base` with this tuning's values in their homes."""
+        stages: dict[str, dict[str, float]] = {}
+        for k, (stage, name) in self.SETTING.items():
+            stages.setdefault(stage, {})[name] = getattr(self, k)
+        return replace(base, **{stage: replace(getattr(base, stage), **values) for stage, values in stages.items()})
 
-    def backend_settings(self, base: BackendSettings) -> BackendSettings:
-        scaled = {k: getattr(base, k) * self.odometry_noise for k in ODOMETRY_SIGMAS}
-        return replace(base, measurement_scale=self.measurement_noise, **scaled)
+    @classmethod
+    def seed_settings(cls, s: RunSettings) -> RunSettings:
+        """`s` with the back-end's live values at their defaults (front-end ones as they are): what the
+        app's seed solve uses, whatever the sliders say."""
+        defaults = RunSettings()
+        stages: dict[str, dict[str, object]] = {}
+        for k, (stage, name) in cls.SETTING.items():
+            if k not in cls.FRONTEND:
+                stages.setdefault(stage, {})[name] = getattr(getattr(defaults, stage), name)
+        return replace(s, **{stage: replace(getattr(s, stage), **values) for stage, values in stages.items()})
 
     def as_dict(self) -> dict:
         return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> Tuning:
-        return cls(**{k: float(v) for k, v in d.items() if k in cls.__dataclass_fields__})
 
     @classmethod
     def checked(cls, d: object, where: str) -> dict[str, float]:
@@ -107,15 +116,6 @@ class Change:
     landmarks_after: int
 
 
-def filter_confidence(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
-    """The front-end with the observations of detections below `min_confidence` left out."""
-    records = []
-    for r in frontend.records:
-        kept = [o for o in r.observations if r.detections[o.detection].score >= min_confidence]
-        records.append(r if len(kept) == len(r.observations) else replace(r, observations=kept))
-    return FrontEnd(records, frontend.settings, frontend.key)
-
-
 def load_model(name: str) -> tuple[nn.Module, TrainSettings, Normaliser] | None:
     """A correction model by name: "none" (None), a shipped model's name, or a checkpoint path. Loaded
     here, so that a missing or damaged one is one InputError before anything uses it."""
@@ -137,7 +137,6 @@ class AppState:
     sequence: Sequence
     settings: RunSettings
     cache_dir: Path | None = None
-    tuning: Tuning = field(init=False)
     frontend: FrontEnd = field(init=False)
     solution: Solution = field(init=False)
     previous: Solution | None = field(init=False, default=None)
@@ -149,12 +148,8 @@ class AppState:
     model: tuple[nn.Module, TrainSettings, Normaliser] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
-        self.tuning = Tuning.from_settings(self.settings)
         self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=True)
-        self.solution = solve(self.frontend, self.settings.association, self.settings.backend)
-        # Every re-solve starts from this first (incremental iSAM2) trajectory, so the same parameters give
-        # the same result whatever was tried before (and a reopened session shows what was saved).
-        self.initial = self.solution
+        self.solution = self._solution()
         self.ground_truth = self.sequence.ground_truth
         known_start = self.sequence.world is not None and self.frontend.odometry_source == "wheel"
         self.alignment = "none" if known_start else "se2"
@@ -179,7 +174,26 @@ class AppState:
         sequence = open_run_sequence(path, settings)
         return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir())
 
+    def _solution(self) -> Solution:
+        """The solution at the current settings, a function of them alone (so a reopened session shows
+        what was saved, whatever was tried before): the incremental iSAM2 solve at the back-end's own
+        values of the live parameters is the seed (`initial`), and any other values are a batch
+        re-solve from it. The seed is solved again only when the front-end changes."""
+        seed = Tuning.seed_settings(self.settings)
+        if getattr(self, "_seeded", None) is not self.frontend:
+            self.initial = solve(self.frontend, seed.association, seed.backend)
+            self._seeded = self.frontend
+        if seed == self.settings:
+            return self.initial
+        return resolve(self.frontend, self.initial.trajectory, self.settings.association, self.settings.backend,
+                       covariances=True)  # for the map's ellipses; ~15 ms on 900 frames
+
     # -- what is drawn ------------------------------------------------------------------------
+    @property
+    def tuning(self) -> Tuning:
+        """The live parameters, read from the settings (their one home)."""
+        return Tuning.from_settings(self.settings)
+
     @property
     def frames(self) -> int:
         return len(self.solution.records)
@@ -229,14 +243,11 @@ class AppState:
         t0 = time.perf_counter()
         before, landmarks_before = self.mean_ate(self.solution.trajectory), len(self.solution.landmarks)
         rerun = any(getattr(tuning, k) != getattr(self.tuning, k) for k in Tuning.FRONTEND)
+        self.settings = tuning.applied(self.settings)
         if rerun:
-            self.settings = tuning.frontend_settings(self.settings)
             self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=False)
-        association = replace(self.settings.association, threshold=tuning.threshold)
-        frontend = filter_confidence(self.frontend, tuning.min_confidence)
-        solution = resolve(frontend, self.initial.trajectory, association, tuning.backend_settings(self.settings.backend),
-                           covariances=True)  # for the map's ellipses; ~15 ms on 900 frames
-        self.previous, self.solution, self.tuning = self.solution, solution, tuning
+        self.previous, self.solution = self.solution, self._solution()
+        solution = self.solution
         self.corrected = None
         change = Change(before, self.mean_ate(solution.trajectory), time.perf_counter() - t0, rerun, landmarks_before,
                         len(solution.landmarks))

@@ -88,19 +88,26 @@ class Viewer:
             self.bookmark_list = gui.add_markdown("")
             self.nav_status = gui.add_markdown("")
         with gui.add_folder("Live tuning"):
-            t, r = s.tuning, Tuning.RANGES
+            t = s.tuning
+
+            def slider(key: str, label: str, step: float, hint: str | None = None):
+                # The slider's range widened to hold a run's own value (viser refuses one outside it).
+                lo, hi = Tuning.RANGES[key]
+                value = getattr(t, key)
+                return gui.add_slider(label, min(lo, value), max(hi, value), step, value, hint=hint)
+
             self.sliders = {
-                "threshold": gui.add_slider("association threshold (m)", *r["threshold"], 0.05, t.threshold),
-                "odometry_noise": gui.add_slider("odometry noise ×", *r["odometry_noise"], 0.1, t.odometry_noise),
-                "measurement_noise": gui.add_slider("measurement noise ×", *r["measurement_noise"], 0.1, t.measurement_noise),
-                "min_confidence": gui.add_slider("detection confidence", *r["min_confidence"], 0.05, t.min_confidence),
-                "cluster_tolerance": gui.add_slider("cluster tolerance (m)", *r["cluster_tolerance"], 0.01,
-                                                    t.cluster_tolerance, hint="re-runs segmentation (seconds)"),
+                "threshold": slider("threshold", "association threshold (m)", 0.05),
+                "odometry_noise": slider("odometry_noise", "odometry noise ×", 0.1),
+                "measurement_noise": slider("measurement_noise", "measurement noise ×", 0.1),
+                "min_confidence": slider("min_confidence", "detection confidence", 0.05),
+                "cluster_tolerance": slider("cluster_tolerance", "cluster tolerance (m)", 0.01,
+                                            "re-runs segmentation (seconds)"),
             }
             if s.sequence.world is not None and s.settings.detector_name in ("auto", "simulated"):
-                self.sliders["miss_rate"] = gui.add_slider("sim. miss rate", *r["miss_rate"], 0.05, t.miss_rate,
-                                                           hint="re-runs the simulated detector (seconds)")
-                self.sliders["box_jitter"] = gui.add_slider("sim. box jitter (px)", *r["box_jitter"], 0.5, t.box_jitter)
+                self.sliders["miss_rate"] = slider("miss_rate", "sim. miss rate", 0.05, "re-runs the simulated detector "
+                                                   "(seconds)")
+                self.sliders["box_jitter"] = slider("box_jitter", "sim. box jitter (px)", 0.5)
             self.tuning_status = gui.add_markdown("")
         with gui.add_folder("Correction model"):
             from model.shipped import shipped_models

@@ -31,7 +31,10 @@ class Associator(Protocol):
 
 @dataclass
 class AssociationSettings:
-    threshold: float = 1.0  # metres between the observed point and the landmark
+    threshold: float = 1.0  # metres between the observed point and the landmark (the one default)
+    # Observations of boxes less confident than this are left out of association and the solve (the
+    # app's live "detection confidence"; 0 keeps every observation the front-end made).
+    min_confidence: float = 0.0
     mahalanobis: bool = False  # gate by Mahalanobis distance (needs landmark covariances)
     gate: float = CHI2_2DOF_99
 

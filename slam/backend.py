@@ -30,6 +30,7 @@ class BackendSettings:
     odom_sigma_theta_per_m: float = 0.03
     prior_sigma_xy: float = 0.01
     prior_sigma_theta: float = 0.005
+    odometry_scale: float = 1.0  # multiplies every odometry sigma above (the app's live "odometry noise")
     measurement_scale: float = 1.0  # multiplies every observation sigma
     robust: str = "huber"  # "none" or "huber" (a robust kernel on landmark factors)
     huber_k: float = 1.345
@@ -50,7 +51,7 @@ def odometry_noise(s: BackendSettings, delta: np.ndarray, weak: bool = False) ->
     dist, turn = float(np.hypot(delta[0], delta[1])), abs(float(delta[2]))
     sxy = s.odom_sigma_xy + s.odom_sigma_xy_per_m * dist
     sth = s.odom_sigma_theta + s.odom_sigma_theta_per_rad * turn + s.odom_sigma_theta_per_m * dist
-    return gtsam.noiseModel.Diagonal.Sigmas(np.array([sxy, sxy, sth]))
+    return gtsam.noiseModel.Diagonal.Sigmas(s.odometry_scale * np.array([sxy, sxy, sth]))
 
 
 def measurement_noise(s: BackendSettings, obs: Observation) -> gtsam.noiseModel.Base:

@@ -217,9 +217,21 @@ class Solution:
         return np.array([r.stamp for r in self.records])
 
 
+def confident(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
+    """The front-end with the observations of detections below `min_confidence` left out."""
+    if min_confidence <= 0:
+        return frontend
+    records = []
+    for r in frontend.records:
+        kept = [o for o in r.observations if r.detections[o.detection].score >= min_confidence]
+        records.append(r if len(kept) == len(r.observations) else replace(r, observations=kept))
+    return FrontEnd(records, frontend.settings, frontend.key)
+
+
 def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
           backend: BackendSettings | None = None, progress: bool = False) -> Solution:
     """Associate and solve frame by frame with iSAM2 over the front-end's records."""
+    frontend = confident(frontend, (association or AssociationSettings()).min_confidence)
     associator = NearestNeighbourAssociator(association)
     isam = ISAM2Backend(backend)
     landmarks = LandmarkMap()
@@ -272,6 +284,7 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
     approximation of `solve` (which re-associates against iSAM2's estimate as it goes); the tests
     check that both give close ATEs. Each record's `estimate` is the batch pose.
     """
+    frontend = confident(frontend, (association or AssociationSettings()).min_confidence)
     associator = NearestNeighbourAssociator(association)
     records = frontend.records
     odometry = np.array([r.odometry for r in records])

@@ -85,7 +85,9 @@ def test_session_round_trip_and_refusals(state: AppState, drift_sequence: Path, 
     path = tmp_path / "s.json"
     write_session(session_of(state, str(drift_sequence)), path)
     data = json.loads(path.read_text())
-    assert data["kind"] == "slamscope-session" and data["schema"] == 1 and data["tuning"]["threshold"] == 0.7
+    # Each value once, in its home: no "tuning" beside the settings (schema 2).
+    assert data["kind"] == "slamscope-session" and data["schema"] == 2 and "tuning" not in data
+    assert data["settings"]["association"]["threshold"] == 0.7
     reopened, session = open_session(path, cache_dir=state.cache_dir)
     assert reopened.frame == 40 and reopened.tuning.threshold == 0.7
     # Shows what was saved (the cached front-end keeps 6 decimals, hence the tolerance).

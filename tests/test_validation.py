@@ -227,6 +227,9 @@ def _session(tmp_path: Path, sequence: Path, **changes) -> Path:
     d["sequence"] = str(sequence)
     for key, value in changes.items():
         group, _, name = key.partition("__")
+        if group == "tuning":  # schema 1 kept the live values in a "tuning" object of their own; still read
+            d["schema"] = 1
+            d.setdefault("tuning", {})
         if name:
             d[group][name] = value
         else:
@@ -242,6 +245,9 @@ def _session(tmp_path: Path, sequence: Path, **changes) -> Path:
     ({"tuning__threshold": math.nan}, ["\"threshold\"", "nan"]),
     ({"tuning__miss_rate": 2}, ["\"miss_rate\"", "0.0-0.9"]),
     ({"settings__association": {"threshold": "abc"}}, ["settings.association.threshold", "a number"]),
+    ({"settings__association": {"threshold": -1}}, ["settings.association.threshold", "0 or more"]),
+    ({"settings__association": {"threshold": 0}}, ["settings.association.threshold", "above 0"]),
+    ({"settings__detector": {"miss_rate": 2}}, ["settings.detector.miss_rate", "0-1"]),
     ({"bookmarks": [3]}, ["bookmarks[0]"]),
     ({"layers": ["odometry"]}, ["\"layers\""]),
     ({"frame": "ten"}, ["\"frame\""]),
