@@ -56,6 +56,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
                    help="ROS bag topic for a role: rgb, depth, camera_info, odometry, tf (repeatable)")
     p.add_argument("--assoc-threshold", type=POSITIVE, help="metres (default 1.0)")
     p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
+    p.add_argument("--gate", type=POSITIVE, help="chi-square gate of --mahalanobis (default 9.21: 99 %% for 2 dof)")
     p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
     p.add_argument("--miss-rate", type=PROBABILITY, help="simulated detector: probability of missing an object")
     p.add_argument("--box-jitter", type=NON_NEGATIVE, help="simulated detector: box edge sigma, pixels")
@@ -362,6 +363,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.assoc_threshold is not None:
         s.association.threshold = args.assoc_threshold
     s.association.mahalanobis = args.mahalanobis
+    if args.gate is not None:
+        s.association.gate = args.gate
     if args.robust:
         s.backend.robust = args.robust
     if args.miss_rate is not None:

@@ -40,15 +40,16 @@ class Tuning:
     cluster_tolerance: float  # metres
     miss_rate: float  # simulated detector
     box_jitter: float  # simulated detector, pixels
+    gate: float  # chi-square gate of Mahalanobis association (runs with --mahalanobis)
 
-    SETTING = {"threshold": ("association", "threshold"), "odometry_noise": ("backend", "odometry_scale"),
-               "measurement_noise": ("backend", "measurement_scale"), "min_confidence": ("association", "min_confidence"),
-               "cluster_tolerance": ("segmentation", "cluster_tolerance"), "miss_rate": ("detector", "miss_rate"),
-               "box_jitter": ("detector", "box_jitter")}
+    SETTING = {"threshold": ("association", "threshold"), "gate": ("association", "gate"),
+               "odometry_noise": ("backend", "odometry_scale"), "measurement_noise": ("backend", "measurement_scale"),
+               "min_confidence": ("association", "min_confidence"), "cluster_tolerance": ("segmentation", "cluster_tolerance"),
+               "miss_rate": ("detector", "miss_rate"), "box_jitter": ("detector", "box_jitter")}
 
     FRONTEND = ("cluster_tolerance", "miss_rate", "box_jitter")
     # Each parameter's range: what the viewer's sliders offer, and so what a session may hold.
-    RANGES = {"threshold": (0.05, 3.0), "odometry_noise": (0.1, 10.0), "measurement_noise": (0.1, 10.0),
+    RANGES = {"threshold": (0.05, 3.0), "gate": (1.0, 30.0), "odometry_noise": (0.1, 10.0), "measurement_noise": (0.1, 10.0),
               "min_confidence": (0.0, 1.0), "cluster_tolerance": (0.02, 0.3), "miss_rate": (0.0, 0.9),
               "box_jitter": (0.0, 20.0)}
 

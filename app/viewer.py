@@ -96,8 +96,12 @@ class Viewer:
                 value = getattr(t, key)
                 return gui.add_slider(label, min(lo, value), max(hi, value), step, value, hint=hint)
 
+            mahalanobis = s.settings.association.mahalanobis
+            # A Mahalanobis run gates by chi-square, not by metres: its slider is the gate.
+            gate = ("gate", slider("gate", "Mahalanobis gate (chi², 2 dof)", 0.25)) if mahalanobis else (
+                "threshold", slider("threshold", "association threshold (m)", 0.05))
             self.sliders = {
-                "threshold": slider("threshold", "association threshold (m)", 0.05),
+                gate[0]: gate[1],
                 "odometry_noise": slider("odometry_noise", "odometry noise ×", 0.1),
                 "measurement_noise": slider("measurement_noise", "measurement noise ×", 0.1),
                 "min_confidence": slider("min_confidence", "detection confidence", 0.05),

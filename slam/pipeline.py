@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator
+from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator, observation_covariance
 from slam.backend import BackendSettings, ISAM2Backend, Repair, batch_solve
 from slam.detect import Detector
 from slam.geometry import between, compose, matrix_to_quat
@@ -284,13 +284,19 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
     approximation of `solve` (which re-associates against iSAM2's estimate as it goes); the tests
     check that both give close ATEs. Each record's `estimate` is the batch pose.
     """
-    frontend = confident(frontend, (association or AssociationSettings()).min_confidence)
+    association = association or AssociationSettings()
+    settings = backend or BackendSettings()
+    frontend = confident(frontend, association.min_confidence)
     associator = NearestNeighbourAssociator(association)
     records = frontend.records
     odometry = np.array([r.odometry for r in records])
     landmarks = LandmarkMap()
-    # Running sums of each landmark's observed points, one row per landmark in the order made.
+    # Running sums of each landmark's observed points, one row per landmark in the order made, and (for
+    # Mahalanobis gating) of their covariances: the mean of n points has (sum of covariances) / n^2.
     sums, counts = np.zeros((64, 2)), np.zeros(64)
+    gating = association.mahalanobis
+    cov_sums = np.zeros((64, 2, 2))
+    scale2 = settings.measurement_scale ** 2
     row: dict[int, int] = {}
     first: dict[int, int] = {}
     all_assocs: list[list] = []
@@ -302,6 +308,7 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
             if a.new:
                 if len(row) == len(counts):
                     sums, counts = np.vstack([sums, np.zeros_like(sums)]), np.concatenate([counts, np.zeros_like(counts)])
+                    cov_sums = np.concatenate([cov_sums, np.zeros_like(cov_sums)])
                 row[a.landmark] = len(row)
                 landmarks.ids.append(a.landmark)
                 landmarks.labels.append(r.observations[a.observation].label)
@@ -309,14 +316,17 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
                 next_id = a.landmark + 1
             sums[row[a.landmark]] += point
             counts[row[a.landmark]] += 1
+            if gating:
+                cov_sums[row[a.landmark]] += scale2 * observation_covariance(r.observations[a.observation], pose)
         if assocs:
             n = len(row)
             landmarks.positions = sums[:n] / counts[:n, None]
+            if gating:
+                landmarks.covariances = cov_sums[:n] / (counts[:n] ** 2)[:, None, None]
         all_assocs.append(assocs)
     counts = {k: int(counts[row[k]]) for k in landmarks.ids}
     sums = {k: sums[row[k]] for k in landmarks.ids}
     guess = {k: sums[k] / counts[k] for k in landmarks.ids}
-    settings = backend or BackendSettings()
     weak = np.array([r.odometry_failure is not None for r in records[1:]], dtype=bool)
     batch = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], poses, [r.observations for r in records],
                         all_assocs, guess, settings, covariances=covariances, weak=weak)

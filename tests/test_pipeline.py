@@ -122,3 +122,25 @@ def test_detections_are_cached_apart_from_segmentation(drift_sequence: Path, tmp
     assert other.key != first.key
     assert [[d.as_dict() for d in r.detections] for r in other.records] == [[d.as_dict() for d in r.detections]
                                                                             for r in first.records]
+
+
+def test_mahalanobis_gating_works_in_the_re_solve_as_in_the_incremental_solve(drift_sequence: Path, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from app.state import AppState
+    from slam.associate import AssociationSettings
+    from slam.run import RunSettings
+
+    settings = RunSettings(association=AssociationSettings(mahalanobis=True))
+    state = AppState.open(drift_sequence, settings, cache_dir=tmp_path)
+    landmarks = {}
+    for gate in (1.0, 30.0):
+        incremental = solve(state.frontend, replace(settings.association, gate=gate), settings.backend)
+        state.retune(replace(state.tuning, gate=gate))  # as the app's gate slider does
+        assert state.settings.association.gate == gate and state.settings.association.mahalanobis
+        landmarks[gate] = (len(incremental.landmarks), len(state.solution.landmarks))
+    # A tight gate makes new landmarks of what a loose one matches, in the re-solve as in iSAM2's solve
+    # (before, the re-solve had no covariances and gated by the Euclidean threshold whatever the gate).
+    (inc_tight, re_tight), (inc_loose, re_loose) = landmarks[1.0], landmarks[30.0]
+    assert inc_tight > inc_loose and re_tight > re_loose, landmarks
+    assert abs(re_tight - inc_tight) <= 0.35 * inc_tight and abs(re_loose - inc_loose) <= 0.35 * inc_loose + 2, landmarks
