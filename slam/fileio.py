@@ -300,6 +300,18 @@ def _interrupts_deferred() -> Iterator[None]:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+def temporary_sibling(path: Path, kind: str = "partial") -> Path:
+    """A new empty folder beside `path` (hidden, named after it) with the permissions an ordinary
+    mkdir would give (mkdtemp's are owner-only); a folder that cannot be written is one InputError."""
+    _writable_parent(path)
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{kind}-", dir=path.parent))
+    except OSError as e:
+        raise InputError(f"{path}: cannot write in {path.parent} ({e.strerror})") from None
+    tmp.chmod(0o777 & ~_UMASK)
+    return tmp
+
+
 def _writable_parent(path: Path) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -365,12 +377,7 @@ def atomic_directory(path: str | Path, kind: str, inputs: Iterable[str | Path | 
     inputs = list(inputs)
     check_output(path, kind, inputs)
     path = Path(path).absolute()
-    _writable_parent(path)
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
-    except OSError as e:
-        raise InputError(f"{path}: cannot write in {path.parent} ({e.strerror})") from None
-    tmp.chmod(0o777 & ~_UMASK)
+    tmp = temporary_sibling(path)
     try:
         yield tmp
         marker = {"kind": "slamscope-output", "output": kind, "schema": 1, "files": sorted(_files_under(tmp))}

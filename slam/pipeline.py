@@ -7,7 +7,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from tqdm import tqdm
 from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator, observation_covariance
 from slam.backend import BackendSettings, ISAM2Backend, Repair, batch_solve
 from slam.detect import Detector
+from slam.fileio import temporary_sibling
 from slam.geometry import between, compose, matrix_to_quat
 from slam.segment import ObservationSettings, Segmenter, observe, plausible_range
 from slam.sources import Sequence
@@ -133,8 +133,7 @@ def save_detections(detections: dict[int, list[Detection]], path: Path) -> None:
 
 def save_records(records: list[FrameRecord], folder: Path) -> None:
     """frames.jsonl (one FrameRecord a line) and clusters.npz (every cluster's points), atomically."""
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
+    tmp = temporary_sibling(folder)  # records/ gets the permissions of the rest of the run folder
     try:
         points, offsets = [], [0]
         with open(tmp / "frames.jsonl", "w") as f:

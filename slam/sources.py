@@ -21,6 +21,8 @@ from slam.errors import InputError
 from slam.fileio import TumTrajectory, _check_increasing, _data_lines, read_json, read_tum_trajectory
 from slam.geometry import base_poses_from_camera, interpolate_planar, yaw_poses
 from slam.metrics import associate
+from slam.pngcheck import SIGNATURE as PNG_SIGNATURE
+from slam.pngcheck import check_png_bytes, check_png_file
 from slam.types import FREIBURG1, FREIBURG2, FREIBURG3, Camera
 
 DEPTH_SCALE = 5000.0  # depth PNG units per metre: TUM's (and the simulator's); RealSense and most others write 1000
@@ -54,14 +56,23 @@ class Frame:
         return None if self.load_instances is None else self.load_instances()
 
 
-def _decode(data: bytes | Path, flags: int) -> np.ndarray | None:
+def _decode(data: bytes | Path, flags: int, name: str, what: str) -> np.ndarray | None:
+    """An image decoded; a PNG is checked whole first, because OpenCV's libpng prints lines of its own
+    on stderr for a broken one (and OpenCV a warning for a missing file) before returning None."""
     if isinstance(data, Path):
-        return cv2.imread(str(data), flags)
+        try:
+            data = data.read_bytes()
+        except FileNotFoundError:
+            raise InputError(f"{name}: file not found; expected the {what}") from None
+        except OSError as e:
+            raise InputError(f"{name}: cannot read the {what} ({e.strerror})") from None
+    if data.startswith(PNG_SIGNATURE):
+        check_png_bytes(data, name, what=what)
     return cv2.imdecode(np.frombuffer(data, np.uint8), flags)
 
 
 def decode_rgb(data: bytes | Path, name: str) -> np.ndarray:
-    img = _decode(data, cv2.IMREAD_COLOR)
+    img = _decode(data, cv2.IMREAD_COLOR, name, "colour image")
     if img is None:
         raise InputError(f"{name}: cannot read the colour image (missing or not an image)")
     return np.ascontiguousarray(img[:, :, ::-1])
@@ -69,7 +80,7 @@ def decode_rgb(data: bytes | Path, name: str) -> np.ndarray:
 
 def decode_depth_png(data: bytes | Path, name: str, scale: float = DEPTH_SCALE) -> np.ndarray:
     """A 16-bit depth PNG in metres, `scale` units per metre (0 stays 0: no reading)."""
-    img = _decode(data, cv2.IMREAD_UNCHANGED)
+    img = _decode(data, cv2.IMREAD_UNCHANGED, name, "depth image")
     if img is None:
         raise InputError(f"{name}: cannot read the depth image (missing or not an image)")
     if img.dtype != np.uint16 or img.ndim != 2:
@@ -80,7 +91,7 @@ def decode_depth_png(data: bytes | Path, name: str, scale: float = DEPTH_SCALE) 
 
 
 def decode_instances(data: bytes | Path, name: str) -> np.ndarray:
-    img = _decode(data, cv2.IMREAD_UNCHANGED)
+    img = _decode(data, cv2.IMREAD_UNCHANGED, name, "instance image")
     if img is None or img.dtype != np.uint16 or img.ndim != 2:
         raise InputError(f"{name}: expected a 16-bit single-channel instance PNG")
     return img
@@ -409,6 +420,10 @@ class TumFolder:
     def frame(self, index: int) -> Frame:
         rgb, depth = self._rgb[index], self._depth[index]
         inst = self._instances[index] if self._instances else None
+        # The simulated detector never decodes the colour image: its first and last bytes tell that it is
+        # there, whole and the camera's size, so a damaged one is named here, not when something draws it.
+        if rgb.suffix.lower() == ".png":
+            check_png_file(rgb, (self.camera.width, self.camera.height), "colour image")
         return Frame(index, float(self.stamps[index]), str(self.path), lambda: decode_rgb(rgb, str(rgb)),
                      lambda: decode_depth_png(depth, str(depth), self.depth_scale),
                      None if inst is None else (lambda: decode_instances(inst, str(inst))))

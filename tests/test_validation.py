@@ -121,8 +121,6 @@ def test_a_flipped_byte_fails_the_png_checksum(sims: dict[str, Path]) -> None:
         check_png_bytes(bytes(data), "frame.png", (640, 480))
 
 
-@pytest.mark.xfail(strict=True, reason="needs slam/sources.py (TumFolder.frame) to call slam.pngcheck.check_png_file "
-                   "on each frame's colour image; see the validation report")
 @pytest.mark.parametrize("how,needle", [("missing", "not found"), ("truncated", "truncated"), ("resized", "320x240")])
 def test_run_names_a_damaged_colour_image_of_a_simulated_sequence(sims: dict[str, Path], tmp_path: Path,
                                                                   capfd: pytest.CaptureFixture, how: str, needle: str) -> None:
@@ -325,8 +323,6 @@ def test_a_cache_that_cannot_be_written_is_one_line(sims: dict[str, Path], tmp_p
 
 # -- 8. a run folder's records/ has the permissions of the rest of the run ---------------------------
 
-@pytest.mark.xfail(strict=True, reason="records/ is made by tempfile.mkdtemp (0700) in slam/pipeline.py save_records; "
-                   "see the validation report for the change there")
 def test_records_get_the_run_folders_permissions(sims: dict[str, Path]) -> None:
     run = sims["run"]
     mode = stat.S_IMODE(os.stat(run).st_mode)
@@ -337,8 +333,6 @@ def test_records_get_the_run_folders_permissions(sims: dict[str, Path]) -> None:
 
 # -- 9. OpenCV's own lines on a broken image -----------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="needs slam/sources.py's decoders to check the bytes (slam.pngcheck) before "
-                   "OpenCV sees them; see the validation report")
 @pytest.mark.parametrize("how", ["missing", "truncated"])
 def test_decoding_a_broken_png_prints_nothing_of_opencvs(sims: dict[str, Path], tmp_path: Path, how: str,
                                                          capfd: pytest.CaptureFixture) -> None:
