@@ -232,8 +232,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 def _add_correct(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("correct", help="correct a planar trajectory (TUM format) with a trained model")
     p.add_argument("estimate", type=Path)
-    p.add_argument("--model", type=Path, help="checkpoint (.pt, with its .json beside it); default: the shipped "
-                   "model for --world")
+    p.add_argument("--model", type=Path, help="checkpoint (.pt, with its .json beside it) or a shipped model's name; "
+                   "default: the shipped model for --world")
     p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
     p.add_argument("--bf16", action="store_true", help="run the network in bfloat16 (faster on CPUs with AMX; ~mm changes)")
     p.add_argument("--out", type=Path, required=True)
@@ -243,6 +243,7 @@ def _add_correct(sub: argparse._SubParsersAction) -> None:
 def cmd_correct(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from model.shipped import model_path
     from model.train import correct, load_checkpoint
     from slam.fileio import (
         CORRECTED_HEADER,
@@ -254,10 +255,7 @@ def cmd_correct(args: argparse.Namespace) -> int:
     )
     from slam.geometry import yaw_poses, yaw_quat
 
-    if args.model is None:
-        from model.shipped import shipped_model
-
-        args.model = shipped_model(args.world)
+    args.model = model_path(args.model or args.world)
     inputs = [args.estimate, args.model, args.model.with_suffix(".json")]
     check_output(args.out, "corrected", inputs)
     model, settings, norm, meta = load_checkpoint(args.model)
@@ -457,19 +455,17 @@ def _corrected_poses(run, args: argparse.Namespace) -> tuple:
     """The run's estimate corrected by a model, at its frames, and where they came from."""
     import numpy as np
 
+    from model.shipped import model_path
     from model.train import correct, load_checkpoint
     from slam.fileio import TumTrajectory
     from slam.geometry import yaw_poses, yaw_quat
     from slam.mapping import poses_at_frames
 
-    if args.model is None:
-        from model.shipped import shipped_model
-
-        try:
-            args.model = shipped_model(args.world)
-        except InputError as e:
-            raise InputError(f"{run.path}: no corrected.txt to map along, and {e} (or write corrected.txt with "
-                             "'slamscope correct')") from None
+    try:
+        args.model = model_path(args.model or args.world)
+    except InputError as e:
+        raise InputError(f"{run.path}: no corrected.txt to map along, and {e} (or write corrected.txt with "
+                         "'slamscope correct')") from None
     model, settings, norm, _ = load_checkpoint(args.model)
     est = run.trajectory("estimate")
     try:

@@ -122,14 +122,10 @@ def load_model(name: str) -> tuple[nn.Module, TrainSettings, Normaliser] | None:
     here, so that a missing or damaged one is one InputError before anything uses it."""
     if name == "none":
         return None
+    from model.shipped import model_path
     from model.train import load_checkpoint
 
-    path = Path(name)
-    if not path.suffix:
-        from model.shipped import shipped_model
-
-        path = shipped_model(name)
-    model, settings, norm, _ = load_checkpoint(path)
+    model, settings, norm, _ = load_checkpoint(model_path(name))
     return model, settings, norm
 
 

@@ -39,13 +39,24 @@ class AssociationSettings:
     gate: float = CHI2_2DOF_99
 
 
-def observation_covariance(obs: Observation, pose: np.ndarray) -> np.ndarray:
-    """2x2 covariance of the observed point in the world (range and bearing errors rotated)."""
+def _along_the_ray(obs: Observation, pose: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The rotation from the ray's frame (along, across) to the world, and the observed point's
+    sigmas along the ray (range) and across it (bearing times range)."""
     a = pose[2] + obs.bearing
     c, s = np.cos(a), np.sin(a)
-    rot = np.array([[c, -s], [s, c]])
-    local = np.diag([obs.sigma_range**2, (obs.range * obs.sigma_bearing) ** 2])
-    return rot @ local @ rot.T
+    return np.array([[c, -s], [s, c]]), obs.sigma_range, max(obs.range, 1e-3) * obs.sigma_bearing
+
+
+def observation_covariance(obs: Observation, pose: np.ndarray) -> np.ndarray:
+    """2x2 covariance of the observed point in the world (range and bearing errors rotated)."""
+    rot, along, across = _along_the_ray(obs, pose)
+    return rot @ np.diag([along**2, across**2]) @ rot.T
+
+
+def observation_information(obs: Observation, pose: np.ndarray) -> np.ndarray:
+    """The inverse of observation_covariance, without inverting a matrix."""
+    rot, along, across = _along_the_ray(obs, pose)
+    return rot @ np.diag([1.0 / along**2, 1.0 / across**2]) @ rot.T
 
 
 class NearestNeighbourAssociator:

@@ -12,6 +12,7 @@ import numpy as np
 import open3d as o3d
 from tqdm import tqdm
 
+from slam.associate import observation_information
 from slam.errors import InputError
 from slam.fileio import TumTrajectory, atomic_directory, read_json, read_tum_trajectory, to_json
 from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, wrap_angle, yaw_poses
@@ -183,11 +184,7 @@ def reproject_landmarks(records: list[FrameRecord], poses: np.ndarray) -> list[M
         for a in r.associations:
             o = r.observations[a.observation]
             point = o.point_in(pose)
-            ray = pose[2] + o.bearing
-            c, s = np.cos(ray), np.sin(ray)
-            rot = np.array([[c, -s], [s, c]])
-            lateral = max(o.range, 1e-3) * o.sigma_bearing
-            lam = rot @ np.diag([1.0 / o.sigma_range ** 2, 1.0 / lateral ** 2]) @ rot.T
+            lam = observation_information(o, pose)
             info[a.landmark] = info.get(a.landmark, np.zeros((2, 2))) + lam
             vec[a.landmark] = vec.get(a.landmark, np.zeros(2)) + lam @ point
             labels.setdefault(a.landmark, o.label)

@@ -15,6 +15,15 @@ def shipped_models() -> list[str]:
     return sorted(p.name[:-3] for p in folder.iterdir() if p.name.endswith(".pt"))
 
 
+def model_path(name_or_path: str | Path) -> Path:
+    """A checkpoint by a shipped model's name (e.g. "paper-room") or by its path (a name with a suffix
+    or a folder in it): the one lookup that `correct`, `export-map` and the app share."""
+    text = str(name_or_path)
+    if Path(text).suffix or "/" in text:
+        return Path(text)
+    return shipped_model(text)
+
+
 def shipped_model(name: str) -> Path:
     path = Path(str(resources.files("model.shipped") / f"{name}.pt"))
     if not path.exists():
