@@ -212,7 +212,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.init:
         from model.train import load_checkpoint
 
-        _, init, _, _ = load_checkpoint(args.init)
+        init = load_checkpoint(args.init).settings
         base = TrainSettings(**{**asdict(base), "encoding": init.encoding, "window": init.window,
                                 "overrides": init.overrides, "init": str(args.init)})
     test = [t.strip() for t in args.test.split(",")] if args.test else None
@@ -244,7 +244,7 @@ def cmd_correct(args: argparse.Namespace) -> int:
     import numpy as np
 
     from model.shipped import model_path
-    from model.train import correct, load_checkpoint
+    from model.train import load_checkpoint
     from slam.fileio import (
         CORRECTED_HEADER,
         TumTrajectory,
@@ -258,11 +258,12 @@ def cmd_correct(args: argparse.Namespace) -> int:
     args.model = model_path(args.model or args.world)
     inputs = [args.estimate, args.model, args.model.with_suffix(".json")]
     check_output(args.out, "corrected", inputs)
-    model, settings, norm, meta = load_checkpoint(args.model)
+    trained = load_checkpoint(args.model)
+    settings = trained.settings
     est = read_tum_trajectory(args.estimate)
     planar = yaw_poses(est.xyz, est.quat)
     try:
-        fixed = correct(model, settings, norm, planar, bf16=args.bf16)
+        fixed = trained.correct(planar, bf16=args.bf16)
     except InputError as e:
         raise InputError(f"{args.estimate}: {e}") from None
     xyz = np.column_stack([fixed[:, :2], est.xyz[:, 2]])
@@ -456,7 +457,7 @@ def _corrected_poses(run, args: argparse.Namespace) -> tuple:
     import numpy as np
 
     from model.shipped import model_path
-    from model.train import correct, load_checkpoint
+    from model.train import load_checkpoint
     from slam.fileio import TumTrajectory
     from slam.geometry import yaw_poses, yaw_quat
     from slam.mapping import poses_at_frames
@@ -466,10 +467,10 @@ def _corrected_poses(run, args: argparse.Namespace) -> tuple:
     except InputError as e:
         raise InputError(f"{run.path}: no corrected.txt to map along, and {e} (or write corrected.txt with "
                          "'slamscope correct')") from None
-    model, settings, norm, _ = load_checkpoint(args.model)
+    trained = load_checkpoint(args.model)
     est = run.trajectory("estimate")
     try:
-        fixed = correct(model, settings, norm, yaw_poses(est.xyz, est.quat))
+        fixed = trained.correct(yaw_poses(est.xyz, est.quat))
     except InputError as e:
         raise InputError(f"{run.path / 'estimate.txt'}: {e}") from None
     traj = TumTrajectory(est.stamps, np.column_stack([fixed[:, :2], np.zeros(len(fixed))]), yaw_quat(fixed[:, 2]))

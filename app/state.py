@@ -21,10 +21,7 @@ from slam.run import RunSettings, frontend_for, open_run_sequence
 from slam.sources import Sequence
 
 if TYPE_CHECKING:  # torch is imported only when a model is used
-    from torch import nn
-
-    from model.train import TrainSettings
-    from model.windows import Normaliser
+    from model.train import Trained
 
 @dataclass
 class Tuning:
@@ -117,7 +114,7 @@ class Change:
     landmarks_after: int
 
 
-def load_model(name: str) -> tuple[nn.Module, TrainSettings, Normaliser] | None:
+def load_model(name: str) -> Trained | None:
     """A correction model by name: "none" (None), a shipped model's name, or a checkpoint path. Loaded
     here, so that a missing or damaged one is one InputError before anything uses it."""
     if name == "none":
@@ -125,8 +122,7 @@ def load_model(name: str) -> tuple[nn.Module, TrainSettings, Normaliser] | None:
     from model.shipped import model_path
     from model.train import load_checkpoint
 
-    model, settings, norm, _ = load_checkpoint(model_path(name))
-    return model, settings, norm
+    return load_checkpoint(model_path(name))
 
 
 @dataclass
@@ -142,7 +138,7 @@ class AppState:
     model_name: str = "none"  # "none", a shipped model's name, or a checkpoint path
     corrected: np.ndarray | None = field(init=False, default=None)
     last_change: Change | None = field(init=False, default=None)
-    model: tuple[nn.Module, TrainSettings, Normaliser] | None = field(init=False, default=None)
+    model: Trained | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=True)
@@ -262,9 +258,7 @@ class AppState:
         if self.model is None:
             return None
         if self.corrected is None:
-            from model.train import correct
-
-            self.corrected = correct(*self.model, self.solution.trajectory)
+            self.corrected = self.model.correct(self.solution.trajectory)
         return self.corrected
 
     def clamp(self, frame: int) -> int:

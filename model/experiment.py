@@ -172,15 +172,14 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
     from model.train import load_checkpoint
 
     loaded = {name: load_checkpoint(path) for name, path in checkpoints.items()}
-    start = max(s.window for _, s, _, _ in loaded.values()) - 1
+    start = max(t.settings.window for t in loaded.values()) - 1
     rows = []
     for p in pairs:
         row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
-        for name, (model, settings, norm, _) in loaded.items():
-            row[f"{name} (gain {settings.gain:g})"] = mean_ate(correct(model, settings, norm, p.slam), p.ground_truth, start)
-            if settings.gain != 1.0:
-                raw = replace(settings, gain=1.0)
-                row[f"{name} (gain 1)"] = mean_ate(correct(model, raw, norm, p.slam), p.ground_truth, start)
+        for name, t in loaded.items():
+            row[f"{name} (gain {t.settings.gain:g})"] = mean_ate(t.correct(p.slam), p.ground_truth, start)
+            if t.settings.gain != 1.0:
+                row[f"{name} (gain 1)"] = mean_ate(t.correct(p.slam, gain=1.0), p.ground_truth, start)
         rows.append(row)
     rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
     with atomic_directory(out, "scores", [*(inputs or []), *checkpoints.values()]) as tmp:

@@ -58,11 +58,18 @@ def windows_of(pairs, settings: TrainSettings, stride: int | None = None) -> tup
 
 @dataclass
 class Trained:
+    """A network with everything needed to use it: what `train` returns and `load_checkpoint` reads."""
+
     model: nn.Module
     settings: TrainSettings
     normaliser: Normaliser
     history: list[dict]
     metadata: dict
+
+    def correct(self, slam: np.ndarray, gain: float | None = None, bf16: bool = False) -> np.ndarray:
+        """`slam` corrected (see `correct`), with the model's fitted gain unless `gain` is given."""
+        settings = self.settings if gain is None else replace(self.settings, gain=gain)
+        return correct(self.model, settings, self.normaliser, slam, bf16=bf16)
 
 
 def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True) -> Trained:
@@ -74,7 +81,8 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
     x_val, y_val = windows_of(val_pairs, settings, stride=max(1, settings.stride))
     dev = device()
     if settings.init:
-        model, init, norm, _ = load_checkpoint(settings.init)
+        loaded = load_checkpoint(settings.init)
+        model, init, norm = loaded.model, loaded.settings, loaded.normaliser
         if (init.architecture, init.window, init.encoding) != (settings.architecture, settings.window, settings.encoding):
             raise InputError(f"{settings.init}: a {init.architecture} network of window {init.window} ({init.encoding}) cannot "
                              f"be fine-tuned as a {settings.architecture} of window {settings.window} ({settings.encoding})")
@@ -221,7 +229,7 @@ def save_checkpoint(trained: Trained, path: Path, extra: dict | None = None) -> 
     atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1) + "\n")
 
 
-def load_checkpoint(path: str | Path) -> tuple[nn.Module, TrainSettings, Normaliser, dict]:
+def load_checkpoint(path: str | Path) -> Trained:
     """A checkpoint (`path`, a state dict) and its metadata (the .json beside it); anything wrong with
     either is one InputError naming the file."""
     from slam.fileio import read_json
@@ -255,7 +263,7 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, TrainSettings, Normali
     except (RuntimeError, TypeError, AttributeError, KeyError, ValueError) as e:
         arch = settings.architecture
         raise InputError(f"{path}: does not fit a {arch} network of window {settings.window} ({_first_line(e)})") from None
-    return model, settings, norm, meta
+    return Trained(model, settings, norm, meta.get("history", []), meta)
 
 
 def _first_line(e: BaseException) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -72,11 +71,11 @@ def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path:
     assert after < 0.5 * before
     assert np.array_equal(fixed[:9], test.slam[:9])  # too few poses before them: left as they were
     save_checkpoint(trained, tmp_path / "m.pt")
-    model, s2, norm, meta = load_checkpoint(tmp_path / "m.pt")
-    assert meta["parameters"] == parameter_count(model) and s2.window == 10
-    assert np.allclose(correct(model, s2, norm, test.slam), fixed)
+    loaded = load_checkpoint(tmp_path / "m.pt")
+    assert loaded.metadata["parameters"] == parameter_count(loaded.model) and loaded.settings.window == 10
+    assert np.allclose(loaded.correct(test.slam), fixed)
     with pytest.raises(InputError, match="fewer than the model's window"):
-        correct(model, s2, norm, test.slam[:5])
+        loaded.correct(test.slam[:5])
 
 
 def test_a_checkpoint_of_the_wrong_shape_is_refused(tmp_path: Path) -> None:
@@ -182,7 +181,7 @@ def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> Non
     unseen = circle_pairs(5, 2)
     rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores")
     assert [r["trajectory"] for r in rows] == ["t0", "t1", "mean"]
-    gain = load_checkpoint(tmp_path / "snn.pt")[1].gain
+    gain = load_checkpoint(tmp_path / "snn.pt").settings.gain
     assert rows[-1][f"SNN (gain {gain:g})"] < rows[-1]["SLAM input"]  # the bias is learnable, and learnt
     assert (tmp_path / "scores" / "scores.md").read_text().count("\n") >= 4
 
@@ -198,13 +197,12 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
     for name in shipped_models():
         path = shipped_model(name)
         assert path.stat().st_size <= 10 * 2**20
-        model, settings, norm, meta = load_checkpoint(path)  # weights_only=True inside
+        shipped = load_checkpoint(path)  # weights_only=True inside
         for key in ("training_data", "scores", "val_mean_ate_by_gain", "normaliser", "settings"):
-            assert key in meta, key
-        assert meta["settings"]["window"] == settings.window and 0.0 <= settings.gain <= 1.0
-        raw = replace(settings, gain=1.0)
+            assert key in shipped.metadata, key
+        assert shipped.metadata["settings"]["window"] == shipped.settings.window and 0.0 <= shipped.settings.gain <= 1.0
         poses = circle(120)
-        exact, fast = correct(model, raw, norm, poses), correct(model, raw, norm, poses, bf16=True)
+        exact, fast = shipped.correct(poses, gain=1.0), shipped.correct(poses, gain=1.0, bf16=True)
         assert np.abs(fast[:, :2] - exact[:, :2]).max() < 0.01  # bfloat16: millimetres for the relative encoding
     gt = circle(200)
     est = tmp_path / "est.txt"
