@@ -42,6 +42,20 @@ def assert_clean_error(result: subprocess.CompletedProcess, *needles: str) -> No
         assert needle in lines[0], lines[0]
 
 
+def refused(capture: pytest.CaptureFixture, argv: list[str], *needles: str) -> str:
+    """The command line in-process (`app.cli.main(argv)`) exits 2 with exactly one line on stderr,
+    holding every needle (with capfd, at the file-descriptor level, so OpenCV's own lines count)."""
+    from app.cli import main
+
+    capture.readouterr()
+    assert main(argv) == 2
+    err = capture.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    for needle in needles:
+        assert needle in err[0], err[0]
+    return err[0]
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

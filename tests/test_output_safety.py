@@ -10,6 +10,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from conftest import refused
 
 import slam.run
 from app.cli import main
@@ -22,16 +23,6 @@ def tree_digest(folder: Path) -> dict[str, str]:
         return {folder.name: hashlib.sha1(folder.read_bytes()).hexdigest()}
     return {p.relative_to(folder).as_posix(): hashlib.sha1(p.read_bytes()).hexdigest()
             for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def refused(capsys: pytest.CaptureFixture, argv: list[str], *needles: str) -> str:
-    capsys.readouterr()
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    for needle in needles:
-        assert needle in err[0], err[0]
-    return err[0]
 
 
 def precious(folder: Path) -> Path:

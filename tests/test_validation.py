@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import assert_clean_error, slamscope
+from conftest import assert_clean_error, refused, slamscope
 
 from app.cli import main
 from slam.errors import InputError
@@ -30,17 +30,6 @@ from slam.sim.simulate import SimulationSettings, simulate
 REPO = Path(__file__).resolve().parent.parent
 SHIPPED = REPO / "model" / "shipped" / "pioneer.pt"
 
-
-def refused(capfd: pytest.CaptureFixture, argv: list[str], *needles: str) -> str:
-    """main(argv) exits 2 with exactly one line on stderr (file-descriptor level, so that OpenCV's
-    and libpng's own lines would count), holding every needle."""
-    capfd.readouterr()
-    assert main(argv) == 2
-    err = capfd.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    for needle in needles:
-        assert needle in err[0], err[0]
-    return err[0]
 
 
 def free_port() -> str:
