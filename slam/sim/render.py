@@ -1,16 +1,30 @@
 """Ray-cast RGB, depth and instance images of a world with open3d's RaycastingScene,
-with Kinect-like depth noise."""
+with Kinect-like depth noise.
+
+Two resolutions: the full render casts one ray per pixel (what `slamscope simulate` writes); a
+render with `step` k > 1 casts one ray per k x k block of pixels, at the block's centre, and repeats
+each block's reading over its pixels, about k^2 times cheaper (training sets need depth and
+instance ids in bulk, not images to look at)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import open3d as o3d
 
 from slam.geometry import base_to_camera_matrix, planar_to_matrix
 from slam.sim.world import FLOOR_COLOUR, LABEL_COLOURS, WALL_COLOUR, World, object_mesh, room_mesh
 from slam.types import Camera
+
+# The segmenter reads every 3rd pixel of a box (SegmentationSettings.stride), so with a ray per
+# 3 x 3 block each pixel it reads is a ray of its own, at most a pixel from where the full render
+# casts it (tests/test_fast_render.py checks the observations' error keeps its distribution).
+FAST_RENDER_STEP = 3
+# A block render redraws the lateral noise only at a depth step above a + b z between neighbouring
+# blocks (an occluding edge); a slanted or receding surface (the floor up to ~4 m) steps less.
+BORDER_STEP_A, BORDER_STEP_B = 0.05, 0.05
 
 
 @dataclass
@@ -27,8 +41,15 @@ class DepthNoise:
 
 
 class Renderer:
-    def __init__(self, world: World, camera: Camera, noise: DepthNoise | None = None) -> None:
+    """`step` 1: a ray per pixel; k > 1: a ray per k x k block (see the module's docstring).
+    `threads`: open3d's ray-casting threads (0: all cores; 1 where processes already fill them)."""
+
+    def __init__(self, world: World, camera: Camera, noise: DepthNoise | None = None, step: int = 1,
+                 threads: int = 0) -> None:
+        if step < 1:
+            raise ValueError(f"render step must be at least 1, found {step}")
         self.camera, self.noise = camera, noise or DepthNoise()
+        self.step, self.threads = step, threads
         self.scene = o3d.t.geometry.RaycastingScene()
         colours = [WALL_COLOUR]
         instance_of = [0]
@@ -40,31 +61,79 @@ class Renderer:
         # Index len(...) stands for "no hit" (open3d's INVALID_ID is mapped there).
         self.colour_of = np.array(colours + [(0, 0, 0)], dtype=np.float32)
         self.instance_of = np.array(instance_of + [0], dtype=np.uint16)
-        u, v = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
-        # Unnormalised ray directions with z = 1 in the camera: t_hit is then the z-depth.
-        self.directions = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy,
-                                    np.ones(u.shape)], axis=-1).reshape(-1, 3).astype(np.float32)
-        self.row_index, self.col_index = v.astype(np.intp), u.astype(np.intp)
         self.light = np.array([0.3, 0.2, 0.93], np.float32)
         self.floor_colour = np.array(FLOOR_COLOUR, np.float32)
+        if step == 1:
+            u, v = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
+            self.row_index, self.col_index = v.astype(np.intp), u.astype(np.intp)
+        else:
+            # Each block's ray goes through the centre of the block's pixels that lie in the image
+            # (the last column and row of blocks may be cut by the image's edge).
+            u, v = np.meshgrid(_block_centres(camera.width, step), _block_centres(camera.height, step))
+        # Float64 pixel positions: the directions are computed in float64 and rounded once.
+        self.pixel_u, self.pixel_v = u.astype(np.float64), v.astype(np.float64)
+        self.directions = self._directions(self.pixel_u, self.pixel_v).reshape(-1, 3)
+        self._pixel_directions: np.ndarray | None = None  # a ray per pixel, for visible_centroids
 
-    def render(self, pose: np.ndarray, rng: np.random.Generator,
-               colour: bool = True) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
-        """RGB (H,W,3 uint8; None when colour is False), noisy depth in metres (H,W float32, 0 = none),
-        instance ids (H,W uint16). The depth noise does not depend on `colour`."""
+    def _directions(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        # Unnormalised ray directions with z = 1 in the camera: t_hit is then the z-depth.
         cam = self.camera
-        t_world_cam = (planar_to_matrix(pose)[0] @ base_to_camera_matrix()).astype(np.float32)
-        rays = np.empty((len(self.directions), 6), np.float32)
+        return np.stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones(u.shape)],
+                        axis=-1).astype(np.float32)
+
+    def _rays(self, t_world_cam: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        rays = np.empty((len(directions), 6), np.float32)
         rays[:, :3] = t_world_cam[:3, 3]
-        rays[:, 3:] = self.directions @ t_world_cam[:3, :3].T
-        hit = self.scene.cast_rays(o3d.core.Tensor(rays))
+        rays[:, 3:] = directions @ t_world_cam[:3, :3].T
+        return rays
+
+    def render(self, pose: np.ndarray, rng: np.random.Generator, colour: bool = True,
+               depth_scale: float | None = None) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """RGB (H,W,3 uint8; None when colour is False), noisy depth in metres (H,W float32, 0 = none),
+        instance ids (H,W uint16). The depth noise does not depend on `colour`. `depth_scale`:
+        depth rounded to 1/depth_scale m, as a 16-bit depth image holds it."""
+        t_world_cam = (planar_to_matrix(pose)[0] @ base_to_camera_matrix()).astype(np.float32)
+        rays = self._rays(t_world_cam, self.directions)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
         depth = hit["t_hit"].numpy()
         gid = np.minimum(hit["geometry_ids"].numpy(), len(self.instance_of) - 1).astype(np.intp)
-        instances = self.instance_of[gid].reshape(cam.height, cam.width)
-        noisy = self._noisy(depth.reshape(cam.height, cam.width), rng)
-        if not colour:
-            return None, noisy, instances
-        normals = hit["primitive_normals"].numpy()
+        shape = self.pixel_u.shape
+        instances = self.instance_of[gid].reshape(shape)
+        if self.step == 1:
+            noisy = self._noisy(depth.reshape(shape), rng)
+        else:
+            noisy = self._noisy_blocks(depth.reshape(shape), gid.reshape(shape), t_world_cam, rng)
+        if depth_scale is not None:  # before upsampling: k^2 times fewer values to round
+            noisy = (np.rint(noisy * depth_scale) / depth_scale).astype(np.float32)
+        rgb = None
+        if colour:
+            rgb = self._shade(rays, depth, gid, hit["primitive_normals"].numpy()).reshape(*shape, 3)
+        if self.step > 1:
+            noisy, instances = self._upsample(noisy), self._upsample(instances)
+            rgb = None if rgb is None else self._upsample(rgb)
+        return rgb, noisy, instances
+
+    def visible_centroids(self, pose: np.ndarray) -> dict[int, np.ndarray]:
+        """Each object's visible part's true centroid (world x, y, z) at `pose`: the mean of the
+        noise-free hits of a ray per pixel (whatever the step) on it, what an ideal segmenter of
+        the full image averages; the truth that observations' errors are measured against. Every
+        pixel: a coarser first pass misses thin parts (a monitor's foot) that move it by a cm."""
+        cam = self.camera
+        if self._pixel_directions is None:
+            u, v = np.meshgrid(np.arange(cam.width, dtype=np.float64), np.arange(cam.height, dtype=np.float64))
+            self._pixel_directions = self._directions(u, v).reshape(-1, 3)
+        t_world_cam = (planar_to_matrix(pose)[0] @ base_to_camera_matrix()).astype(np.float32)
+        rays = self._rays(t_world_cam, self._pixel_directions)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
+        ids = self.instance_of[np.minimum(hit["geometry_ids"].numpy(), len(self.instance_of) - 1)]
+        on = np.flatnonzero(ids > 0)
+        points = rays[on, :3] + rays[on, 3:] * hit["t_hit"].numpy()[on, None]
+        counts = np.bincount(ids[on], minlength=len(self.instance_of))
+        sums = np.stack([np.bincount(ids[on], points[:, j], minlength=len(counts)) for j in range(3)], axis=1)
+        return {int(k): sums[k] / counts[k] for k in np.flatnonzero(counts)}
+
+    def _shade(self, rays: np.ndarray, depth: np.ndarray, gid: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """(N,3) uint8 colours of the rays' hits."""
         colour = self.colour_of[gid] * (0.45 + 0.55 * np.abs(normals @ self.light))[:, None]
         # The floor is the room mesh's upward faces: give it its own colour and a tile pattern.
         floor = np.nonzero((gid == 0) & (normals[:, 2] > 0.9))[0]
@@ -72,8 +141,7 @@ class Renderer:
         fy = rays[floor, 1] + rays[floor, 4] * depth[floor]
         tiles = (np.floor(fx / 0.5) + np.floor(fy / 0.5)) % 2
         colour[floor] = self.floor_colour * (0.85 + 0.15 * tiles[:, None])
-        rgb = colour.astype(np.uint8).reshape(cam.height, cam.width, 3)
-        return rgb, noisy, instances
+        return colour.astype(np.uint8)
 
     def _noisy(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         n = self.noise
@@ -88,7 +156,48 @@ class Renderer:
             np.clip(dv, 0, h - 1, out=dv)
             np.clip(du, 0, w - 1, out=du)
             depth = depth[dv, du]
+        return self._axial(depth, rng)
+
+    def _noisy_blocks(self, depth: np.ndarray, geometry: np.ndarray, t_world_cam: np.ndarray,
+                      rng: np.random.Generator) -> np.ndarray:
+        """The block render's noise, drawn as the full render's. The lateral jitter moves a reading
+        by a pixel or two, less than a block, and changes it only where a block borders another
+        surface: there (another geometry or a depth step among the 3 x 3 blocks around it) the
+        jitter is drawn and the moved readings are cast again from the pixel they read; elsewhere a
+        neighbouring pixel of the same surface reads what the block's centre reads, within the
+        axial noise. The instance ids stay those of the blocks' centres, as the full render's stay
+        noise-free."""
+        n, cam = self.noise, self.camera
+        depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
+        if n.lateral_px > 0:
+            kernel = np.ones((3, 3), np.uint8)
+            far = np.where(depth > 0, depth, 1e3)  # no hit: far beyond anything, so its border is a step
+            step = cv2.dilate(far, kernel) - cv2.erode(far, kernel) > BORDER_STEP_A + BORDER_STEP_B * far
+            g = geometry.astype(np.uint16)
+            border = np.flatnonzero(step | (cv2.dilate(g, kernel) != cv2.erode(g, kernel)))
+            dv, du = np.rint(rng.standard_normal((2, len(border)), dtype=np.float32) * n.lateral_px)
+            pv, pu = self.pixel_v.flat[border], self.pixel_u.flat[border]
+            v, u = np.clip(pv + dv, 0, cam.height - 1), np.clip(pu + du, 0, cam.width - 1)
+            moved = (v != pv) | (u != pu)
+            if moved.any():
+                rays = self._rays(t_world_cam, self._directions(u[moved], v[moved]))
+                t_hit = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)["t_hit"].numpy()
+                depth.flat[border[moved]] = np.where(np.isfinite(t_hit), t_hit, 0.0)
+        return self._axial(depth, rng)
+
+    def _axial(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        n = self.noise
         sigma = n.axial_a + n.axial_b * (depth - n.axial_z0) ** 2
         depth += rng.standard_normal(depth.shape, dtype=np.float32) * sigma
         depth[(depth < n.min_range) | (depth > n.max_range)] = 0.0
         return depth
+
+    def _upsample(self, image: np.ndarray) -> np.ndarray:
+        """A block image to the camera's size, each block's value over its pixels."""
+        k, cam = self.step, self.camera
+        return np.repeat(np.repeat(image, k, axis=0)[: cam.height], k, axis=1)[:, : cam.width]
+
+
+def _block_centres(size: int, step: int) -> np.ndarray:
+    start = np.arange(0, size, step)
+    return (start + np.minimum(start + step, size) - 1) / 2.0
