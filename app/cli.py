@@ -149,6 +149,10 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wheelbase-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.03)")
     p.add_argument("--wheel-radius-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.01)")
     p.add_argument("--preset", choices=PRESETS, help="simulate and run each trajectory with this preset (see simulate, run)")
+    p.add_argument("--full-render", action="store_true", help="a ray per pixel, as simulate renders (about 10x the CPU time); "
+                   "default: a ray per 3 x 3 pixels, which keeps the observations' errors (README)")
+    p.add_argument("--address", help="make the trajectories as tasks on an existing Ray cluster (e.g. auto or "
+                   "ray://host:10001; slamscope must be installed on its nodes); default: --workers processes here")
     p.add_argument("--tum", nargs=2, action="append", default=[], metavar=("ESTIMATE", "GROUND_TRUTH"),
                    help="instead of simulating: another system's real trajectory and its ground truth, TUM format "
                    "(repeatable); the estimate is anchored at its first pose")
@@ -169,7 +173,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise InputError(f"--count must be at least 1, found {args.count}")
     pairs = build_dataset(args.out, args.world, args.count, args.frames, args.seed, args.trajectory, args.workers,
                           trajectory_from=args.trajectory_from or None,
-                          odometry_errors=(args.wheelbase_error, args.wheel_radius_error), preset=args.preset)
+                          odometry_errors=(args.wheelbase_error, args.wheel_radius_error), preset=args.preset,
+                          render_step=1 if args.full_render else None, address=args.address)
     print(summary(pairs))
     print(f"wrote {args.out}")
     return 0

@@ -52,44 +52,87 @@ def simulate_pair(job: dict) -> TrajectoryPair:
     for key in ("wheelbase_error", "wheel_radius_error"):
         if job.get(key) is not None:
             setattr(settings.odometry_noise, key, job[key])
-    sequence = SimulatedSequence(settings)
+    # One ray-casting thread: each trajectory is one process's (or Ray task's) work, and they fill the cores.
+    sequence = SimulatedSequence(settings, job.get("render_step", 1), threads=1)
     run_settings.detector.seed = job["seed"]
     frontend = frontend_for(sequence, run_settings, cache_dir=None, progress=False)
     solution = solve(frontend, run_settings.association, run_settings.backend)
     params = {"simulation": settings.as_dict(), "detector": frontend.settings["detector"],
-              "association": solution.settings["associator"], "landmarks": len(solution.landmarks)}
+              "association": solution.settings["associator"], "landmarks": len(solution.landmarks),
+              "render_step": sequence.render_step}
     return TrajectoryPair(job["name"], sequence.stamps, solution.trajectory, sequence.ground_truth, params)
 
 
 def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, trajectory: str = "loop",
                   workers: int = 2, progress: bool = True, trajectory_from: list[str] | None = None,
                   odometry_errors: tuple[float | None, float | None] = (None, None),
-                  preset: str | None = None) -> list[TrajectoryPair]:
+                  preset: str | None = None, render_step: int | None = None,
+                  address: str | None = None) -> list[TrajectoryPair]:
     """`count` trajectories with seeds seed, seed+1, ... ("mixed": loop and random in turn), run on
-    `workers` processes; written atomically to `out`."""
+    `workers` processes, or as Ray tasks on the cluster at `address`; written atomically to `out`.
+    `render_step`: a ray per k x k pixels (default slam.sim.render.FAST_RENDER_STEP; 1: the full render)."""
     from tqdm import tqdm
 
     from slam.fileio import check_output
+    from slam.sim.render import FAST_RENDER_STEP
+
+    render_step = FAST_RENDER_STEP if render_step is None else render_step
 
     inputs = [*(trajectory_from or []), world if world.endswith(".json") else None]
     check_output(out, "dataset", inputs)  # before the minutes of simulation, not after
     kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
     jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
              "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
-             "wheel_radius_error": odometry_errors[1], "preset": preset} for k in range(count)]
+             "wheel_radius_error": odometry_errors[1], "preset": preset, "render_step": render_step}
+            for k in range(count)]
     if trajectory_from:  # real paths (e.g. TUM ground truths) in turn, each with its own seeds
         for k, job in enumerate(jobs):
             source = trajectory_from[k % len(trajectory_from)]
             job["trajectory_from"] = source
             job["name"] = f"{world}-{Path(source).stem.split('-')[0]}-seed{job['seed']}"
     pairs: list[TrajectoryPair] = []
-    with get_context("spawn").Pool(max(1, workers)) as pool:
-        for pair in tqdm(pool.imap(simulate_pair, jobs), total=len(jobs), desc="dataset", unit="trajectory",
-                         disable=not progress):
-            pairs.append(pair)
+    if address:
+        pairs = ray_pairs(jobs, address, progress)
+    else:
+        with get_context("spawn").Pool(max(1, workers)) as pool:
+            for pair in tqdm(pool.imap(simulate_pair, jobs), total=len(jobs), desc="dataset", unit="trajectory",
+                             disable=not progress):
+                pairs.append(pair)
     write_dataset(out, pairs, {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames,
-                               "seed": seed, "trajectory_from": trajectory_from, "preset": preset}, inputs)
+                               "seed": seed, "trajectory_from": trajectory_from, "preset": preset,
+                               "render_step": render_step}, inputs)
     return pairs
+
+
+def ray_pairs(jobs: list[dict], address: str, progress: bool = True) -> list[TrajectoryPair]:
+    """simulate_pair of each job as a Ray task (one CPU each) on the cluster at `address` (e.g. auto,
+    ray://host:10001, or local: a new Ray on this machine), in the jobs' order. The nodes need
+    slamscope installed, and any world or trajectory file at the same path."""
+    import ray
+    from tqdm import tqdm
+
+    started = not ray.is_initialized()
+    if started:
+        # Only a new local Ray takes start-up options; an existing cluster refuses them.
+        ray.init(address=address, log_to_driver=progress, **({"include_dashboard": False} if address == "local" else {}))
+    try:
+        task = ray.remote(num_cpus=1)(simulate_pair)
+        refs = [task.remote(job) for job in jobs]
+        order = {ref: k for k, ref in enumerate(refs)}
+        done: dict[int, TrajectoryPair] = {}
+        pending = list(refs)
+        with tqdm(total=len(jobs), desc="dataset", unit="trajectory", disable=not progress) as bar:
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                try:
+                    done[order[ready[0]]] = ray.get(ready[0])
+                except ray.exceptions.RayTaskError as e:  # bad input: its one line, not the remote traceback
+                    raise (e.cause if isinstance(e.cause, InputError) else e) from None
+                bar.update()
+        return [done[k] for k in range(len(jobs))]
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def write_dataset(out: Path, pairs: list[TrajectoryPair], meta: dict, inputs: list[str | Path] | None = None) -> None:

@@ -96,22 +96,25 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: bool = Tru
 
 class SimulatedSequence:
     """The sequence `simulate` would write, rendered in memory frame by frame instead (for building
-    training sets without writing images). Frames equal the written ones, depth quantised the same."""
+    training sets without writing images). Frames equal the written ones, depth quantised the same,
+    with `render_step` 1; with k > 1 a ray per k x k block of pixels (slam.sim.render), about k^2
+    times cheaper. `threads`: the ray caster's (0: all cores)."""
 
-    def __init__(self, settings: SimulationSettings) -> None:
-        self.settings = settings
+    def __init__(self, settings: SimulationSettings, render_step: int = 1, threads: int = 0) -> None:
+        self.settings, self.render_step = settings, render_step
         world = None if settings.world == "around" else load_world(settings.world)
         self.stamps, self.poses = make_trajectory(settings, world)
         self.world_model = world or generate_world_around(self.poses[:, :2], settings.seed)
         self.world = self.world_model.as_dict()
         self.camera = SIMULATED
         self.name = f"sim-{self.world_model.name}-{settings.trajectory}-seed{settings.seed}"
-        self.renderer = Renderer(self.world_model, self.camera, settings.depth_noise)
+        self.renderer = Renderer(self.world_model, self.camera, settings.depth_noise, render_step, threads)
         self.odometry = noisy_odometry(self.poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
         self.odometry_source = "wheel"
         self.ground_truth = self.poses.copy()
         self.accelerometer = None
         self._cached: tuple[int, tuple] | None = None
+        self._visible: dict[int, dict[int, np.ndarray]] = {}
 
     def __len__(self) -> int:
         return len(self.stamps)
@@ -120,8 +123,7 @@ class SimulatedSequence:
         # Colour is shaded only when asked for (the simulated detector needs depth and ids only).
         if self._cached is None or self._cached[0] != index or (colour and self._cached[1][0] is None):
             rng = np.random.default_rng([self.settings.seed, 1, index])
-            rgb, depth, instances = self.renderer.render(self.poses[index], rng, colour=colour)
-            depth = (np.rint(depth * DEPTH_SCALE) / DEPTH_SCALE).astype(np.float32)
+            rgb, depth, instances = self.renderer.render(self.poses[index], rng, colour=colour, depth_scale=DEPTH_SCALE)
             self._cached = (index, (rgb, depth, instances))
         return self._cached[1]
 
@@ -131,8 +133,38 @@ class SimulatedSequence:
         return Frame(index, float(self.stamps[index]), self.name, lambda: self._render(index, True)[0],
                      lambda: self._render(index, False)[1], lambda: self._render(index, False)[2])
 
+    def visible_centroids(self, index: int) -> dict[int, np.ndarray]:
+        """Frame `index`'s objects' visible parts' true centroids (Renderer.visible_centroids), kept."""
+        if index not in self._visible:
+            self._visible[index] = self.renderer.visible_centroids(self.poses[index])
+        return self._visible[index]
+
+    def observation_errors(self, records: list) -> dict[str, np.ndarray]:
+        """Per observation of these front-end records (slam.types.FrameRecord) of a sequence of
+        these settings, at any render step: `frame`, `instance` (the true object's id), `point`
+        (the observed point in the world: the true pose plus the range and bearing), `to_visible`
+        (its distance to the true centroid of the object's visible part) and `to_centre` (to the
+        object's centre). False positives are left out."""
+        centres = {o.id: np.array([o.x, o.y]) for o in self.world_model.objects}
+        rows: list[tuple[float, ...]] = []
+        for r in records:
+            x, y, theta = self.poses[r.index]
+            for o in r.observations:
+                obj = r.detections[o.detection].instance
+                if obj < 0:  # a false positive
+                    continue
+                visible = self.visible_centroids(r.index)[obj][:2]
+                p = np.array([x + o.range * np.cos(theta + o.bearing), y + o.range * np.sin(theta + o.bearing)])
+                rows.append((r.index, obj, *p, np.linalg.norm(p - visible), np.linalg.norm(p - centres[obj])))
+        a = np.array(rows, dtype=float).reshape(-1, 6)
+        return {"frame": a[:, 0].astype(int), "instance": a[:, 1].astype(int), "point": a[:, 2:4],
+                "to_visible": a[:, 4], "to_centre": a[:, 5]}
+
     def fingerprint(self) -> str:
         import hashlib
         import json
 
-        return hashlib.sha256(json.dumps(self.settings.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        key = self.settings.as_dict()
+        if self.render_step != 1:  # other frames; the full render keeps the fingerprint (and caches) it had
+            key["render_step"] = self.render_step
+        return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
