@@ -56,6 +56,7 @@ class Viewer:
         self.show(state.frame)
         threading.Thread(target=self._tuning_worker, daemon=True, name="tuning").start()
         threading.Thread(target=self._player, daemon=True, name="player").start()
+        self._prepare_live()
 
     @property
     def url(self) -> str:
@@ -198,11 +199,24 @@ class Viewer:
     def apply_tuning(self, tuning: Tuning) -> None:
         """Re-solve now and redraw (the worker calls this; tests and the benchmark may too)."""
         with self.lock:
-            change = self.state.retune(tuning)
+            change = self.state.retune(tuning, self._tuning_progress)
             self._clear_labels()  # the re-solved map has other landmarks, at other places
             self._draw_tuning(change)
             self.show(self.state.frame, force=True)
         self._update_correction()
+
+    def _tuning_progress(self, what: str, share: float) -> None:
+        # After the front-end's last step comes the back-end's solve.
+        done = what == "re-segmenting" and share >= 1
+        self.tuning_status.content = "_re-solving…_" if done else f"_{what}: {100 * share:.0f} %_"
+
+    def _prepare_live(self) -> None:
+        """The pass that front-end changes re-run from (seconds), made now on a thread of its own, so
+        that the first change of cluster tolerance, miss rate or jitter takes as long as the next. Only
+        where frames may be read beside the drawing (a TUM folder: a file each); an archive's or a bag's
+        one reader makes it on the first change, under the lock, as the drawing's reads are."""
+        if getattr(self.state.sequence, "concurrent_reads", False):
+            threading.Thread(target=self.state.live_frontend().prepare, daemon=True, name="live-front-end").start()
 
     def choose_model(self, name: str) -> None:
         try:
@@ -261,6 +275,7 @@ class Viewer:
             self.tuning_status.content = ""
             self.show(state.frame, force=True)
         self._update_correction()
+        self._prepare_live()
         self.file_status.content = f"opened {path}"
         return session
 

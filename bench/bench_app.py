@@ -84,6 +84,13 @@ def main() -> None:
         page = open_page(stack, viewer.url) if args.browser else None
         if page is not None:
             print("a headless chromium page is open on the viewer")
+        # The viewer began the pass that front-end changes re-run from (slam.live) as it opened; (ii)'s
+        # memory is measured after it, as (i)'s latencies are, not beside it.
+        t0 = time.perf_counter()
+        live = state.live_frontend()
+        live.prepare()
+        print(f"the viewer's pass for front-end changes done {time.perf_counter() - t0:.1f} s later, keeping "
+              f"{live.nbytes / 1e6:.0f} MB")
 
         print("(i) live tuning: slider change -> re-solved trajectory redrawn (goal < 1 s)")
         for threshold in (0.5, 1.5, 0.8, 2.0, 1.0):

@@ -35,8 +35,19 @@ class SimulatedDetectorSettings:
     seed: int = 0
 
 
+@dataclass(frozen=True)
+class VisiblePart:
+    """An object as a frame shows it: its id, its pixel count and the box of its visible part (x0, y0, x1, y1)."""
+
+    id: int
+    pixels: int
+    box: tuple[int, int, int, int]
+
+
 class SimulatedDetector:
     name = "simulated"
+    reads = ("instances",)  # the images it decodes (a front-end pass decodes them ahead; a detector without says rgb)
+    VISIBLE_SETTINGS = ("min_pixels",)  # what `visible` depends on; the rest is the noise `detect_visible` adds
 
     def __init__(self, labels: dict[int, str], settings: SimulatedDetectorSettings | None = None) -> None:
         self.labels = labels
@@ -51,30 +62,44 @@ class SimulatedDetector:
         if instances is None:
             raise InputError(f"{frame.source}: the simulated detector needs the instance ids of a simulated "
                              "sequence; use --detector yolo for real data")
+        return self.detect_visible(self.visible(instances), frame.index, instances.shape)
+
+    def visible(self, instances: np.ndarray) -> list[VisiblePart]:
+        """The objects large enough to detect, in id order, each with its visible part's box: what
+        the frame shows, before any of the detector's noise (which `detect_visible` adds)."""
+        ids, counts = np.unique(instances, return_counts=True)
+        out = []
+        for obj, count in zip(ids.tolist(), counts.tolist(), strict=True):
+            if obj == 0 or count < self.settings.min_pixels or obj not in self.labels:
+                continue
+            mask = instances == obj
+            rows = np.nonzero(np.any(mask, axis=1))[0]
+            cols = np.nonzero(np.any(mask[rows[0]:rows[-1] + 1], axis=0))[0]  # only the rows it is on
+            out.append(VisiblePart(obj, count, (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)))
+        return out
+
+    def detect_visible(self, visible: list[VisiblePart], index: int, shape: tuple[int, ...]) -> list[Detection]:
+        """Frame `index`'s detections of its visible parts (image `shape`, rows and columns): misses,
+        box jitter, label confusion, confidences and false positives, seeded per frame."""
         s = self.settings
         # Seeded per frame, so a frame's detections do not depend on which frames ran before.
-        rng = np.random.default_rng([s.seed, 3, frame.index])
-        h, w = instances.shape
-        ids, counts = np.unique(instances, return_counts=True)
+        rng = np.random.default_rng([s.seed, 3, index])
+        h, w = shape[:2]
         out: list[Detection] = []
-        for obj, count in zip(ids, counts, strict=True):
-            obj = int(obj)
-            if obj == 0 or count < s.min_pixels or obj not in self.labels:
-                continue
+        for part in visible:
             if rng.random() < s.miss_rate:
                 continue
-            rows = np.nonzero(np.any(instances == obj, axis=1))[0]
-            cols = np.nonzero(np.any(instances == obj, axis=0))[0]
-            box = np.array([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], float)
-            box += rng.normal(0.0, s.box_jitter, 4)
-            x0, y0 = int(np.clip(round(box[0]), 0, w - 1)), int(np.clip(round(box[1]), 0, h - 1))
-            x1, y1 = int(np.clip(round(box[2]), x0 + 1, w)), int(np.clip(round(box[3]), y0 + 1, h))
-            label = self.labels[obj]
+            # Edges rounded (half to even) and clipped to the image; min/max on Python numbers, as
+            # np.clip would give, at a tenth of its cost (the app replays this for every frame).
+            e0, e1, e2, e3 = (round(v) for v in np.array(part.box, float) + rng.normal(0.0, s.box_jitter, 4))
+            x0, y0 = min(max(e0, 0), w - 1), min(max(e1, 0), h - 1)
+            x1, y1 = min(max(e2, x0 + 1), w), min(max(e3, y0 + 1), h)
+            label = self.labels[part.id]
             if rng.random() < s.label_confusion and len(self.label_names) > 1:
                 label = str(rng.choice([n for n in self.label_names if n != label]))
             # Confidence grows with the visible area, as a real detector's tends to.
-            score = float(np.clip(0.5 + 0.5 * np.tanh(count / 3000.0) + rng.normal(0, 0.05), s.min_confidence, 0.99))
-            out.append(Detection((x0, y0, x1, y1), label, score, obj))
+            score = float(min(max(0.5 + 0.5 * np.tanh(part.pixels / 3000.0) + rng.normal(0, 0.05), s.min_confidence), 0.99))
+            out.append(Detection((x0, y0, x1, y1), label, score, part.id))
         for _ in range(rng.poisson(s.false_positive_rate)):
             bw, bh = int(rng.integers(20, 160)), int(rng.integers(20, 160))
             x0, y0 = int(rng.integers(0, w - bw)), int(rng.integers(0, h - bh))

@@ -45,13 +45,19 @@ def open_run_sequence(path: str | Path, settings: RunSettings) -> Sequence:
     return open_sequence(path, settings.camera_file, settings.topics, settings.depth_scale, settings.restamp)
 
 
+def detector_name(sequence: Sequence, settings: RunSettings) -> str:
+    """The detector the settings name for the sequence ('auto' resolved: simulated where the sequence
+    has its world, else yolo)."""
+    if settings.detector_name == "auto":
+        return "simulated" if sequence.world is not None else "yolo"
+    return settings.detector_name
+
+
 def make_detector(sequence: Sequence, settings: RunSettings, cache_dir: Path | None) -> Detector:
     """The detector by name: 'simulated' (needs a simulated sequence), 'yolo' (YOLOv3-tiny),
     'onnx:PATH' (a YOLOv5/YOLOv8 ONNX export, with --classes), or 'auto' (simulated where the
     sequence has its world, else yolo)."""
-    name = settings.detector_name
-    if name == "auto":
-        name = "simulated" if sequence.world is not None else "yolo"
+    name = detector_name(sequence, settings)
     if name == "simulated":
         if sequence.world is None:
             raise InputError(f"{sequence.name}: the simulated detector needs a simulated sequence (world.json); "

@@ -34,9 +34,25 @@ class SegmentationSettings:
     min_central_valid: float = 0.5  # share of the box's central pixels that must have depth
 
 
+@dataclass
+class BoxPoints:
+    """A box's depth as points in the base frame, before clustering: what segmentation makes of the
+    depth that the cluster tolerance does not change (the app's live front-end keeps it per box)."""
+
+    points: np.ndarray  # (N,3) float64, base frame
+    u: np.ndarray  # (N,) int32 pixel column of each point
+    v: np.ndarray  # (N,) int32 pixel row
+    samples: int  # depth samples in the box, with a reading or not (what min_fill is a share of)
+
+
 class EuclideanClusterSegmenter:
     """Euclidean clustering is DBSCAN with a neighbour radius over open3d's kd-tree; the object's
-    cluster is the nearest one whose pixel extent matches the box."""
+    cluster is the nearest one whose pixel extent matches the box.
+
+    `segment` is `cluster(box_points(...))`: the first stage reads the depth, the second clusters,
+    so a change of cluster tolerance re-runs only the second (slam.live)."""
+
+    BOX_POINTS_SETTINGS = ("stride", "border_margin", "max_range", "floor_height", "min_central_valid", "min_cluster_points")
 
     def __init__(self, camera: Camera, settings: SegmentationSettings | None = None) -> None:
         self.camera = camera
@@ -46,60 +62,94 @@ class EuclideanClusterSegmenter:
         return {"name": "euclidean", **asdict(self.settings)}
 
     def segment(self, depth: np.ndarray, detection: Detection) -> Cluster | None:
+        points = self.box_points(depth, detection)
+        return None if points is None else self.cluster(points, detection)
+
+    def observable(self, detection: Detection) -> bool:
+        """Whether the box may be observed at all (before its depth is read): a box cut by the image's
+        left or right edge holds part of the object, whose centroid would sit off the object's centre."""
+        s, (x0, _, x1, _) = self.settings, detection.box
+        return not (s.border_margin >= 0 and (x0 <= s.border_margin or x1 >= self.camera.width - s.border_margin))
+
+    def box_points(self, depth: np.ndarray, detection: Detection, origin: tuple[int, int] = (0, 0)) -> BoxPoints | None:
+        """The box's depth samples (every `stride`-th pixel) as points, floor and far depth left out, or
+        None where the box cannot be observed. `depth` is the image, or a window of it that holds the
+        box, whose top-left pixel is `origin` (x, y)."""
         s, cam = self.settings, self.camera
-        x0, y0, x1, y1 = detection.box
-        # A box cut by the image's left or right edge holds part of the object: its centroid
-        # would sit off the object's centre, so it is not observed.
-        if s.border_margin >= 0 and (x0 <= s.border_margin or x1 >= cam.width - s.border_margin):
+        if not self.observable(detection):
             return None
-        v, u = np.mgrid[y0:y1:s.stride, x0:x1:s.stride]
-        z = depth[v, u]
-        z_samples = z.size
+        x0, y0, x1, y1 = detection.box
+        ox, oy = origin
+        z = depth[y0 - oy:y1 - oy:s.stride, x0 - ox:x1 - ox:s.stride]  # the pixels (v, u) of the grid below
+        # int32 pixel indices: half the memory of the app's kept points, and room for a box's area.
+        cols, rows = np.arange(x0, x1, s.stride, dtype=np.int32), np.arange(y0, y1, s.stride, dtype=np.int32)
         valid = (z > 0) & (z < s.max_range)
-        if valid.sum() < s.min_cluster_points:
+        if np.count_nonzero(valid) < s.min_cluster_points:
             return None
         # No depth at the box's centre: the object itself is unmeasured (beyond the sensor's range,
         # dark or shiny), and whatever has depth around it is background.
         bw, bh = x1 - x0, y1 - y0
-        central = (np.abs(u - (x0 + x1) / 2) < bw / 4) & (np.abs(v - (y0 + y1) / 2) < bh / 4)
-        if central.any() and valid[central].mean() < s.min_central_valid:
+        central_cols = np.abs(cols - (x0 + x1) / 2) < bw / 4
+        central_rows = np.abs(rows - (y0 + y1) / 2) < bh / 4
+        if central_cols.any() and central_rows.any() and valid[np.ix_(central_rows, central_cols)].mean() < s.min_central_valid:
             return None
-        u, v, z = u[valid], v[valid], z[valid]
+        i, j = np.nonzero(valid)  # row-major, as a boolean mask over the grid orders them
+        u, v, z_valid = cols[j], rows[i], z[i, j]
         rays = cam.normalized_grid()[v, u]  # undistorted where the camera has distortion
-        cam_pts = np.stack([rays[:, 0] * z, rays[:, 1] * z, z], axis=1)
+        cam_pts = np.stack([rays[:, 0] * z_valid, rays[:, 1] * z_valid, z_valid], axis=1)
         pts = cam_pts @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
         keep = pts[:, 2] > s.floor_height
         pts, u, v = pts[keep], u[keep], v[keep]
         if len(pts) < s.min_cluster_points:
             return None
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        labels = np.asarray(cloud.cluster_dbscan(eps=s.cluster_tolerance, min_points=3))
-        found = labels.max() + 1
+        return BoxPoints(pts, u, v, int(z.size))
+
+    def cluster(self, box: BoxPoints, detection: Detection, labels: np.ndarray | None = None) -> Cluster | None:
+        """The object's cluster among the box's points, or None; `labels`: the points' cluster_labels at
+        this tolerance, where they were found elsewhere (another process)."""
+        s = self.settings
+        x0, y0, x1, y1 = detection.box
+        pts, u, v = box.points, box.u, box.v
+        if labels is None:
+            labels = cluster_labels([pts], s.cluster_tolerance)[0]
+        found = int(labels.max()) + 1
         if found == 0:
             return None
         # The box is tight on the object's visible part, so the object's cluster spans the box:
         # of the clusters whose pixel extent overlaps the box well, take the nearest (the wall
         # behind also spans the box; a thinner thing in front of the object does not).
+        # Each cluster's pixel extent at once: its points grouped by label (noise, -1, first).
+        order = np.argsort(labels, kind="stable")
+        starts = np.searchsorted(labels[order], np.arange(found))
+        cx0, cx1 = np.minimum.reduceat(u[order], starts), np.maximum.reduceat(u[order], starts) + s.stride
+        cy0, cy1 = np.minimum.reduceat(v[order], starts), np.maximum.reduceat(v[order], starts) + s.stride
+        inter = (np.maximum(0, np.minimum(cx1, x1) - np.maximum(cx0, x0))
+                 * np.maximum(0, np.minimum(cy1, y1) - np.maximum(cy0, y0)))
         box_area = float((x1 - x0) * (y1 - y0))
+        iou = inter / (box_area + (cx1 - cx0) * (cy1 - cy0) - inter)
+        ranges = np.hypot(pts[order, 0], pts[order, 1])
+        ends = np.append(starts[1:], len(labels))
         best, best_range = -1, np.inf
-        for k in range(found):
-            mine = labels == k
-            cu, cv = u[mine], v[mine]
-            cx0, cx1, cy0, cy1 = cu.min(), cu.max() + s.stride, cv.min(), cv.max() + s.stride
-            inter = max(0, min(cx1, x1) - max(cx0, x0)) * max(0, min(cy1, y1) - max(cy0, y0))
-            iou = inter / (box_area + (cx1 - cx0) * (cy1 - cy0) - inter)
-            distance = float(np.median(np.hypot(pts[mine, 0], pts[mine, 1])))
-            if iou >= s.min_box_iou and distance < best_range:
-                best, best_range = k, distance
+        for k in np.nonzero(iou >= s.min_box_iou)[0]:  # in label order, so the first of equal ranges wins
+            distance = float(np.median(ranges[starts[k]:ends[k]]))
+            if distance < best_range:
+                best, best_range = int(k), distance
         if best < 0:
             return None
         members = pts[labels == best]
         # Too few of the box's pixels: the object itself has no depth (e.g. beyond the Kinect's
         # range) and the cluster is something else that shows through.
-        if len(members) < max(s.min_cluster_points, s.min_fill * z_samples):
+        if len(members) < max(s.min_cluster_points, s.min_fill * box.samples):
             return None
         extent = members[:, :2].max(axis=0) - members[:, :2].min(axis=0)
-        return Cluster(members.astype(np.float32), members.mean(axis=0), float(extent.max()), int(found))
+        return Cluster(members.astype(np.float32), members.mean(axis=0), float(extent.max()), found)
+
+
+def cluster_labels(clouds: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
+    """Each cloud's Euclidean clusters (open3d's DBSCAN, 3 points at least): a label per point, -1 for
+    none. Picklable, for a worker process (slam.live)."""
+    return [np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(c)).cluster_dbscan(eps=tolerance, min_points=3))
+            for c in clouds]
 
 
 @dataclass

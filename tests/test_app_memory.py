@@ -26,6 +26,7 @@ def test_stepping_does_not_grow_memory(short_sequence: Path, tmp_path: Path) -> 
     viewer = serve(state, "seq", "127.0.0.1", free_port())
     n = state.frames
     try:
+        state.live_frontend().prepare()  # the pass the viewer began on opening is done: it keeps what it keeps
         for i in range(WARM_UP):
             viewer.show(i % n, force=True)
         rss_before = rss_mb()
