@@ -15,6 +15,7 @@ import numpy as np
 
 from slam.checks import is_number, quoted
 from slam.errors import InputError
+from slam.live import LiveFrontEnd, Progress
 from slam.metrics import umeyama
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, resolve, solve
 from slam.run import RunSettings, frontend_for, open_run_sequence
@@ -139,6 +140,7 @@ class AppState:
     corrected: np.ndarray | None = field(init=False, default=None)
     last_change: Change | None = field(init=False, default=None)
     model: Trained | None = field(init=False, default=None)
+    live: LiveFrontEnd | None = field(init=False, default=None)  # what front-end changes re-run from
 
     def __post_init__(self) -> None:
         self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=True)
@@ -230,15 +232,26 @@ class AppState:
         return None if e is None or np.isnan(e).all() else float(np.nanmean(e))
 
     # -- changes ------------------------------------------------------------------------------
-    def retune(self, tuning: Tuning) -> Change:
+    def live_frontend(self) -> LiveFrontEnd:
+        """What front-end changes re-run from (slam.live): the front-end the state opened with, and per
+        frame what the front-end's live values do not change, kept by one pass over the sequence on
+        the first change (the viewer makes that pass on a thread of its own as soon as it opens)."""
+        if self.live is None:
+            self.live = LiveFrontEnd(self.sequence, self.settings, self.frontend, self.cache_dir)
+        return self.live
+
+    def retune(self, tuning: Tuning, progress: Progress | None = None) -> Change:
         """Re-solve with new parameters from the cached front-end (segmentation re-run only when
-        its own parameters changed); the previous solution is kept for comparison."""
+        its own parameters changed, `progress(what, share)` hearing how far it is); the previous
+        solution is kept for comparison."""
         t0 = time.perf_counter()
         before, landmarks_before = self.mean_ate(self.solution.trajectory), len(self.solution.landmarks)
         rerun = any(getattr(tuning, k) != getattr(self.tuning, k) for k in Tuning.FRONTEND)
+        live = self.live_frontend() if rerun else None  # made (if not yet) before the settings change
         self.settings = tuning.applied(self.settings)
-        if rerun:
-            self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=False)
+        if live is not None:
+            self.frontend = (live.rerun(self.settings, progress) if live.covers(self.settings)
+                             else frontend_for(self.sequence, self.settings, self.cache_dir, progress=False))
         self.previous, self.solution = self.solution, self._solution()
         solution = self.solution
         self.corrected = None

@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import shutil
+from contextlib import closing
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from slam.detect import Detector
 from slam.fileio import temporary_sibling
 from slam.geometry import between, compose, matrix_to_quat
 from slam.segment import ObservationSettings, Segmenter, observe, plausible_range
-from slam.sources import Sequence
+from slam.sources import Sequence, frames_ahead
 from slam.types import Association, Cluster, Detection, FrameRecord, Observation
 
 FRONTEND_VERSION = 2
@@ -50,11 +51,32 @@ def frontend_key(sequence: Sequence, settings: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
+def frontend_settings(detector: dict, segmenter: Segmenter, observation: ObservationSettings) -> dict:
+    """What a front-end pass depends on besides the sequence (and visual odometry's settings, where it
+    runs), the detector's settings given as its settings_dict: what the pass's cache key is made of."""
+    return {"detector": detector, "segmenter": segmenter.settings_dict(), "observation": asdict(observation)}
+
+
+def detections_file(sequence: Sequence, detector: Detector, cache_dir: Path) -> Path:
+    """Where the detector's detections on the sequence are cached (keyed by the detector and its
+    settings, so a change of segmentation settings never runs YOLO again)."""
+    key = hashlib.sha256(json.dumps({"sequence": sequence.fingerprint(), **detector.settings_dict()},
+                                    sort_keys=True).encode()).hexdigest()[:20]
+    return cache_dir / f"detections-{key}.jsonl"
+
+
+def observations_of(detections: list[Detection], clusters: list[Cluster | None],
+                    settings: ObservationSettings) -> list[Observation]:
+    """A frame's observations: one per cluster, but a cluster at a range no camera measures (bad depth)
+    is kept in the record and not observed."""
+    return [o for o in (observe(c, k, detections[k].label, settings) for k, c in enumerate(clusters) if c is not None)
+            if plausible_range(o, settings)]
+
+
 def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, observation: ObservationSettings,
                  cache_dir: Path | None = None, progress: bool = True) -> FrontEnd:
     """Detect, segment and observe every frame, or load the cached result of an identical pass."""
-    settings = {"detector": detector.settings_dict(), "segmenter": segmenter.settings_dict(),
-                "observation": asdict(observation)}
+    settings = frontend_settings(detector.settings_dict(), segmenter, observation)
     vo = None
     if sequence.odometry is None:
         # No wheel odometry (TUM folders have none): visual odometry, never the ground truth.
@@ -72,18 +94,21 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
     odometry = sequence.odometry
     gt = sequence.ground_truth
     pose = np.zeros(3)
-    # Detections are cached on their own (keyed by the detector and its settings), so a change of
-    # segmentation settings never runs YOLO again.
-    det_key = hashlib.sha256(json.dumps({"sequence": sequence.fingerprint(), **detector.settings_dict()},
-                                        sort_keys=True).encode()).hexdigest()[:20]
-    det_file = cache_dir / f"detections-{det_key}.jsonl" if cache_dir else None
+    det_file = detections_file(sequence, detector, cache_dir) if cache_dir else None
     cached = load_detections(det_file) if det_file is not None and det_file.exists() else {}
     fresh = False
     records = []
+    # The images each frame will need, decoded ahead on other threads (depth always; the detector's
+    # own only where its detections are not cached; colour for visual odometry).
+    reads = tuple(getattr(detector, "reads", ("rgb",)))
+
+    def images(i: int) -> tuple[str, ...]:
+        return ("depth", *(reads if i not in cached else ()), *(("rgb",) if vo is not None else ()))
+
     # The context closes the bar on an error, so the error prints on a line of its own.
-    with tqdm(total=len(sequence), desc="front-end", unit="frame", disable=not progress) as bar:
-        for i in range(len(sequence)):
-            frame = sequence.frame(i)
+    with tqdm(total=len(sequence), desc="front-end", unit="frame", disable=not progress) as bar, \
+            closing(frames_ahead(sequence, images)) as frames:
+        for i, frame in enumerate(frames):
             depth = frame.depth()
             failure, camera_pose = None, None
             if vo is not None:
@@ -96,10 +121,7 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
                 detections = cached[i] = detector.detect(frame)
                 fresh = True
             clusters = [segmenter.segment(depth, d) for d in detections]
-            # A cluster at a range no camera measures (bad depth) is kept in the record but not observed.
-            observations = [o for o in (observe(c, k, detections[k].label, observation)
-                                        for k, c in enumerate(clusters) if c is not None)
-                            if plausible_range(o, observation)]
+            observations = observations_of(detections, clusters, observation)
             odo = pose.copy() if odometry is None else odometry[i].copy()
             records.append(FrameRecord(i, frame.stamp, odo, detections, clusters, observations,
                                        ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy(),
