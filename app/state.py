@@ -7,7 +7,7 @@ No viser here: the viewer draws what this holds, and the tests and the benchmark
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -76,9 +76,6 @@ class Tuning:
             if k not in cls.FRONTEND:
                 stages.setdefault(stage, {})[name] = getattr(getattr(defaults, stage), name)
         return replace(s, **{stage: replace(getattr(s, stage), **values) for stage, values in stages.items()})
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
     @classmethod
     def checked(cls, d: object, where: str) -> dict[str, float]:
@@ -253,10 +250,9 @@ class AppState:
             self.frontend = (live.rerun(self.settings, progress) if live.covers(self.settings)
                              else frontend_for(self.sequence, self.settings, self.cache_dir, progress=False))
         self.previous, self.solution = self.solution, self._solution()
-        solution = self.solution
         self.corrected = None
-        change = Change(before, self.mean_ate(solution.trajectory), time.perf_counter() - t0, rerun, landmarks_before,
-                        len(solution.landmarks))
+        change = Change(before, self.mean_ate(self.solution.trajectory), time.perf_counter() - t0, rerun,
+                        landmarks_before, len(self.solution.landmarks))
         self.last_change = change
         return change
 
