@@ -184,13 +184,17 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="the paper's Tables III and IV on a dataset: every method, plots")
     p.add_argument("dataset", type=Path)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--methods", default="stacked,vanilla,bidirectional,shallow,deep,svr")
+    p.add_argument("--methods", default="stacked-stream,stacked,vanilla,bidirectional,shallow,deep,svr",
+                   help="comma-separated, each optionally METHOD:MINUTES (its own wall-clock budget): stacked, vanilla, "
+                   "bidirectional, shallow (SNN), deep (DNN), svr, and the stream form of the LSTMs, stacked-stream and "
+                   "vanilla-stream; a 1-NN lookup and a linear motion calibration always sit beside them")
     p.add_argument("--split", choices=("trajectory", "random-windows"), default="trajectory",
                    help="by whole trajectories (the headline), or the paper's: single windows dealt 70/15/15 at random "
                    "(LEAKY: test windows share poses with training ones; labelled so in every table)")
-    p.add_argument("--encoding", choices=ENCODINGS, default="residual",
-                   help="residual (default: a zero-initialised correction on the last pose), relative, or absolute "
-                   "(the paper's output, the reference)")
+    p.add_argument("--encoding", choices=ENCODINGS, default="increments",
+                   help="increments (default: a zero-initialised correction of the last motion, the poses integrated "
+                   "from the first), residual (one of the last pose), relative, or absolute (the paper's output, the "
+                   "reference); the stream methods always use increments")
     p.add_argument("--window", type=integer(2), default=30)
     p.add_argument("--stride", type=COUNT, default=1, help="poses between training windows")
     p.add_argument("--epochs", type=COUNT, default=1000)
@@ -208,28 +212,38 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from model.experiment import METHODS, run_experiment
     from model.train import TrainSettings
 
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise InputError(f"--methods: unknown {', '.join(unknown)}; expected some of {', '.join(METHODS)}")
+    methods, minutes = [], {}
+    for entry in (m.strip() for m in args.methods.split(",") if m.strip()):
+        method, _, budget = entry.partition(":")
+        if method not in METHODS:
+            raise InputError(f"--methods: unknown {method}; expected some of {', '.join(METHODS)}, each optionally "
+                             "with :MINUTES")
+        if budget:
+            try:
+                minutes[method] = float(budget)
+            except ValueError:
+                raise InputError(f"--methods: {entry!r}: expected METHOD:MINUTES with MINUTES a number") from None
+            if not minutes[method] > 0:
+                raise InputError(f"--methods: {entry!r}: the minutes must be above 0")
+        methods.append(method)
     base = TrainSettings(encoding=args.encoding, window=args.window, stride=args.stride, epochs=args.epochs,
                          patience=args.patience, seed=args.seed, max_minutes=args.minutes)
     if args.init:
         from model.train import load_checkpoint
 
         init = load_checkpoint(args.init).settings
-        base = TrainSettings(**{**asdict(base), "encoding": init.encoding, "window": init.window,
+        base = TrainSettings(**{**asdict(base), "encoding": init.encoding, "window": init.window, "form": init.form,
                                 "overrides": init.overrides, "init": str(args.init)})
     test = [t.strip() for t in args.test.split(",")] if args.test else None
     try:
         results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split, test_names=test,
-                                 inputs=[args.dataset, args.init])
+                                 inputs=[args.dataset, args.init], minutes=minutes)
     except ValueError as e:
         raise InputError(f"{args.dataset}: {e}") from None
     for name in ("table3", "table4"):
         print((args.out / f"{name}.md").read_text())
     if "theta_pearson_r" in results:
-        print(f"theta regression (stacked LSTM, test set): Pearson R = {results['theta_pearson_r']:.4f}")
+        print(f"theta regression ({results['plotted']}, test set): Pearson R = {results['theta_pearson_r']:.4f}")
     print(f"wrote {args.out}")
     return 0
 
@@ -295,9 +309,10 @@ def _add_search(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--kinds", help="some of vanilla,stacked2,stacked3,bidirectional")
     p.add_argument("--heads", help="dense layers before the output, 0-3, e.g. 1,2")
     p.add_argument("--activations", help="some of sigmoid,swish,tanh,relu,linear")
-    p.add_argument("--encoding", choices=ENCODINGS, default="residual",
-                   help="residual (default: a zero-initialised correction on the last pose), relative, or absolute "
-                   "(the paper's output, the reference)")
+    p.add_argument("--encoding", choices=ENCODINGS, default="increments",
+                   help="increments (default: a zero-initialised correction of the last motion, the poses integrated "
+                   "from the first), residual (one of the last pose), relative, or absolute (the paper's output, the "
+                   "reference); the stream methods always use increments")
     p.add_argument("--stride", type=COUNT, default=1, help="poses between training windows")
     p.add_argument("--epochs", type=COUNT, default=1000)
     p.add_argument("--patience", type=COUNT, default=20)

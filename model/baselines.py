@@ -13,7 +13,7 @@ from sklearn.neighbors import KDTree
 from sklearn.svm import SVR
 
 from model.train import TrainSettings, windows_of
-from model.windows import Normaliser, decode_outputs, encode_inputs, window_indices
+from model.windows import Normaliser, decode_outputs, encode_inputs, integrate, motions, window_indices
 from slam.geometry import wrap_angle
 
 
@@ -79,3 +79,32 @@ def correct_nearest(model: NearestNeighbourModel, slam: np.ndarray) -> np.ndarra
         fixed[ends] = slam[ends] + model.corrections[nearest]
         fixed[ends, 2] = wrap_angle(fixed[ends, 2])
     return fixed
+
+
+@dataclass
+class MotionCalibration:
+    """The simplest model of a systematic odometry error: the true per-frame motion as one least-squares
+    affine function of SLAM's motion (dx, dy, dtheta in the frame the motion starts from), fitted on
+    the training trajectories, the corrected trajectory integrated from the first pose. It sits beside
+    the networks in every table: a learned corrector has to beat a calibration by linear regression."""
+
+    coefficients: np.ndarray  # (4, 3): rows for dx, dy, dtheta and a constant
+
+
+def train_calibration(train_pairs) -> MotionCalibration:
+    rows, truths = [], []
+    for p in train_pairs:
+        rows.append(motions(p.slam)[1:])
+        truths.append(motions(p.ground_truth)[1:])
+    x = np.concatenate(rows)
+    if not len(x):
+        raise ValueError("no training trajectory has two poses")
+    design = np.column_stack([x, np.ones(len(x))])
+    coefficients, *_ = np.linalg.lstsq(design, np.concatenate(truths), rcond=None)
+    return MotionCalibration(coefficients)
+
+
+def correct_calibration(model: MotionCalibration, slam: np.ndarray) -> np.ndarray:
+    motion = motions(slam)
+    motion[1:] = np.column_stack([motion[1:], np.ones(len(slam) - 1)]) @ model.coefficients
+    return integrate(slam[0], motion)

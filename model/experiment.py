@@ -14,14 +14,26 @@ from pathlib import Path
 
 import numpy as np
 
-from model.baselines import correct_nearest, correct_svr, train_nearest, train_svr
+from model.baselines import correct_calibration, correct_nearest, correct_svr, train_calibration, train_nearest, train_svr
 from model.dataset import TrajectoryPair
 from model.train import TrainSettings, correct, mean_ate, save_checkpoint, train
 from model.windows import window_indices
 from slam.fileio import atomic_directory
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
-           "shallow": "SNN", "deep": "DNN", "svr": "SVM"}
+           "shallow": "SNN", "deep": "DNN", "svr": "SVM",
+           # model.train's stream form of the recurrent networks (increments encoding)
+           "stacked-stream": "Stacked LSTM (stream)", "vanilla-stream": "Vanilla LSTM (stream)"}
+STREAM = "-stream"
+
+
+def method_settings(method: str, base: TrainSettings, minutes: float | None = None) -> TrainSettings:
+    """The TrainSettings of one --methods entry ("stacked", "stacked-stream", ...)."""
+    budget = base.max_minutes if minutes is None else minutes
+    if method.endswith(STREAM):
+        return replace(base, architecture=method.removesuffix(STREAM), form="stream", encoding="increments",
+                       max_minutes=budget)
+    return replace(base, architecture=method if method != "svr" else "stacked", form="windows", max_minutes=budget)
 
 
 def split_by_trajectory(pairs: list[TrajectoryPair], seed: int, val: float = 0.15, test: float = 0.15):
@@ -56,14 +68,16 @@ def split_named(pairs: list[TrajectoryPair], test_names: list[str], window: int,
 
 def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
                    split: str = "trajectory", progress: bool = True, test_names: list[str] | None = None,
-                   inputs: list[Path | str | None] | None = None) -> dict:
-    """Every method trained and scored; the tables, plots and the stacked LSTM's checkpoint are
-    built in a temporary folder and moved to `out` when complete (`inputs`: never inside it)."""
+                   inputs: list[Path | str | None] | None = None, minutes: dict[str, float] | None = None) -> dict:
+    """Every method trained and scored; the tables, plots and the stacked LSTMs' checkpoints are
+    built in a temporary folder and moved to `out` when complete (`inputs`: never inside it).
+    `minutes`: a wall-clock budget per method, where it differs from `base.max_minutes`."""
     with atomic_directory(out, "experiment", inputs or []) as tmp:
-        return _run_experiment(pairs, tmp, methods, base, split, progress, test_names)
+        return _run_experiment(pairs, tmp, methods, base, split, progress, test_names, minutes or {})
 
 
 NEAREST = "1-NN (memorisation ceiling)"
+CALIBRATION = "linear motion calibration"
 SPLITS = ("trajectory", "random-windows")
 RANDOM_WINDOWS = ("random windows, 70/15/15 over single windows as the paper (LEAKY: test windows share poses with "
                   "training windows, so this measures memorisation)")
@@ -71,7 +85,7 @@ MAX_SCORED_TRAIN_WINDOWS = 3000  # Table IV's train row under the per-window spl
 
 
 def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
-                    split: str, progress: bool, test_names: list[str] | None) -> dict:
+                    split: str, progress: bool, test_names: list[str] | None, minutes: dict[str, float]) -> dict:
     if test_names:
         split = "named test trajectories, validation on the last 20% of the others"
         train_p, val_p, test_p = split_named(pairs, test_names, base.window)
@@ -99,9 +113,12 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
     # The memorisation ceiling sits beside every method, whatever --methods says.
     nearest = train_nearest(train_p, base.window)
     corrected["nearest"] = {p.name: correct_nearest(nearest, p.slam) for p in scored}
-    names = {**METHODS, "nearest": NEAREST}
+    # So does the simplest model of a systematic error (model.baselines.MotionCalibration).
+    calibration = train_calibration(train_p)
+    corrected["calibration"] = {p.name: correct_calibration(calibration, p.slam) for p in scored}
+    names = {**METHODS, "nearest": NEAREST, "calibration": CALIBRATION}
     for method in methods:
-        settings = replace(base, architecture=method if method != "svr" else "stacked")
+        settings = method_settings(method, base, minutes.get(method))
         if method == "svr":
             model = train_svr(train_p, settings)
             fix = lambda slam, m=model: correct_svr(m, slam)  # noqa: E731
@@ -112,12 +129,12 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
             meta = trained.metadata
             raw = replace(trained.settings, gain=1.0)
             corrected[f"{method} raw"] = {p.name: correct(trained.model, raw, trained.normaliser, p.slam) for p in test_p}
-            if method == "stacked":
-                save_checkpoint(trained, out / "stacked.pt", {k: results[k] for k in ("split", "train", "validation", "test",
+            if method.startswith("stacked"):
+                save_checkpoint(trained, out / f"{method}.pt", {k: results[k] for k in ("split", "train", "validation", "test",
                                                                                       "trajectories") if k in results})
         corrected[method] = {p.name: fix(p.slam) for p in scored}
         results["methods"][method] = {"meta": {k: v for k, v in meta.items() if k != "history"}}
-    columns = ["nearest", *methods]
+    columns = ["nearest", "calibration", *methods]
     # Table III: mean ATE per test trajectory (under the per-window split: over its test windows).
     table3 = []
     for source, group in _by_source(test_p).items():
@@ -141,10 +158,12 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
     _write_table(out / "table3", table3, f"Table III: mean ATE (m) per test trajectory (split: {split}; networks "
                  f"apply the share of their correction fitted on validation: {gains}; '(gain 1)': all of it)")
     _write_table(out / "table4", table4, f"Table IV: mean ATE (m) per set (split: {split})")
-    if "stacked" in methods:
+    plotted = next((m for m in ("stacked-stream", "stacked") if m in methods), None)
+    if plotted:
         # The plots show the network's own output (gain 1), which the fitted gain may scale down to nothing.
-        fixed = corrected.get("stacked raw", corrected["stacked"])
-        results["theta_pearson_r"] = _plots(out, [] if per_window else test_p, fixed, start, test_p)
+        fixed = corrected.get(f"{plotted} raw", corrected[plotted])
+        results["theta_pearson_r"] = _plots(out, [] if per_window else test_p, fixed, start, test_p, f"{names[plotted]} (gain 1)")
+        results["plotted"] = names[plotted]
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     return results
 
@@ -221,7 +240,7 @@ def _write_table(stem: Path, rows: list[dict], title: str) -> None:
 
 
 def _plots(out: Path, plotted: list[TrajectoryPair], fixed: dict[str, np.ndarray], start: int,
-           scored: list[TrajectoryPair]) -> float:
+           scored: list[TrajectoryPair], label: str) -> float:
     """A trajectory plot per pair of `plotted`; theta's regression over every pair of `scored`."""
     import matplotlib
 
@@ -233,13 +252,13 @@ def _plots(out: Path, plotted: list[TrajectoryPair], fixed: dict[str, np.ndarray
         fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5))
         a.plot(p.ground_truth[:, 0], p.ground_truth[:, 1], "k-", label="ground truth")
         a.plot(p.slam[:, 0], p.slam[:, 1], "r--", label="SLAM")
-        a.plot(c[start:, 0], c[start:, 1], "b-", label="stacked LSTM (gain 1)")
+        a.plot(c[start:, 0], c[start:, 1], "b-", label=label)
         a.set_aspect("equal")
         a.legend()
         a.set_title(p.name)
         b.plot(np.linalg.norm(p.slam[:, :2] - p.ground_truth[:, :2], axis=1), "r", label="SLAM")
         b.plot(np.arange(start, len(c)), np.linalg.norm(c[start:, :2] - p.ground_truth[start:, :2], axis=1), "b",
-               label="stacked LSTM (gain 1)")
+               label=label)
         b.set_xlabel("pose")
         b.set_ylabel("ATE (m)")
         b.legend()
@@ -257,7 +276,7 @@ def _plots(out: Path, plotted: list[TrajectoryPair], fixed: dict[str, np.ndarray
     ax.plot(t, q, ".", ms=2)
     ax.plot([-np.pi, np.pi], [-np.pi, np.pi], "k-", lw=0.8)
     ax.set_xlabel("ground truth theta (rad)")
-    ax.set_ylabel("stacked LSTM's theta, gain 1 (rad)")
+    ax.set_ylabel(f"theta of {label} (rad)")
     ax.set_title(f"theta regression, R = {r:.4f}")
     fig.tight_layout()
     fig.savefig(out / "theta-regression.png", dpi=90)

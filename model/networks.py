@@ -31,6 +31,20 @@ class RecurrentRegressor(nn.Module):
             x = self.dropout(x)
         return self.head(x[:, -1])
 
+    def stream(self, x: torch.Tensor, state: list | None = None) -> tuple[torch.Tensor, list]:
+        """The same layers run as a stream: an output at every step of `x` (B, T, 3), each from every
+        step before it, carrying each layer's (h, c) in `state` across calls. From a zero state over a
+        window, its last output is `forward`'s (tested): it is the windowed network without the window."""
+        if self.lstms[0].bidirectional:
+            raise ValueError("a bidirectional LSTM reads the future: it cannot run as a stream")
+        state = state or [None] * len(self.lstms)
+        carried = []
+        for lstm, s in zip(self.lstms, state, strict=True):
+            x, s = lstm(x, s)
+            carried.append(s)
+            x = self.dropout(x)
+        return self.head(x), carried
+
 
 class FeedForwardRegressor(nn.Module):
     """The paper's SNN (one hidden layer of 512, ReLU) and DNN (6 x 256, sigmoid) on the flattened window."""

@@ -15,15 +15,31 @@ import torch
 from torch import nn
 
 from model.networks import ACTIVATIONS, ARCHITECTURES, build, parameter_count, zero_output_layer
-from model.windows import ENCODINGS, Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
+from model.windows import (
+    CORRECTION_ENCODINGS,
+    ENCODINGS,
+    Normaliser,
+    decode_outputs,
+    encode_inputs,
+    encode_targets,
+    integrate,
+    motions,
+    window_indices,
+)
 from slam.checks import is_int, is_number, quoted
 from slam.errors import InputError
+from slam.geometry import wrap_angle
 
 
 @dataclass
 class TrainSettings:
     architecture: str = "stacked"
-    encoding: str = "residual"  # model.windows: the paper's "absolute" output is the reference variant
+    encoding: str = "increments"  # model.windows: the paper's "absolute" output is the reference variant
+    # "windows": the paper's, a network per window of `window` poses from a zero state; "stream": the
+    # same recurrent layers run once along each trajectory (increments encoding), carrying their state,
+    # trained by back-propagation truncated to `chunk` steps: 1/window of the windows' work per epoch.
+    form: str = "windows"
+    chunk: int = 200
     window: int = 30
     stride: int = 1  # between the last poses of consecutive training windows
     epochs: int = 1000  # the paper's; early stopping ends it sooner
@@ -72,9 +88,22 @@ class Trained:
         return correct(self.model, settings, self.normaliser, slam, bf16=bf16)
 
 
+FORMS = ("windows", "stream")
+STREAM_ARCHITECTURES = ("stacked", "vanilla")  # causal recurrent networks
+
+
+def check_form(settings: TrainSettings) -> None:
+    if settings.form == "stream" and (settings.encoding != "increments" or settings.architecture not in STREAM_ARCHITECTURES):
+        raise InputError(f"the stream form runs the {' or '.join(STREAM_ARCHITECTURES)} LSTM on the increments encoding, "
+                         f"not the {settings.architecture} network on {settings.encoding}")
+
+
 def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True) -> Trained:
     from tqdm import tqdm
 
+    check_form(settings)
+    if settings.form == "stream":
+        return train_stream(train_pairs, val_pairs, settings, progress)
     torch.manual_seed(settings.seed)
     rng = np.random.default_rng(settings.seed)
     x_train, y_train = windows_of(train_pairs, settings)
@@ -90,7 +119,7 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
     else:
         norm = Normaliser.fit(x_train, y_train, settings.encoding)
         model = build(settings.architecture, settings.window, **settings.overrides)
-        if settings.encoding == "residual":
+        if settings.encoding in CORRECTION_ENCODINGS:
             zero_output_layer(model)  # starts as the identity: no correction
         model = model.to(dev)
     as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=dev)  # noqa: E731
@@ -134,11 +163,14 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
     return Trained(model, replace(settings, gain=gain), norm, history, meta)
 
 
-THETA_LEVER = 0.1  # metres per radian: theta weighs little in a loss for ATE, which scores x and y only
+# Metres per radian of heading error in the loss. ATE scores x and y only, so a pose's own heading
+# weighs little; a motion's heading error turns every later step of the drive, so there it weighs
+# about as much as the distance still to drive (a few metres in a room).
+THETA_LEVER = {"residual": 0.1, "increments": 3.0}
 
 
 class WeightedL1(nn.Module):
-    """Mean absolute error with a weight per output: the residual encoding's loss in metres (x, y) and
+    """Mean absolute error with a weight per output: the correction encodings' loss in metres (x, y) and
     THETA_LEVER metres per radian (theta), whatever the normaliser's ranges."""
 
     def __init__(self, weights: torch.Tensor) -> None:
@@ -150,11 +182,11 @@ class WeightedL1(nn.Module):
 
 
 def training_loss(encoding: str, norm: Normaliser, dev: torch.device) -> nn.Module:
-    """The paper's mean absolute error on the normalised outputs, or (residual) one in metres."""
-    if encoding != "residual":
+    """The paper's mean absolute error on the normalised outputs, or (a correction encoding) one in metres."""
+    if encoding not in CORRECTION_ENCODINGS:
         return nn.L1Loss()
     # The mean of |dx|, |dy| (m) and THETA_LEVER |dtheta| (m per rad), whatever the normaliser's ranges.
-    weights = norm.target_units() * np.array([1.0, 1.0, THETA_LEVER])
+    weights = norm.target_units() * np.array([1.0, 1.0, THETA_LEVER[encoding]])
     return WeightedL1(torch.as_tensor(weights, dtype=torch.float32, device=dev))
 
 
@@ -163,7 +195,6 @@ GAINS = tuple(round(g, 2) for g in np.linspace(0.0, 1.0, 11))
 
 def blend(slam: np.ndarray, fixed: np.ndarray, gain: float) -> np.ndarray:
     """SLAM poses moved `gain` of the way to the network's poses (theta along the short way round)."""
-    from slam.geometry import wrap_angle
 
     out = slam + gain * (fixed - slam)
     out[:, 2] = wrap_angle(slam[:, 2] + gain * wrap_angle(fixed[:, 2] - slam[:, 2]))
@@ -202,6 +233,8 @@ def correct(model: nn.Module, settings: TrainSettings, norm: Normaliser, slam: n
 
     `bf16` runs the network in bfloat16 (about 1.6 x faster on CPUs with AMX/AVX-512 bf16; outputs
     within ~2e-3 of float32 in the normalised range, i.e. millimetres for the relative encoding)."""
+    if settings.form == "stream":
+        return correct_stream(model, settings, norm, slam, bf16)
     if len(slam) < settings.window:
         raise InputError(f"the trajectory has {len(slam)} poses, fewer than the model's window of {settings.window}")
     model.eval()
@@ -304,6 +337,8 @@ def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Norm
         "architecture": (lambda v: v in ARCHITECTURES, f"one of {', '.join(ARCHITECTURES)}"),
         "window": (lambda v: is_int(v) and 1 <= v <= MAX_WINDOW, f"an integer 1-{MAX_WINDOW}"),
         "encoding": (lambda v: v in ENCODINGS, f"one of {', '.join(ENCODINGS)}"),
+        "form": (lambda v: v in FORMS, f"one of {', '.join(FORMS)}"),
+        "chunk": (lambda v: is_int(v) and v >= 1, "a whole number of steps, 1 or more"),
         "gain": (lambda v: is_number(v) and 0.0 <= v <= 1.0, "a number 0-1"),
         "overrides": (lambda v: isinstance(v, dict), "an object"),
     }
@@ -317,6 +352,10 @@ def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Norm
         if not ok(value):
             raise bad(f"settings.overrides.{key}", expected, value)
     settings = TrainSettings(**{k: v for k, v in s.items() if k in TrainSettings.__dataclass_fields__})
+    try:
+        check_form(settings)
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None
     norm = meta.get("normaliser")
     limits = [norm.get(k) if isinstance(norm, dict) else None for k in ("lo", "hi")]
     if not all(isinstance(v, list) and len(v) == 3 and all(is_number(x) for x in v) for v in limits):
@@ -330,3 +369,130 @@ def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Norm
         if not all(hi > lo for lo, hi in zip(*targets, strict=True)):
             raise bad("normaliser", "target_hi above target_lo in each of x, y and theta", norm)
     return settings, Normaliser.from_dict(norm)
+
+
+def stream_arrays(pair) -> tuple[np.ndarray, np.ndarray]:
+    """The stream form's inputs (SLAM's per-frame motions) and targets (their corrections) along a pair."""
+    slam_motion = motions(pair.slam)
+    target = motions(pair.ground_truth) - slam_motion
+    target[:, 2] = wrap_angle(target[:, 2])
+    return slam_motion, target
+
+
+def _padded(pairs, norm: Normaliser) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(P, T, 3) normalised inputs and targets, padded to the longest pair, and the (P, T) mask of real
+    motions (row 0 of each pair made none)."""
+    longest = max(len(p.slam) for p in pairs)
+    x = np.full((len(pairs), longest, 3), 0.5, np.float32)
+    y = np.full((len(pairs), longest, 3), 0.5, np.float32)
+    mask = np.zeros((len(pairs), longest), bool)
+    for i, p in enumerate(pairs):
+        inputs, targets = stream_arrays(p)
+        x[i, :len(p.slam)] = norm.forward(inputs)
+        y[i, :len(p.slam)] = norm.forward_target(targets)
+        mask[i, 1:len(p.slam)] = True
+    return torch.as_tensor(x), torch.as_tensor(y), torch.as_tensor(mask)
+
+
+def _masked_l1(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    return ((prediction - target).abs() * weights)[mask].mean()
+
+
+STREAM_BATCH = 8  # trajectories side by side per update; with `chunk` steps each
+
+
+def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True) -> Trained:
+    """The stream form: each batch of trajectories runs from its first pose to its last in chunks of
+    `settings.chunk` steps, the state carried from one chunk to the next (its gradient is not: truncated
+    back-propagation) and Adam stepping after each chunk; early stopping on the validation loss."""
+    from tqdm import tqdm
+
+    torch.manual_seed(settings.seed)
+    rng = np.random.default_rng(settings.seed)
+    train_pairs = [p for p in train_pairs if len(p.slam) >= 2]
+    if not train_pairs or not val_pairs:
+        raise InputError("the stream form needs training and validation trajectories of 2 poses or more")
+    if settings.init:
+        loaded = load_checkpoint(settings.init)
+        if loaded.settings.form != "stream" or loaded.settings.architecture != settings.architecture:
+            raise InputError(f"{settings.init}: a {loaded.settings.architecture} network ({loaded.settings.form} form) "
+                             f"cannot be fine-tuned as a {settings.architecture} in the stream form")
+        model, norm = loaded.model, loaded.normaliser
+    else:
+        inputs, targets = zip(*(stream_arrays(p) for p in train_pairs), strict=True)
+        norm = Normaliser.fit(np.concatenate(inputs)[:, None], np.concatenate(targets), "increments")
+        model = build(settings.architecture, settings.window, **settings.overrides)
+        zero_output_layer(model)
+    xt, yt, mt = _padded(train_pairs, norm)
+    weights = torch.as_tensor(norm.target_units() * np.array([1.0, 1.0, THETA_LEVER["increments"]]), dtype=torch.float32)
+    optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
+    best, best_state, since, history = np.inf, None, 0, []
+    start = time.monotonic()
+    bar = tqdm(range(settings.epochs), desc=f"train {settings.architecture} (stream)", unit="epoch", disable=not progress)
+    for epoch in bar:
+        model.train()
+        total, steps = 0.0, 0
+        order = rng.permutation(len(xt))
+        for b in range(0, len(order), STREAM_BATCH):
+            idx = torch.as_tensor(order[b:b + STREAM_BATCH])
+            state = None
+            for c in range(0, xt.shape[1], settings.chunk):
+                m = mt[idx, c:c + settings.chunk]
+                if not m.any():
+                    break
+                optimiser.zero_grad()
+                out, state = model.stream(xt[idx, c:c + settings.chunk], state)
+                state = [(h.detach(), cell.detach()) for h, cell in state]
+                loss = _masked_l1(out, yt[idx, c:c + settings.chunk], m, weights)
+                loss.backward()
+                optimiser.step()
+                total += loss.item() * int(m.sum())
+                steps += int(m.sum())
+        val = _stream_loss(model, val_pairs, norm, weights)
+        history.append({"epoch": epoch + 1, "train_mae": total / steps, "val_mae": val})
+        bar.set_postfix(train=f"{total / steps:.5f}", val=f"{val:.5f}")
+        if val < best:
+            best, since = val, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            since += 1
+        if since >= settings.patience:
+            break
+        if settings.max_minutes and time.monotonic() - start > 60 * settings.max_minutes:
+            break
+    bar.close()
+    model.load_state_dict(best_state)
+    gain, by_gain = fit_gain(model, settings, norm, val_pairs)
+    meta = {"architecture": settings.architecture, "form": "stream", "parameters": parameter_count(model),
+            "epochs_run": len(history), "best_val_mae": best, "train_steps": int(mt.sum()), "device": "cpu",
+            "seconds": round(time.monotonic() - start, 1), "gain": gain, "val_mean_ate_by_gain": by_gain}
+    return Trained(model, replace(settings, gain=gain), norm, history, meta)
+
+
+@torch.no_grad()
+def _stream_loss(model: nn.Module, pairs, norm: Normaliser, weights: torch.Tensor) -> float:
+    model.eval()
+    total, steps = 0.0, 0
+    for p in pairs:
+        x, y, m = _padded([p], norm)
+        out, _ = model.stream(x)
+        total += float(_masked_l1(out, y, m, weights)) * int(m.sum())
+        steps += int(m.sum())
+    return total / max(1, steps)
+
+
+@torch.no_grad()
+def correct_stream(model: nn.Module, settings: TrainSettings, norm: Normaliser, slam: np.ndarray,
+                   bf16: bool = False) -> np.ndarray:
+    """The stream form's correction: one pass along the trajectory, every motion from the second pose
+    on corrected and the poses integrated from the first."""
+    model.eval()
+    dtype = torch.bfloat16 if bf16 else torch.float32
+    net = copy.deepcopy(model).to(dtype) if bf16 else model
+    slam_motion = motions(slam)
+    x = torch.as_tensor(norm.forward(slam_motion)[None], dtype=dtype)
+    out = net.stream(x)[0][0].float().numpy().astype(np.float64)
+    motion = slam_motion.copy()
+    motion[1:] += norm.inverse_target(out[1:])
+    corrected = integrate(slam[0], motion)
+    return corrected if settings.gain == 1.0 else blend(slam, corrected, settings.gain)

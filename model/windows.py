@@ -19,6 +19,12 @@ Three encodings:
   in the world (ground truth - last SLAM pose), with a normaliser of its own, symmetric about zero
   (0.5 means "no correction"), from a network whose output layer starts at zero: it starts as the
   identity (SLAM's pose) instead of first having to learn to copy its input.
+- "increments" (ours): the window is SLAM's last `window` per-frame motions, each in the frame of
+  the pose it starts from, and the output is the correction to the last motion (true motion - SLAM's
+  motion), zero-initialised as in "residual"; the corrected trajectory integrates the corrected
+  motions from the first pose. A window of absolute poses cannot see the error that the whole drive
+  so far has built up (a drift from a miscalibrated wheelbase is a function of every turn before),
+  while this form corrects the motions that build it, and so each pose from every pose before it.
 """
 
 from __future__ import annotations
@@ -30,7 +36,8 @@ import numpy as np
 from slam.geometry import between, compose, wrap_angle
 
 LOW, HIGH = 0.05, 0.95
-ENCODINGS = ("absolute", "relative", "residual")
+ENCODINGS = ("absolute", "relative", "residual", "increments")
+CORRECTION_ENCODINGS = ("residual", "increments")  # a zero-initialised correction, with a normaliser of its own
 RESIDUAL_MARGIN = 1.5  # the correction's range: its largest training value times this
 
 
@@ -43,10 +50,30 @@ def window_indices(n: int, window: int, stride: int = 1) -> np.ndarray:
     return np.arange(window - 1, n, stride)
 
 
+def motions(poses: np.ndarray) -> np.ndarray:
+    """(N, 3) per-frame motions: row k is pose k in the frame of pose k-1 (row 0 is no motion)."""
+    out = np.zeros_like(poses)
+    out[1:] = between(poses[:-1], poses[1:])
+    return out
+
+
+def integrate(first: np.ndarray, motion: np.ndarray) -> np.ndarray:
+    """The poses that start at `first` and make `motion` (as `motions` writes them; row 0 unused)."""
+    heading = first[2] + np.concatenate([[0.0], np.cumsum(motion[1:, 2])])
+    c, s = np.cos(heading[:-1]), np.sin(heading[:-1])
+    steps = np.stack([c * motion[1:, 0] - s * motion[1:, 1], s * motion[1:, 0] + c * motion[1:, 1]], axis=1)
+    out = np.empty_like(motion)
+    out[:, :2] = first[:2] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+    out[:, 2] = wrap_angle(heading)
+    return out
+
+
 def encode_inputs(slam: np.ndarray, window: int, encoding: str, ends: np.ndarray | None = None) -> np.ndarray:
     """(M, window, 3) windows ending at `ends` (default: every pose from window-1 on)."""
     ends = window_indices(len(slam), window) if ends is None else ends
     idx = ends[:, None] + np.arange(-window + 1, 1)[None, :]
+    if encoding == "increments":
+        return motions(slam)[idx]
     win = slam[idx].copy()  # (M, W, 3)
     last = win[:, -1:, :]
     if encoding in ("absolute", "residual"):
@@ -69,11 +96,23 @@ def encode_targets(slam: np.ndarray, gt: np.ndarray, window: int, encoding: str,
         out = truth - last
         out[:, 2] = wrap_angle(out[:, 2])
         return out
+    if encoding == "increments":
+        before = np.maximum(ends - 1, 0)  # pose 0 made no motion
+        out = between(gt[before], truth) - between(slam[before], last)
+        out[:, 2] = wrap_angle(out[:, 2])
+        return out
     return between(last, truth)
 
 
 def decode_outputs(slam: np.ndarray, outputs: np.ndarray, window: int, encoding: str, ends: np.ndarray) -> np.ndarray:
-    """Network outputs (denormalised) back to corrected world poses."""
+    """Network outputs (denormalised) back to corrected world poses. For "increments", `ends` must be
+    every pose from `window - 1` on (the poses before keep SLAM's motions)."""
+    if encoding == "increments":
+        if len(ends) != len(slam) - window + 1 or (len(ends) and ends[0] != window - 1):
+            raise ValueError("the increments encoding decodes whole trajectories: ends must be every pose from window-1 on")
+        motion = motions(slam)
+        motion[ends] += outputs
+        return integrate(slam[0], motion)[ends]
     if encoding in ("absolute", "residual"):
         out = outputs + slam[ends] if encoding == "residual" else outputs.copy()
         out[:, 2] = wrap_angle(out[:, 2])
@@ -93,14 +132,14 @@ class Normaliser:
 
     @classmethod
     def fit(cls, inputs: np.ndarray, targets: np.ndarray, encoding: str, margin: float = 0.1) -> Normaliser:
-        values = inputs.reshape(-1, 3) if encoding == "residual" else np.concatenate([inputs.reshape(-1, 3),
-                                                                                      targets.reshape(-1, 3)])
+        own_targets = encoding in CORRECTION_ENCODINGS
+        values = inputs.reshape(-1, 3) if own_targets else np.concatenate([inputs.reshape(-1, 3), targets.reshape(-1, 3)])
         lo, hi = values.min(axis=0), values.max(axis=0)
         span = np.maximum(hi - lo, 1e-6)
         lo, hi = lo - margin * span, hi + margin * span
         if encoding in ("absolute", "residual"):
             lo[2], hi[2] = -2 * np.pi, 2 * np.pi  # see the module's note on theta
-        if encoding != "residual":
+        if not own_targets:
             return cls(lo, hi)
         # Symmetric about zero, so that the zero-initialised output (0.5) is "no correction".
         reach = np.maximum(np.abs(targets.reshape(-1, 3)).max(axis=0) * RESIDUAL_MARGIN, 1e-3)

@@ -90,6 +90,23 @@ def circle_pairs(seed: int, count: int) -> list[TrajectoryPair]:
     return out
 
 
+def miscalibrated_pairs(seed: int, count: int, poses: int = 300) -> list[TrajectoryPair]:
+    """`count` smooth random drives whose SLAM estimate integrates every true motion with a miscalibrated
+    robot's scales (turns x 0.95, distances x 1.05) and a little noise: the paper preset's drift."""
+    from model.windows import integrate, motions
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        turn = np.convolve(rng.normal(0, 0.08, poses), np.ones(15) / 15, mode="same")
+        truth = np.zeros((poses, 3))
+        truth[1:, 0], truth[1:, 2] = 0.03, turn[1:]
+        gt = integrate(np.zeros(3), truth)
+        odo = motions(gt) * np.array([1.05, 1.05, 0.95]) + rng.normal(0, [2e-4, 2e-4, 5e-4], (poses, 3))
+        out.append(TrajectoryPair(f"m{seed}-{k}", np.arange(poses) / 30.0, integrate(gt[0], odo), gt, {}))
+    return out
+
+
 def tum_file(name: str) -> Path:
     path = TUM / name
     if not path.exists():

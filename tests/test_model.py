@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import circle, circle_pairs
+from conftest import circle, circle_pairs, miscalibrated_pairs
 
 from model.networks import build, parameter_count
 from model.train import TrainSettings, correct, load_checkpoint, save_checkpoint, train
@@ -54,8 +54,8 @@ def test_normaliser_maps_to_the_papers_range_and_back() -> None:
 
 
 def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path: Path) -> None:
-    settings = TrainSettings(architecture="stacked", window=10, stride=2, epochs=40, batch=50, learning_rate=3e-3,
-                             patience=40, seed=1, overrides={"units": 32, "head": (32,)})
+    settings = TrainSettings(architecture="stacked", encoding="residual", window=10, stride=2, epochs=40, batch=50,
+                             learning_rate=3e-3, patience=40, seed=1, overrides={"units": 32, "head": (32,)})
     trained = train(circle_pairs(0, 4), circle_pairs(1, 1), settings, progress=False)
     assert trained.history[-1]["train_mae"] < trained.history[0]["train_mae"]
     test = circle_pairs(2, 1)[0]
@@ -255,3 +255,69 @@ def test_the_residual_form_starts_as_the_identity_and_decodes_to_the_truth() -> 
     value = float(loss(zero, torch.as_tensor(norm.forward_target(y), dtype=torch.float32)))
     expected = (np.abs(y[:, 0]).mean() + np.abs(y[:, 1]).mean() + 0.1 * np.abs(y[:, 2]).mean()) / 3
     assert value == pytest.approx(expected, rel=1e-4)
+
+
+def test_the_increments_form_decodes_to_the_truth_and_starts_as_the_identity() -> None:
+    from model.windows import integrate, motions
+
+    pair = miscalibrated_pairs(0, 1)[0]
+    assert np.allclose(integrate(pair.ground_truth[0], motions(pair.ground_truth)), pair.ground_truth, atol=1e-9)
+    slam = pair.slam.copy()
+    slam[:10] = pair.ground_truth[:10]  # the poses before the first window keep SLAM's motions
+    ends = window_indices(len(slam), 10)
+    x = encode_inputs(slam, 10, "increments", ends)
+    assert np.allclose(x[1:, :-1], x[:-1, 1:])  # a motion is the same input in every window that holds it
+    y = encode_targets(slam, pair.ground_truth, 10, "increments", ends)
+    assert np.allclose(decode_outputs(slam, y, 10, "increments", ends), pair.ground_truth[ends], atol=1e-9)
+    assert np.allclose(decode_outputs(slam, 0 * y, 10, "increments", ends), slam[ends], atol=1e-9)
+    with pytest.raises(ValueError, match="whole trajectories"):
+        decode_outputs(slam, y[5:], 10, "increments", ends[5:])
+    norm = Normaliser.fit(x, y, "increments")
+    assert np.allclose(norm.inverse_target(np.full(3, 0.5)), 0.0)  # 0.5, the zeroed output layer, is "no correction"
+
+
+def test_the_stream_form_is_the_windowed_network_without_the_window() -> None:
+    torch.manual_seed(0)
+    model = build("stacked", 30).eval()
+    x = torch.rand(6, 30, 3)
+    out, state = model.stream(x)
+    assert out.shape == (6, 30, 3) and len(state) == 2
+    assert torch.allclose(out[:, -1], model(x), atol=1e-6)  # from a zero state: the window's output
+    # Carried state: two halves in turn are the whole.
+    first, carried = model.stream(x[:, :12])
+    second, _ = model.stream(x[:, 12:], carried)
+    assert torch.allclose(torch.cat([first, second], dim=1), out, atol=1e-6)
+    with pytest.raises(ValueError, match="reads the future"):
+        build("bidirectional", 30).stream(x)
+
+
+def test_the_linear_calibration_recovers_a_miscalibrated_robot() -> None:
+    from model.baselines import correct_calibration, train_calibration
+    from model.train import mean_ate
+
+    calibration = train_calibration(miscalibrated_pairs(1, 4))
+    test = miscalibrated_pairs(2, 3)
+    before = np.mean([mean_ate(p.slam, p.ground_truth, 0) for p in test])
+    after = np.mean([mean_ate(correct_calibration(calibration, p.slam), p.ground_truth, 0) for p in test])
+    assert after < 0.2 * before, (before, after)
+
+
+def test_the_stream_form_learns_a_miscalibration_and_round_trips(tmp_path: Path) -> None:
+    from model.train import mean_ate
+
+    settings = TrainSettings(architecture="stacked", encoding="increments", form="stream", chunk=50, epochs=30,
+                             learning_rate=3e-3, patience=30, seed=0, overrides={"units": 32, "head": (32,)})
+    trained = train(miscalibrated_pairs(3, 8), miscalibrated_pairs(4, 2), settings, progress=False)
+    assert trained.metadata["form"] == "stream" and trained.history[-1]["val_mae"] < trained.history[0]["val_mae"]
+    test = miscalibrated_pairs(5, 3)
+    before = np.mean([mean_ate(p.slam, p.ground_truth, 0) for p in test])
+    fixed = [trained.correct(p.slam, gain=1.0) for p in test]
+    after = np.mean([mean_ate(f, p.ground_truth, 0) for f, p in zip(fixed, test, strict=True)])
+    assert after < 0.6 * before, (before, after)
+    save_checkpoint(trained, tmp_path / "s.pt")
+    loaded = load_checkpoint(tmp_path / "s.pt")
+    assert loaded.settings.form == "stream" and np.allclose(loaded.correct(test[0].slam, gain=1.0), fixed[0])
+    meta = (tmp_path / "s.json").read_text().replace('"encoding": "increments"', '"encoding": "residual"')
+    (tmp_path / "s.json").write_text(meta)
+    with pytest.raises(InputError, match="s.json: the stream form runs"):
+        load_checkpoint(tmp_path / "s.pt")
