@@ -204,6 +204,11 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--test", help="test on these trajectories (comma-separated names) and validate on the last 20%% "
                    "of each other one, instead of a seeded split")
     p.add_argument("--init", type=Path, help="fine-tune from this checkpoint (its window, encoding and normalisation)")
+    p.add_argument("--train-count", type=COUNT, help="train on only the first N trajectories of the split's training "
+                   "set (a learning curve; validation and test stay the same)")
+    p.add_argument("--paper-table", choices=("III", "V", "none"), default="III",
+                   help="which of the paper's tables Table IV puts beside ours: III (simulated room, default) or V "
+                   "(pioneer sequences)")
     p.set_defaults(func=cmd_experiment)
 
 
@@ -237,7 +242,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     test = [t.strip() for t in args.test.split(",")] if args.test else None
     try:
         results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split, test_names=test,
-                                 inputs=[args.dataset, args.init], minutes=minutes)
+                                 inputs=[args.dataset, args.init], minutes=minutes, train_count=args.train_count,
+                                 paper=None if args.paper_table == "none" else args.paper_table)
     except ValueError as e:
         raise InputError(f"{args.dataset}: {e}") from None
     for name in ("table3", "table4"):

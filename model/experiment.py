@@ -68,14 +68,25 @@ def split_named(pairs: list[TrajectoryPair], test_names: list[str], window: int,
 
 def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
                    split: str = "trajectory", progress: bool = True, test_names: list[str] | None = None,
-                   inputs: list[Path | str | None] | None = None, minutes: dict[str, float] | None = None) -> dict:
+                   inputs: list[Path | str | None] | None = None, minutes: dict[str, float] | None = None,
+                   train_count: int | None = None, paper: str | None = "III") -> dict:
     """Every method trained and scored; the tables, plots and the stacked LSTMs' checkpoints are
     built in a temporary folder and moved to `out` when complete (`inputs`: never inside it).
-    `minutes`: a wall-clock budget per method, where it differs from `base.max_minutes`."""
+    `minutes`: a wall-clock budget per method, where it differs from `base.max_minutes`; `train_count`:
+    train on only the first that many trajectories of the split's training set (a learning curve;
+    validation and test unchanged); `paper`: which of the paper's tables (PAPER_ROWS) Table IV shows."""
     with atomic_directory(out, "experiment", inputs or []) as tmp:
-        return _run_experiment(pairs, tmp, methods, base, split, progress, test_names, minutes or {})
+        return _run_experiment(pairs, tmp, methods, base, split, progress, test_names, minutes or {}, train_count, paper)
 
 
+# The paper's own figures (Azzam et al. 2021), as ranges over its test trajectories: mean ATE (m) of its
+# SLAM input and of its stacked LSTM's output. Only these are carried here; its other methods' figures
+# are not, so their cells say so.
+PAPER_ROWS = {
+    "III": {"set": "paper, Table III (simulated room, its random-window split)", "SLAM input": "0.17-0.71",
+            "Stacked LSTM": "0.019-0.025"},
+    "V": {"set": "paper, Table V (freiburg2 pioneer sequences)", "SLAM input": "0.52-1.11"},
+}
 NEAREST = "1-NN (memorisation ceiling)"
 CALIBRATION = "linear motion calibration"
 SPLITS = ("trajectory", "random-windows")
@@ -85,7 +96,8 @@ MAX_SCORED_TRAIN_WINDOWS = 3000  # Table IV's train row under the per-window spl
 
 
 def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
-                    split: str, progress: bool, test_names: list[str] | None, minutes: dict[str, float]) -> dict:
+                    split: str, progress: bool, test_names: list[str] | None, minutes: dict[str, float],
+                    train_count: int | None = None, paper: str | None = None) -> dict:
     if test_names:
         split = "named test trajectories, validation on the last 20% of the others"
         train_p, val_p, test_p = split_named(pairs, test_names, base.window)
@@ -94,6 +106,10 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
     else:
         split = RANDOM_WINDOWS
         train_p, val_p, test_p = random_window_split(pairs, base.window, base.seed)
+    if train_count is not None:
+        if train_count > len(train_p):
+            raise ValueError(f"the split has {len(train_p)} training trajectories, fewer than the {train_count} asked for")
+        train_p = train_p[:train_count]
     start = base.window - 1
     per_window = split == RANDOM_WINDOWS
     results: dict = {"split": split, "window": base.window, "methods": {}}
@@ -153,6 +169,8 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
         for m in columns:
             row[names[m]] = _mean(group, corrected[m], start)
         table4.append(row)
+    if paper:
+        table4.append({k: PAPER_ROWS[paper].get(k, "not carried here") for k in table4[0]})
     results["table3"], results["table4"] = table3, table4
     gains = {METHODS[m]: results["methods"][m]["meta"]["gain"] for m in methods if "gain" in results["methods"][m]["meta"]}
     _write_table(out / "table3", table3, f"Table III: mean ATE (m) per test trajectory (split: {split}; networks "

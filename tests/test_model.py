@@ -103,9 +103,16 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
                  "stacked.pt", "stacked.json"):
         assert (tmp_path / name).exists(), name
     assert {"SLAM input", "Stacked LSTM", "SNN", "SVM"} <= set(results["table3"][0])
-    assert [r["set"] for r in results["table4"]] == ["train", "validation", "test"]
+    assert [r["set"] for r in results["table4"]][:3] == ["train", "validation", "test"]
+    paper = results["table4"][3]  # the paper's own figures beside ours, where it has them
+    assert paper["SLAM input"] == "0.17-0.71" and paper["SNN"] == "not carried here"
+    assert "linear motion calibration" in results["table3"][0]
     assert results["theta_pearson_r"] > 0.5  # headings along circles: even 3 epochs follow them
     assert "1-NN (memorisation ceiling)" in results["table3"][0]
+    fewer = run_experiment(pairs, tmp_path / "fewer", ["stacked-stream"], base, progress=False, train_count=2, paper=None,
+                           minutes={"stacked-stream": 0.05})
+    assert len(fewer["train"]) == 2 and fewer["test"] == results["test"] and len(fewer["table4"]) == 3
+    assert fewer["plotted"] == "Stacked LSTM (stream)" and (tmp_path / "fewer" / "stacked-stream.pt").exists()
     labelled = run_experiment(pairs, tmp_path / "random", ["shallow"], base, split="random-windows", progress=False)
     assert "LEAKY" in labelled["split"] and "LEAKY" in (tmp_path / "random" / "table3.md").read_text()
     # One row per source trajectory, not per window.
