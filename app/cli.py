@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -630,6 +631,7 @@ def main(argv: list[str] | None = None) -> int:
     _add_app(sub)
     _add_score(sub)
     args = parser.parse_args(argv)
+    previous = _terminate_as_interrupt()
     try:
         return args.func(args)
     except InputError as e:
@@ -640,15 +642,36 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{e.filename}: " if e.filename else ""
         sys.stderr.write(f"slamscope: error: {where}{e.strerror or e}\n")
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         from slam.fileio import completed_outputs
 
         if completed_outputs:  # the interrupt landed after the output was moved into place
             done = ", ".join(str(p) for p in completed_outputs)
             sys.stderr.write(f"slamscope: interrupted after the output was complete: {done} is complete\n")
             return 0
-        sys.stderr.write("slamscope: interrupted; nothing was written\n")
-        return 130
+        sys.stderr.write(f"slamscope: {'terminated' if isinstance(e, Terminated) else 'interrupted'}; nothing was written\n")
+        return 143 if isinstance(e, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that a half-built output is removed on the way out (the default
+    action would end the process where it stands and leave the temporary folder behind)."""
+
+
+def _terminate_as_interrupt():
+    """Install the SIGTERM handler (main thread only: signal handlers live there); the previous one."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def raise_terminated(signum, frame):
+        raise Terminated
+
+    return signal.signal(signal.SIGTERM, raise_terminated)
 
 
 if __name__ == "__main__":

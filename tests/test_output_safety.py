@@ -218,3 +218,24 @@ def test_the_apps_export_and_session_save_refuse_a_foreign_file(short_sequence: 
     assert notes.read_text() == '{"mine": true}\n'
     export_state_rerun(state, tmp_path / "ok.rrd", every=60)
     export_state_rerun(state, tmp_path / "ok.rrd", every=60)  # its own earlier recording
+
+
+def test_a_terminated_run_leaves_no_half_built_folder(tmp_path: Path) -> None:
+    """SIGTERM (a scheduler's kill, a closed terminal's hang-up cascade) while the output is being built:
+    exit 143 with one line, the temporary folder removed, the user's folder untouched."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import wait_until
+
+    out = tmp_path / "seq"
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "simulate", "--world", "paper-room", "--frames", "3000",
+                             "--out", str(out)], stderr=subprocess.PIPE, text=True, cwd=Path(__file__).parents[1])
+    assert wait_until(lambda: any(p.name.startswith(".seq.partial") for p in tmp_path.iterdir()), timeout=60)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "slamscope: terminated; nothing was written"
+    assert list(tmp_path.iterdir()) == []
