@@ -7,12 +7,19 @@ from pathlib import Path
 from slam.pipeline import default_cache_dir
 
 
-def demo_sequence(frames: int = 900, seed: int = 7, trajectory: str = "loop", world: str = "paper-room") -> Path:
+def demo_sequence(frames: int = 900, seed: int = 7, trajectory: str = "loop", world: str = "paper-room",
+                  preset: str | None = None) -> Path:
+    """The cached demo sequence of these settings; `preset` (slam.presets) its simulation's error sources."""
     from slam.sim.simulate import SimulationSettings, simulate
 
-    name = f"{world}-{trajectory}-seed{seed}-{frames}"
+    name = f"{world}-{trajectory}-seed{seed}-{frames}" + (f"-{preset}" if preset else "")
     sequence = default_cache_dir() / "demo" / name
     if not (sequence / "simulation.json").exists():
         print(f"simulating the demo sequence into {sequence} (once; later runs reuse it)")
-        simulate(SimulationSettings(world=world, trajectory=trajectory, frames=int(frames), seed=int(seed)), sequence)
+        settings = SimulationSettings(world=world, trajectory=trajectory, frames=int(frames), seed=int(seed))
+        if preset:
+            from slam.presets import apply_simulation_preset
+
+            apply_simulation_preset(settings, preset)
+        simulate(settings, sequence)
     return sequence

@@ -17,6 +17,7 @@ from slam.checks import is_int, is_number, quoted
 from slam.errors import InputError
 from slam.fileio import atomic_write_text
 from slam.metrics import ALIGNMENTS
+from slam.presets import PRESETS
 from slam.run import RunSettings
 
 SCHEMA = 2  # 2: the live parameters live in "settings" only; 1 also had a "tuning" object (still read)
@@ -108,6 +109,9 @@ def _check_live_values(settings: dict, bad: Callable[[str, str, object], InputEr
             raise bad(f"settings.{stage}.{name}", "a number 0-1", value)
 
 
+DEMO_KEYS = ("frames", "seed", "trajectory", "world", "preset")  # app.demo.demo_sequence's arguments
+
+
 def _check_sequence(sequence: object, bad: Callable[[str, str, object], InputError]) -> None:
     """A path, or the built-in demo's spec {"demo": {"frames": N, "seed": N, ...}}."""
     if isinstance(sequence, str):
@@ -120,7 +124,8 @@ def _check_sequence(sequence: object, bad: Callable[[str, str, object], InputErr
     for key, ok, expected in (("frames", lambda v: is_int(v) and v >= 2, "an integer, 2 or more"),
                               ("seed", lambda v: is_int(v) and v >= 0, "an integer, 0 or more"),
                               ("trajectory", lambda v: isinstance(v, str), "a string"),
-                              ("world", lambda v: isinstance(v, str), "a string")):
+                              ("world", lambda v: isinstance(v, str), "a string"),
+                              ("preset", lambda v: v in PRESETS, f"one of {', '.join(PRESETS)}")):
         if key in demo and not ok(demo[key]):
             raise bad(f"sequence.demo.{key}", expected, demo[key])
 
@@ -191,7 +196,7 @@ def sequence_path(session: Session, session_file: Path | None) -> Path:
         demo = session.sequence.get("demo")
         if not isinstance(demo, dict):
             raise InputError(f"{session_file}: a \"sequence\" object must be {{\"demo\": {{...}}}}")
-        return demo_sequence(**{k: v for k, v in demo.items() if k in ("frames", "seed", "trajectory", "world")})
+        return demo_sequence(**{k: v for k, v in demo.items() if k in DEMO_KEYS})
     path = Path(session.sequence).expanduser()
     if not path.is_absolute() and session_file is not None:
         path = session_file.parent / path

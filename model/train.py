@@ -404,7 +404,7 @@ STREAM_BATCH = 8  # trajectories side by side per update; with `chunk` steps eac
 def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True) -> Trained:
     """The stream form: each batch of trajectories runs from its first pose to its last in chunks of
     `settings.chunk` steps, the state carried from one chunk to the next (its gradient is not: truncated
-    back-propagation) and Adam stepping after each chunk; early stopping on the validation loss."""
+    back-propagation) and Adam stepping after each chunk; early stopping on the validation mean ATE."""
     from tqdm import tqdm
 
     torch.manual_seed(settings.seed)
@@ -448,11 +448,16 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
                 optimiser.step()
                 total += loss.item() * int(m.sum())
                 steps += int(m.sum())
-        val = _stream_loss(model, val_pairs, norm, weights)
-        history.append({"epoch": epoch + 1, "train_mae": total / steps, "val_mae": val})
-        bar.set_postfix(train=f"{total / steps:.5f}", val=f"{val:.5f}")
-        if val < best:
-            best, since = val, 0
+        # Early stopping on the validation trajectories' mean ATE, the score itself: the motions' L1 is
+        # dominated by their random part, in which the systematic part the correction removes is a
+        # change too small to stop on.
+        val_ate = float(np.mean([mean_ate(correct_stream(model, replace(settings, gain=1.0), norm, p.slam),
+                                          p.ground_truth, settings.window - 1) for p in val_pairs]))
+        history.append({"epoch": epoch + 1, "train_mae": total / steps, "val_mae": _stream_loss(model, val_pairs, norm, weights),
+                        "val_mean_ate": val_ate})
+        bar.set_postfix(train=f"{total / steps:.5f}", val_ate=f"{val_ate:.4f}")
+        if val_ate < best:
+            best, since = val_ate, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         else:
             since += 1
@@ -464,7 +469,7 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
     model.load_state_dict(best_state)
     gain, by_gain = fit_gain(model, settings, norm, val_pairs)
     meta = {"architecture": settings.architecture, "form": "stream", "parameters": parameter_count(model),
-            "epochs_run": len(history), "best_val_mae": best, "train_steps": int(mt.sum()), "device": "cpu",
+            "epochs_run": len(history), "best_val_mean_ate": best, "train_steps": int(mt.sum()), "device": "cpu",
             "seconds": round(time.monotonic() - start, 1), "gain": gain, "val_mean_ate_by_gain": by_gain}
     return Trained(model, replace(settings, gain=gain), norm, history, meta)
 
