@@ -1,0 +1,68 @@
+"""`slamscope app`: its parser and what it runs."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.argtypes import PORT, ZERO_OR_MORE, integer
+from slam.errors import InputError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("app", help="the debugger in the browser: step through a sequence, tune live, save sessions")
+    p.add_argument("target", nargs="?", type=Path,
+                   help="a sequence (folder, .tgz, bag), a run folder or a session .json; default: the built-in demo")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: loopback only)")
+    p.add_argument("--port", type=PORT, default=8080)
+    p.add_argument("--model", help="correction model: a shipped model's name or a checkpoint")
+    p.add_argument("--demo-frames", type=integer(2), default=900)
+    p.add_argument("--demo-seed", type=ZERO_OR_MORE, default=7)
+    p.add_argument("--exit-after", type=float, help=argparse.SUPPRESS)  # seconds; for smoke tests
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from app.session import open_session
+    from app.state import AppState, load_model
+    from app.viewer import serve
+
+    if args.model:
+        load_model(args.model)  # a bad --model is refused before the front-end runs and the server starts
+    session_file, layers = None, None
+    if args.target is None:
+        from app.demo import demo_sequence
+
+        source: str | dict = {"demo": {"frames": args.demo_frames, "seed": args.demo_seed}}
+        state = AppState.open(demo_sequence(args.demo_frames, args.demo_seed))
+    elif args.target.suffix == ".json" and args.target.is_file():
+        state, session = open_session(args.target)
+        source, session_file, layers = session.sequence, args.target, session.layers
+    else:
+        if not args.target.exists():
+            raise InputError(f"{args.target}: no such sequence, run folder or session")
+        source = str(args.target.resolve())
+        state = AppState.open(args.target)
+    if args.model:
+        state.set_model(args.model)
+    elif session_file is None:
+        from model.shipped import shipped_models
+
+        # The shipped model for the world the sequence was simulated in, when there is one.
+        world = (state.sequence.world or {}).get("name")
+        if world in shipped_models():
+            state.set_model(world)
+    try:
+        viewer = serve(state, source, args.host, args.port, session_file, layers)
+    except OSError as e:
+        raise InputError(f"cannot listen on {args.host}:{args.port} ({e.strerror or e})") from None
+    print(f"slamscope app: open {viewer.url} in a browser (Ctrl-C stops)", flush=True)
+    try:
+        deadline = None if args.exit_after is None else time.monotonic() + args.exit_after
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        viewer.close()
+    return 0

@@ -1,0 +1,106 @@
+"""`slamscope run`: its parser and what it runs."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.argtypes import NON_NEGATIVE, POSITIVE, PROBABILITY, ZERO_OR_MORE, integer
+from slam.errors import InputError
+from slam.presets import PRESETS
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run semantic SLAM over a sequence")
+    p.add_argument("sequence", type=Path)
+    p.add_argument("--out", required=True, type=Path, help="run folder to write")
+    p.add_argument("--detector", default="auto", help="auto (simulated for simulated sequences, else yolo), simulated, "
+                   "yolo (YOLOv3-tiny) or onnx:PATH (a YOLOv5/YOLOv8 export; give --classes)")
+    p.add_argument("--classes", help="class names of an ONNX detector, one a line")
+    p.add_argument("--yolo-size", type=integer(32, 4096, what="a size in pixels from 32 to 4096"),
+                   help="YOLO input size in pixels (default 416; ONNX 640)")
+    p.add_argument("--confidence", type=PROBABILITY, help="detection confidence threshold (default 0.25)")
+    p.add_argument("--camera", type=Path, help="intrinsics file (JSON, an ORB-SLAM2 settings .yaml, or TUM's "
+                   "'fx fy cx cy d0..d4')")
+    p.add_argument("--depth-scale", type=POSITIVE, metavar="N", help="depth PNG units per metre (default: the camera "
+                   "file's depth_scale / DepthMapFactor, else 5000 as TUM; RealSense: 1000)")
+    p.add_argument("--restamp", type=POSITIVE, metavar="HZ", help="stamp frame i at i / HZ seconds (for lists whose "
+                   "timestamps are not increasing); ground truth and odometry files are then not used")
+    p.add_argument("--topic", action="append", default=[], metavar="ROLE=TOPIC",
+                   help="ROS bag topic for a role: rgb, depth, camera_info, odometry, tf (repeatable)")
+    p.add_argument("--assoc-threshold", type=POSITIVE, help="metres (default 1.0)")
+    p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
+    p.add_argument("--gate", type=POSITIVE, help="chi-square gate of --mahalanobis (default 9.21: 99 %% for 2 dof)")
+    p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
+    p.add_argument("--miss-rate", type=PROBABILITY, help="simulated detector: probability of missing an object")
+    p.add_argument("--box-jitter", type=NON_NEGATIVE, help="simulated detector: box edge sigma, pixels")
+    p.add_argument("--false-positives", type=NON_NEGATIVE, help="simulated detector: expected false boxes per frame")
+    p.add_argument("--label-confusion", type=PROBABILITY, help="simulated detector: probability of a wrong label")
+    p.add_argument("--detector-seed", type=ZERO_OR_MORE, help="simulated detector: seed of its noise")
+    p.add_argument("--cluster-tolerance", type=POSITIVE, help="metres between points of one cluster")
+    p.add_argument("--align", choices=("none", "se2", "se3"), help="alignment for the ATE in metrics.json")
+    p.add_argument("--preset", choices=PRESETS, help="paper: the paper's SLAM set-up (no robust kernel, a detector "
+                   "missing 30 %% with 8 px box jitter); flags given with it override its values")
+    p.add_argument("--cache-dir", type=Path, help="front-end cache (default ~/.cache/slamscope)")
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the front-end cache")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from slam.fileio import check_output
+    from slam.run import RunSettings, run
+
+    check_output(args.out, "run", [args.sequence])  # before the run, not after it
+    topics = {}
+    for item in args.topic:
+        role, sep, topic = item.partition("=")
+        if not sep or not topic:
+            raise InputError(f"--topic {item!r}: expected ROLE=TOPIC, e.g. rgb=/camera/rgb/image_color")
+        topics[role] = topic
+    s = RunSettings(align=args.align, detector_name=args.detector, classes=args.classes, camera_file=args.camera,
+                    topics=topics or None, depth_scale=args.depth_scale, restamp=args.restamp)
+    if args.preset:
+        from slam.presets import apply_run_preset
+
+        apply_run_preset(s, args.preset)
+    if args.yolo_size is not None:
+        s.yolo.input_size = args.yolo_size
+    if args.confidence is not None:
+        s.yolo.confidence = args.confidence
+        s.detector.min_confidence = args.confidence
+    if args.assoc_threshold is not None:
+        s.association.threshold = args.assoc_threshold
+    s.association.mahalanobis = args.mahalanobis
+    if args.gate is not None:
+        s.association.gate = args.gate
+    if args.robust:
+        s.backend.robust = args.robust
+    if args.miss_rate is not None:
+        s.detector.miss_rate = args.miss_rate
+    if args.box_jitter is not None:
+        s.detector.box_jitter = args.box_jitter
+    if args.false_positives is not None:
+        s.detector.false_positive_rate = args.false_positives
+    if args.label_confusion is not None:
+        s.detector.label_confusion = args.label_confusion
+    if args.detector_seed is not None:
+        s.detector.seed = args.detector_seed
+    if args.cluster_tolerance is not None:
+        s.segmentation.cluster_tolerance = args.cluster_tolerance
+    metrics, errors = run(args.sequence, args.out, s, cache_dir=args.cache_dir, use_cache=not args.no_cache,
+                          progress=not args.quiet)
+    if metrics["odometry_source"] != "wheel":
+        failures = metrics.get("visual_odometry", {}).get("failures", 0)
+        print(f"odometry: {metrics['odometry_source']} (the sequence has no wheel odometry); visual odometry failures: "
+              f"{failures} of {metrics['frames']} frames (a weak motion prior there)")
+    print(f"{metrics['frames']} frames, {metrics['landmarks']} landmarks, {metrics['observations']} observations "
+          f"(front-end {metrics['timing']['frontend_s']} s, back-end {metrics['timing']['backend_s']} s)")
+    for name, err in errors.items():
+        print(f"\n[{name}]\n{err.table()}")
+    if "landmark_error" in metrics:
+        lm = metrics["landmark_error"]
+        print(f"\nlandmarks vs true objects: mean {lm['mean']:.3f} m, median {lm['median']:.3f} m "
+              f"({lm['landmarks_scored']} landmarks seen 3+ times, {lm['true_objects']} objects)")
+    print(f"\nwrote {args.out}")
+    return 0

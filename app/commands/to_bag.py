@@ -1,0 +1,26 @@
+"""`slamscope to-bag`: its parser and what it runs."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("to-bag", help="write a sequence folder as a ROS1 bag laid out like the TUM ones")
+    p.add_argument("sequence", type=Path)
+    p.add_argument("out", type=Path)
+    p.add_argument("--depth-encoding", choices=("32FC1", "16UC1"), default="32FC1")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from slam.fileio import atomic_output_file
+    from slam.rosbag import write_bag
+
+    # A bag is never replaced (slamscope cannot tell its own bags from others'), never half-written.
+    with atomic_output_file(args.out, "bag", [args.sequence]) as partial:
+        partial.unlink()  # the writer refuses an existing file
+        write_bag(args.sequence, partial, depth_encoding=args.depth_encoding)
+    print(f"wrote {args.out}")
+    return 0
