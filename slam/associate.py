@@ -24,8 +24,15 @@ class LandmarkMap:
 
 
 class Associator(Protocol):
+    """What the association loop (slam.pipeline.associate_and_solve) needs of an associator: one
+    Association per observation seen from `pose`, an existing landmark's id or a new one counted from
+    `next_id`; and whether it gates by the landmarks' covariances (the loop then fills
+    `landmarks.covariances` before each frame)."""
+
     def associate(self, observations: list[Observation], pose: np.ndarray, landmarks: LandmarkMap,
                   next_id: int) -> list[Association]: ...
+    @property
+    def needs_covariances(self) -> bool: ...
     def settings_dict(self) -> dict: ...
 
 
@@ -62,6 +69,10 @@ def observation_information(obs: Observation, pose: np.ndarray) -> np.ndarray:
 class NearestNeighbourAssociator:
     def __init__(self, settings: AssociationSettings | None = None) -> None:
         self.settings = settings or AssociationSettings()
+
+    @property
+    def needs_covariances(self) -> bool:
+        return self.settings.mahalanobis
 
     def settings_dict(self) -> dict:
         return {"name": "nearest", **asdict(self.settings)}

@@ -1,5 +1,11 @@
-"""The back-end: gtsam iSAM2 over Pose2 between factors (odometry), bearing-range factors
-(landmarks) and a prior on the first pose, one update per frame.
+"""The back-end: one factor graph of Pose2 between factors (odometry), bearing-range factors
+(landmarks) and a prior on the first pose, behind the `Backend` protocol that the association loop
+(`slam.pipeline.associate_and_solve`) drives frame by frame. Two implementations:
+* `ISAM2Backend`: gtsam iSAM2, one update per frame; a frame is associated at the odometry's
+  prediction from the last estimate, against iSAM2's landmark estimates (the full `solve`);
+* `BatchBackend`: a given trajectory (a previous solution's) says where each frame is; the landmarks
+  are the running means of their observed points while associating, and the whole graph is solved
+  in one Levenberg-Marquardt batch at the end (`batch_solve`; the live re-solve, `resolve`).
 
 A frame whose visual odometry failed gets a weak motion prior (BackendSettings.weak_sigma_*). Where
 gtsam still finds the system indeterminate (its RuntimeError names a variable), the factors that
@@ -11,13 +17,16 @@ from __future__ import annotations
 
 import re
 from dataclasses import asdict, dataclass, field
+from typing import Protocol
 
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
 
+from slam.associate import observation_covariance
 from slam.errors import warn
-from slam.types import Association, Observation
+from slam.geometry import between, compose
+from slam.types import Association, FrameRecord, Observation
 
 
 @dataclass
@@ -155,11 +164,48 @@ class FactorLog:
         warn(f"frame {frame}: the back-end found an indeterminate system near {kind}{k}; {action}")
 
 
+@dataclass
+class AddedFrame:
+    """What `Backend.add` did with a frame."""
+
+    estimate: np.ndarray | None  # its pose right after it went in; None: the back-end estimates at the end only
+    dropped: set[int] = field(default_factory=set)  # landmarks of its associations whose factors a repair took out
+    removed: set[int] = field(default_factory=set)  # landmarks a repair left without any factor (gone from the map)
+
+
+@dataclass
+class BackendResult:
+    """What `Backend.finish` gives: the estimate after the last frame."""
+
+    trajectory: np.ndarray  # (N,3) every frame's pose
+    landmarks: dict[int, np.ndarray]  # positions of the landmarks still in the graph
+    covariances: dict[int, np.ndarray]  # their marginal covariances, where computed
+    repairs: list[Repair]
+    pose_covariances: np.ndarray | None = None  # (N,3,3) x, y, theta marginals, where computed
+
+
+class Backend(Protocol):
+    """What the association loop needs of a back-end. Per frame, in order: `predict` (the pose to
+    associate the frame's observations at), then `add` (the frame with its associations at that
+    pose). Between frames, `landmarks` and, for Mahalanobis gating, `landmark_covariances` are the map
+    the next frame is associated against (the same order of landmarks in both). `finish` once, at
+    the end."""
+
+    def predict(self, record: FrameRecord) -> np.ndarray: ...
+    def add(self, record: FrameRecord, pose: np.ndarray, associations: list[Association]) -> AddedFrame: ...
+    def landmarks(self) -> tuple[list[int], np.ndarray]: ...
+    def landmark_covariances(self) -> np.ndarray: ...
+    def finish(self) -> BackendResult: ...
+    def settings_dict(self) -> dict: ...
+
+
 def _value(values: gtsam.Values, key: int) -> gtsam.Pose2 | np.ndarray:
     return values.atPose2(key) if gtsam.Symbol(key).chr() == ord("x") else values.atPoint2(key)
 
 
 class ISAM2Backend:
+    """The incremental `Backend`, and beneath it the plain per-frame interface (`add_frame`)."""
+
     def __init__(self, settings: BackendSettings | None = None) -> None:
         self.settings = s = settings or BackendSettings()
         self.params = gtsam.ISAM2Params()
@@ -171,6 +217,8 @@ class ISAM2Backend:
         self.log = FactorLog(s)
         self._guesses = gtsam.Values()  # every variable's initial value, for a rebuild after a repair
         self._last = np.zeros(3)
+        self._odometry: np.ndarray | None = None  # the last frame's, for the next one's motion
+        self._delta: np.ndarray | None = None  # predict's motion to the frame, for add
         # After each add_frame: the landmarks of that frame's associations whose factors a repair
         # dropped, and every landmark a repair has left without factors (gone from the map).
         self.dropped: set[int] = set()
@@ -226,6 +274,33 @@ class ISAM2Backend:
         p = self.isam.calculateEstimatePose2(X(i))
         self._last = np.array([p.x(), p.y(), p.theta()])
         return self._last
+
+    def predict(self, record: FrameRecord) -> np.ndarray:
+        """The first frame: its odometry; any other: the last estimate moved by the odometry's motion."""
+        if self._odometry is None:
+            self._delta = None
+            return record.odometry
+        self._delta = between(self._odometry, record.odometry)[0]
+        return compose(self._last, self._delta)[0]
+
+    def add(self, record: FrameRecord, pose: np.ndarray, associations: list[Association]) -> AddedFrame:
+        """add_frame with predict's motion and `pose` (predict's) as the guess."""
+        removed = set(self.removed)
+        estimate = self.add_frame(self._delta, pose, record.observations, associations,
+                                  weak=record.odometry_failure is not None)
+        self._odometry = record.odometry
+        return AddedFrame(estimate, set(self.dropped), self.removed - removed)
+
+    def landmarks(self) -> tuple[list[int], np.ndarray]:
+        """iSAM2's current estimate of every landmark still in the graph."""
+        return list(self.landmark_ids), self.landmark_positions()
+
+    def finish(self) -> BackendResult:
+        """The smoothed trajectory, landmarks with their marginal covariances, every pose's marginals."""
+        ids = self.landmark_ids
+        return BackendResult(self.trajectory(), dict(zip(ids, self.landmark_positions(), strict=True)),
+                             dict(zip(ids, self.landmark_covariances(), strict=True)), self.repairs,
+                             self.pose_covariances())
 
     def _repair(self, error: RuntimeError, frame: int, associations: list[Association]) -> None:
         """After a failed update iSAM2's state is unusable (the factors went in, the elimination did
@@ -333,3 +408,78 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
         marginals = gtsam.Marginals(graph, result)
         covs = {k: marginals.marginalCovariance(L(k)) for k in kept}
     return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs)
+
+
+class BatchBackend:
+    """The batch `Backend` seeded with a trajectory: frame i is associated and added at poses[i];
+    each landmark is the running mean of its observed points in the world while associating (for
+    gating, with the covariance of that mean: the sum of the observations' covariances / n^2); at
+    the end the whole graph is solved in one batch from `poses` and those means (`batch_solve`).
+    No estimate comes before the end, and repairs happen there (none drops an association as it
+    is added). `covariances`: landmark marginals at the end (else none)."""
+
+    def __init__(self, poses: np.ndarray, settings: BackendSettings | None = None, covariances: bool = False) -> None:
+        self.poses = poses
+        self.settings = settings or BackendSettings()
+        self.covariances = covariances
+        self.ids: list[int] = []  # in the order made, one row of the sums each
+        self._row: dict[int, int] = {}
+        self._sums, self._counts, self._cov_sums = np.zeros((64, 2)), np.zeros(64), np.zeros((64, 2, 2))
+        self._covariance_frames = 0  # the frames summed into _cov_sums (only when covariances are asked for)
+        self._odometry: list[np.ndarray] = []
+        self._weak: list[bool] = []
+        self._observations: list[list[Observation]] = []
+        self._associations: list[list[Association]] = []
+
+    def settings_dict(self) -> dict:
+        return {"name": "batch-lm", **asdict(self.settings)}
+
+    def predict(self, record: FrameRecord) -> np.ndarray:
+        """The seed trajectory's pose of the next frame."""
+        return self.poses[len(self._odometry)]
+
+    def add(self, record: FrameRecord, pose: np.ndarray, associations: list[Association]) -> AddedFrame:
+        """Add the observed points to their landmarks' sums and keep the frame for the batch."""
+        for a in associations:
+            if a.new:
+                if len(self._row) == len(self._counts):
+                    self._sums = np.vstack([self._sums, np.zeros_like(self._sums)])
+                    self._counts = np.concatenate([self._counts, np.zeros_like(self._counts)])
+                    self._cov_sums = np.concatenate([self._cov_sums, np.zeros_like(self._cov_sums)])
+                self._row[a.landmark] = len(self._row)
+                self.ids.append(a.landmark)
+            j = self._row[a.landmark]
+            self._sums[j] += record.observations[a.observation].point_in(pose)
+            self._counts[j] += 1
+        self._odometry.append(record.odometry)
+        self._weak.append(record.odometry_failure is not None)
+        self._observations.append(record.observations)
+        self._associations.append(associations)
+        return AddedFrame(None)
+
+    def landmarks(self) -> tuple[list[int], np.ndarray]:
+        n = len(self.ids)
+        return list(self.ids), self._sums[:n] / self._counts[:n, None]
+
+    def landmark_covariances(self) -> np.ndarray:
+        """Each running mean's covariance, summing the frames added since the last call (only gating
+        asks, so a solve without it never computes them)."""
+        scale2 = self.settings.measurement_scale ** 2
+        for i in range(self._covariance_frames, len(self._odometry)):
+            pose, observations = self.poses[i], self._observations[i]
+            for a in self._associations[i]:
+                self._cov_sums[self._row[a.landmark]] += scale2 * observation_covariance(observations[a.observation], pose)
+        self._covariance_frames = len(self._odometry)
+        n = len(self.ids)
+        return self._cov_sums[:n] / (self._counts[:n] ** 2)[:, None, None]
+
+    def finish(self) -> BackendResult:
+        """The batch solve of every frame added, from the seed trajectory and the running means."""
+        if len(self._odometry) != len(self.poses):
+            raise ValueError(f"{len(self._odometry)} frames added to a batch seeded with {len(self.poses)} poses")
+        odometry = np.array(self._odometry)
+        guess = {k: self._sums[self._row[k]] / self._counts[self._row[k]] for k in self.ids}
+        batch = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], self.poses, self._observations,
+                            self._associations, guess, self.settings, covariances=self.covariances,
+                            weak=np.array(self._weak[1:], dtype=bool))
+        return BackendResult(batch.poses, batch.landmarks, batch.covariances, batch.repairs)

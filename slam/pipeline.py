@@ -1,5 +1,7 @@
 """The pipeline: a front-end pass (detect, segment, observe) that is cached per sequence and
-settings, and a back-end pass (associate, iSAM2) that re-solves cheaply from that cache."""
+settings, and a back-end pass over its records: one association loop (`associate_and_solve`) with
+the associator and the back-end passed in, as iSAM2 frame by frame (`solve`) or as the live batch
+re-solve from a given trajectory (`resolve`)."""
 
 from __future__ import annotations
 
@@ -14,11 +16,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator, observation_covariance
-from slam.backend import BackendSettings, ISAM2Backend, Repair, batch_solve
+from slam.associate import AssociationSettings, Associator, LandmarkMap, NearestNeighbourAssociator
+from slam.backend import Backend, BackendSettings, BatchBackend, ISAM2Backend, Repair
 from slam.detect import Detector
 from slam.fileio import temporary_sibling
-from slam.geometry import between, compose, matrix_to_quat
+from slam.geometry import compose, matrix_to_quat
 from slam.segment import ObservationSettings, Segmenter, observe, plausible_range
 from slam.sources import Sequence, frames_ahead
 from slam.types import Association, Cluster, Detection, FrameRecord, Observation
@@ -249,115 +251,87 @@ def confident(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
     return FrontEnd(records, frontend.settings, frontend.key)
 
 
-def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
-          backend: BackendSettings | None = None, progress: bool = False) -> Solution:
-    """Associate and solve frame by frame with iSAM2 over the front-end's records."""
-    frontend = confident(frontend, (association or AssociationSettings()).min_confidence)
-    associator = NearestNeighbourAssociator(association)
-    isam = ISAM2Backend(backend)
+def associate_and_solve(frontend: FrontEnd, associator: Associator, backend: Backend,
+                        progress: bool = False) -> Solution:
+    """Associate every record's observations and solve: the one loop behind `solve` and `resolve`.
+
+    Frame by frame: the back-end says where the frame is (`predict`); the associator matches its
+    observations there against the back-end's landmarks (with their covariances when it gates by
+    them); the frame goes into the back-end with its associations, less those a repair took out of
+    the graph. Here, and only here, are landmark ids handed out (never one twice), and each
+    landmark's label, observation count and first frame kept. The map is refreshed from the
+    back-end after a frame that associated something or a repair that removed a landmark of it.
+    At the end (`finish`): the trajectory and the landmarks still in the graph; each record keeps
+    the associations of those landmarks, and its estimate and landmark positions are the back-end's
+    right after the frame where it gives them (iSAM2), else the final ones (the batch). Every
+    observation in the records is used (`solve` and `resolve` first leave out the unconfident)."""
     landmarks = LandmarkMap()
+    row: dict[int, int] = {}  # landmark id -> its row in landmarks.positions
+    labels: dict[int, str] = {}  # in the order made
     counts: dict[int, int] = {}
     first: dict[int, int] = {}
-    out: list[FrameRecord] = []
-    estimate = None
+    steps: list[tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]] = []  # per record
     next_id = 0
     for r in tqdm(frontend.records, desc="back-end", unit="frame", disable=not progress):
-        if estimate is None:
-            delta, guess = None, r.odometry
-        else:
-            delta = between(out[-1].odometry, r.odometry)[0]
-            guess = compose(estimate, delta)[0]
-        if associator.settings.mahalanobis and landmarks.ids:
-            landmarks.covariances = isam.landmark_covariances()
-        assocs = associator.associate(r.observations, guess, landmarks, next_id)
-        estimate = isam.add_frame(delta, guess, r.observations, assocs, weak=r.odometry_failure is not None)
-        if isam.dropped:  # a repair took these observations out of the graph: they are not associated either
-            assocs = [a for a in assocs if a.landmark not in isam.dropped]
-        if isam.removed & set(landmarks.ids):  # ... and left these landmarks with no observation at all
-            keep = [j for j, k in enumerate(landmarks.ids) if k not in isam.removed]
-            landmarks.ids, landmarks.labels = [landmarks.ids[j] for j in keep], [landmarks.labels[j] for j in keep]
-            landmarks.positions = isam.landmark_positions()
-        for a in assocs:
+        pose = backend.predict(r)
+        if associator.needs_covariances and landmarks.ids:
+            landmarks.covariances = backend.landmark_covariances()
+        assocs = associator.associate(r.observations, pose, landmarks, next_id)
+        next_id = max((a.landmark + 1 for a in assocs if a.new), default=next_id)
+        added = backend.add(r, pose, assocs)
+        kept = [a for a in assocs if a.landmark not in added.dropped]
+        for a in kept:
             counts[a.landmark] = counts.get(a.landmark, 0) + 1
             if a.new:
                 first[a.landmark] = r.index
-                landmarks.ids.append(a.landmark)
-                landmarks.labels.append(r.observations[a.observation].label)
-                next_id = a.landmark + 1
-        seen: dict[int, np.ndarray] = {}
-        if assocs:
-            landmarks.positions = isam.landmark_positions()
-            index = {k: j for j, k in enumerate(landmarks.ids)}
-            seen = {a.landmark: landmarks.positions[index[a.landmark]].copy() for a in assocs}
-        out.append(replace(r, associations=assocs, estimate=estimate, landmarks=seen))
-    positions, covs = isam.landmark_positions(), isam.landmark_covariances()
-    final = [Landmark(k, landmarks.labels[j], positions[j], covs[j], counts[k], first[k]) for j, k in enumerate(landmarks.ids)]
-    settings = {"associator": associator.settings_dict(), "backend": isam.settings_dict()}
-    return Solution(out, isam.trajectory(), final, settings, isam.pose_covariances(), isam.repairs)
+                labels[a.landmark] = r.observations[a.observation].label
+        if kept or added.removed & set(landmarks.ids):
+            ids, positions = backend.landmarks()
+            landmarks = LandmarkMap(ids, [labels[k] for k in ids], positions)
+            row = {k: j for j, k in enumerate(ids)}
+        seen = {}
+        if added.estimate is not None:
+            seen = {a.landmark: landmarks.positions[row[a.landmark]].copy() for a in kept}
+        steps.append((kept, added.estimate, seen))
+    result = backend.finish()
+    final = result.landmarks
+    out = []
+    for i, (r, (assocs, estimate, seen)) in enumerate(zip(frontend.records, steps, strict=True)):
+        assocs = [a for a in assocs if a.landmark in final]  # a repair may have removed one since
+        if estimate is None:
+            estimate, seen = result.trajectory[i], {a.landmark: final[a.landmark] for a in assocs}
+        out.append(replace(r, associations=assocs, estimate=estimate,
+                           landmarks={k: v for k, v in seen.items() if k in final}))
+    nan = np.full((2, 2), np.nan)
+    kept_landmarks = [Landmark(k, label, final[k], result.covariances.get(k, nan), counts[k], first[k])
+                      for k, label in labels.items() if k in final]
+    settings = {"associator": associator.settings_dict(), "backend": backend.settings_dict()}
+    return Solution(out, result.trajectory, kept_landmarks, settings, result.pose_covariances, result.repairs)
+
+
+def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
+          backend: BackendSettings | None = None, progress: bool = False) -> Solution:
+    """Associate and solve frame by frame with iSAM2 (nearest-neighbour association at the odometry's
+    prediction from the last estimate, against iSAM2's landmark estimates and, for Mahalanobis
+    gating, their marginal covariances). Each record's estimate is iSAM2's right after the frame."""
+    association = association or AssociationSettings()
+    return associate_and_solve(confident(frontend, association.min_confidence), NearestNeighbourAssociator(association),
+                               ISAM2Backend(backend), progress)
 
 
 def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
             backend: BackendSettings | None = None, covariances: bool = False) -> Solution:
     """Fast re-solve for live tuning: re-associate every frame seen from `poses` (a previous
-    solution's trajectory), then solve the whole graph in one batch.
+    solution's trajectory), then solve the whole graph in one batch (`BatchBackend`).
 
     Landmark positions during association are running means of their observed points. This is an
     approximation of `solve` (which re-associates against iSAM2's estimate as it goes); the tests
-    check that both give close ATEs. Each record's `estimate` is the batch pose.
+    check that both give close ATEs. Each record's `estimate` is the batch pose; `covariances`:
+    the landmarks' marginal covariances (else NaN).
     """
     association = association or AssociationSettings()
-    settings = backend or BackendSettings()
     frontend = confident(frontend, association.min_confidence)
-    associator = NearestNeighbourAssociator(association)
-    records = frontend.records
-    odometry = np.array([r.odometry for r in records])
-    landmarks = LandmarkMap()
-    # Running sums of each landmark's observed points, one row per landmark in the order made, and (for
-    # Mahalanobis gating) of their covariances: the mean of n points has (sum of covariances) / n^2.
-    sums, counts = np.zeros((64, 2)), np.zeros(64)
-    gating = association.mahalanobis
-    cov_sums = np.zeros((64, 2, 2))
-    scale2 = settings.measurement_scale ** 2
-    row: dict[int, int] = {}
-    first: dict[int, int] = {}
-    all_assocs: list[list] = []
-    next_id = 0
-    for r, pose in zip(records, poses, strict=True):
-        assocs = associator.associate(r.observations, pose, landmarks, next_id)
-        for a in assocs:
-            point = r.observations[a.observation].point_in(pose)
-            if a.new:
-                if len(row) == len(counts):
-                    sums, counts = np.vstack([sums, np.zeros_like(sums)]), np.concatenate([counts, np.zeros_like(counts)])
-                    cov_sums = np.concatenate([cov_sums, np.zeros_like(cov_sums)])
-                row[a.landmark] = len(row)
-                landmarks.ids.append(a.landmark)
-                landmarks.labels.append(r.observations[a.observation].label)
-                first[a.landmark] = r.index
-                next_id = a.landmark + 1
-            sums[row[a.landmark]] += point
-            counts[row[a.landmark]] += 1
-            if gating:
-                cov_sums[row[a.landmark]] += scale2 * observation_covariance(r.observations[a.observation], pose)
-        if assocs:
-            n = len(row)
-            landmarks.positions = sums[:n] / counts[:n, None]
-            if gating:
-                landmarks.covariances = cov_sums[:n] / (counts[:n] ** 2)[:, None, None]
-        all_assocs.append(assocs)
-    counts = {k: int(counts[row[k]]) for k in landmarks.ids}
-    sums = {k: sums[row[k]] for k in landmarks.ids}
-    guess = {k: sums[k] / counts[k] for k in landmarks.ids}
-    weak = np.array([r.odometry_failure is not None for r in records[1:]], dtype=bool)
-    batch = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], poses, [r.observations for r in records],
-                        all_assocs, guess, settings, covariances=covariances, weak=weak)
-    trajectory, positions, covs = batch.poses, batch.landmarks, batch.covariances
-    # A landmark a repair left unobserved is gone from the map, and so are its associations.
-    out = [replace(r, associations=[x for x in a if x.landmark in positions], estimate=trajectory[i],
-                   landmarks={x.landmark: positions[x.landmark] for x in a if x.landmark in positions})
-           for i, (r, a) in enumerate(zip(records, all_assocs, strict=True))]
-    nan = np.full((2, 2), np.nan)
-    final = [Landmark(k, landmarks.labels[j], positions[k], covs.get(k, nan), counts[k], first[k])
-             for j, k in enumerate(landmarks.ids) if k in positions]
-    return Solution(out, trajectory, final, {"associator": associator.settings_dict(),
-                                             "backend": {"name": "batch-lm", **asdict(settings)}}, repairs=batch.repairs)
+    if len(poses) != len(frontend.records):
+        raise ValueError(f"{len(poses)} poses for {len(frontend.records)} frames")
+    return associate_and_solve(frontend, NearestNeighbourAssociator(association),
+                               BatchBackend(poses, backend, covariances))

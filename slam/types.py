@@ -147,9 +147,10 @@ class FrameRecord:
     clusters: list[Cluster | None]  # one per detection
     observations: list[Observation]
     associations: list[Association] = field(default_factory=list)
-    estimate: np.ndarray | None = None  # the iSAM2 pose estimate right after this frame's update
+    # The back-end's pose estimate: iSAM2's right after this frame's update (solve), or the batch's (resolve).
+    estimate: np.ndarray | None = None
     ground_truth: np.ndarray | None = None
-    # Positions (x, y) of the landmarks observed in this frame, right after its update.
+    # Positions (x, y) of the landmarks observed in this frame, as of the same estimate.
     landmarks: dict[int, np.ndarray] = field(default_factory=dict)
     # Visual odometry only: why it failed here (the back-end then gives this frame a weak motion
     # prior), and the camera's SE(3) pose (x y z qx qy qz qw, optical frame) for the planarity check.

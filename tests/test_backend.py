@@ -76,3 +76,38 @@ def test_isam2_corrects_drifting_odometry_with_landmarks() -> None:
     assert covs.shape == (4, 2, 2) and np.all(np.linalg.eigvalsh(covs) > 0)
     assert backend.pose_covariances(step=30).shape == (4, 3, 3)
     assert estimate == pytest.approx(est[-1], abs=1e-6)
+
+
+def test_batch_back_end_maps_running_means_and_solves_at_the_end() -> None:
+    from slam.associate import observation_covariance
+    from slam.backend import BatchBackend
+    from slam.types import FrameRecord
+
+    poses = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.02], [0.2, 0.01, 0.04]])
+    frames = [[_obs("bottle", 2.0, 0.30)], [_obs("bottle", 1.92, 0.31)], [_obs("bottle", 1.83, 0.30)]]
+    backend = BatchBackend(poses, BackendSettings(measurement_scale=2.0), covariances=True)
+    points, covs = [], []
+    for i, obs in enumerate(frames):
+        record = FrameRecord(i, i / 30, poses[i].copy(), [], [], obs)
+        assert np.array_equal(backend.predict(record), poses[i])
+        assert backend.add(record, poses[i], [Association(0, 7, i == 0, np.nan)]).estimate is None
+        points.append(obs[0].point_in(poses[i]))
+        covs.append(4.0 * observation_covariance(obs[0], poses[i]))
+        ids, positions = backend.landmarks()
+        assert ids == [7] and positions[0] == pytest.approx(np.mean(points, axis=0), abs=1e-12)
+        assert backend.landmark_covariances()[0] == pytest.approx(np.sum(covs, axis=0) / len(covs) ** 2, abs=1e-15)
+    result = backend.finish()
+    assert result.trajectory.shape == (3, 3) and set(result.landmarks) == set(result.covariances) == {7}
+    assert backend.settings_dict()["name"] == "batch-lm"
+
+
+def test_isam2_back_end_predicts_from_its_last_estimate() -> None:
+    from slam.types import FrameRecord
+
+    backend = ISAM2Backend()
+    odometry = [np.array([1.0, 2.0, 0.5]), np.array([1.1, 2.05, 0.55])]
+    first = FrameRecord(0, 0.0, odometry[0], [], [], [])
+    assert np.array_equal(backend.predict(first), odometry[0])
+    estimate = backend.add(first, odometry[0], []).estimate
+    second = FrameRecord(1, 1 / 30, odometry[1], [], [], [])
+    assert backend.predict(second) == pytest.approx(compose(estimate, between(odometry[0], odometry[1])[0])[0])

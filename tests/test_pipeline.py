@@ -12,10 +12,11 @@ from slam.associate import AssociationSettings
 from slam.detect import SimulatedDetector
 from slam.fileio import read_tum_trajectory
 from slam.metrics import ate
-from slam.pipeline import load_records, run_frontend, solve
+from slam.pipeline import FrontEnd, associate_and_solve, load_records, run_frontend, solve
 from slam.run import RunSettings, frontend_for
 from slam.segment import EuclideanClusterSegmenter, ObservationSettings
 from slam.sources import open_sequence
+from slam.types import FrameRecord, Observation
 
 
 def test_run_folder_holds_every_output(drift_run: tuple[Path, dict]) -> None:
@@ -144,3 +145,108 @@ def test_mahalanobis_gating_works_in_the_re_solve_as_in_the_incremental_solve(dr
     (inc_tight, re_tight), (inc_loose, re_loose) = landmarks[1.0], landmarks[30.0]
     assert inc_tight > inc_loose and re_tight > re_loose, landmarks
     assert abs(re_tight - inc_tight) <= 0.35 * inc_tight and abs(re_loose - inc_loose) <= 0.35 * inc_loose + 2, landmarks
+
+
+def _line_of_frames(n: int = 12) -> FrontEnd:
+    """A robot driving along x past two bottles and a chair, seeing each every frame (exact odometry)."""
+    objects = [("bottle", np.array([2.0, 1.0])), ("bottle", np.array([3.0, -1.0])), ("chair", np.array([4.0, 0.5]))]
+    records = []
+    for i in range(n):
+        pose = np.array([0.1 * i, 0.0, 0.0])
+        obs = []
+        for k, (label, p) in enumerate(objects):
+            dx, dy = p - pose[:2]
+            obs.append(Observation(k, label, float(np.hypot(dx, dy)), float(np.arctan2(dy, dx)), 0.05, 0.02))
+        records.append(FrameRecord(i, i / 30, pose, [], [], obs))
+    return FrontEnd(records, {}, "line")
+
+
+def test_the_loop_takes_any_associator_and_back_end() -> None:
+    from slam.associate import LandmarkMap, NearestNeighbourAssociator
+    from slam.backend import AddedFrame, BackendResult
+
+    class Gated:  # an Associator that asks for covariances and checks that it gets them
+        needs_covariances = True
+
+        def __init__(self) -> None:
+            self.inner, self.calls = NearestNeighbourAssociator(), 0
+
+        def associate(self, observations, pose, landmarks: LandmarkMap, next_id):
+            self.calls += 1
+            assert not landmarks.ids or landmarks.covariances.shape == (len(landmarks.ids), 2, 2)
+            return self.inner.associate(observations, pose, landmarks, next_id)
+
+        def settings_dict(self) -> dict:
+            return {"name": "gated"}
+
+    class DeadReckoning:  # a Backend: odometry as it is, each landmark where it was first seen
+        def __init__(self) -> None:
+            self.poses, self.points = [], {}
+
+        def predict(self, record):
+            return record.odometry
+
+        def add(self, record, pose, associations):
+            self.poses.append(pose)
+            for a in associations:
+                self.points.setdefault(a.landmark, record.observations[a.observation].point_in(pose))
+            return AddedFrame(pose)
+
+        def landmarks(self):
+            return list(self.points), np.array(list(self.points.values())).reshape(-1, 2)
+
+        def landmark_covariances(self):
+            return np.tile(np.eye(2), (len(self.points), 1, 1))
+
+        def finish(self):
+            return BackendResult(np.array(self.poses), dict(self.points), {}, [])
+
+        def settings_dict(self) -> dict:
+            return {"name": "dead-reckoning"}
+
+    frontend = _line_of_frames()
+    associator = Gated()
+    solution = associate_and_solve(frontend, associator, DeadReckoning())
+    assert associator.calls == len(frontend.records)
+    assert solution.settings == {"associator": {"name": "gated"}, "backend": {"name": "dead-reckoning"}}
+    assert np.array_equal(solution.trajectory, solution.odometry)
+    assert [(lm.id, lm.label, lm.observations, lm.first_frame) for lm in solution.landmarks] == \
+        [(0, "bottle", 12, 0), (1, "bottle", 12, 0), (2, "chair", 12, 0)]
+    assert all(np.isnan(lm.covariance).all() for lm in solution.landmarks)  # the back-end gave none
+    assert [a.landmark for a in solution.records[5].associations] == [0, 1, 2]
+    assert solution.records[5].landmarks[2] == pytest.approx([4.0, 0.5])
+
+
+def test_both_back_ends_through_the_one_loop_see_the_same_landmarks() -> None:
+    from slam.pipeline import resolve
+
+    frontend = _line_of_frames()
+    for gating in (False, True):
+        settings = AssociationSettings(mahalanobis=gating)
+        incremental = solve(frontend, settings)
+        batch = resolve(frontend, incremental.trajectory, settings, covariances=True)
+        for s in (incremental, batch):
+            assert [(lm.label, lm.observations) for lm in s.landmarks] == [("bottle", 12), ("bottle", 12), ("chair", 12)]
+            assert all(len(r.associations) == 3 and set(r.landmarks) == {0, 1, 2} for r in s.records)
+            assert np.abs(s.trajectory - s.odometry).max() < 1e-3
+        assert incremental.settings["backend"]["name"] == "isam2" and batch.settings["backend"]["name"] == "batch-lm"
+        assert incremental.pose_covariances.shape == (12, 3, 3) and batch.pose_covariances is None
+
+
+def test_an_id_a_repair_dropped_is_not_handed_out_again() -> None:
+    from slam.pipeline import resolve
+
+    def obs(rng: float, bearing: float, label: str, k: int = 0) -> Observation:
+        return Observation(k, label, rng, bearing, 0.05, 0.02)
+
+    odometry = [np.zeros(3), np.array([0.1, 0.0, 0.0]), np.array([0.2, 0.0, 0.0])]
+    # Frame 1's cup at 0 m has no bearing (iSAM2 drops it, landmark 1); frame 2 makes a chair.
+    seen = [[obs(2.0, 0.3, "bottle")], [obs(1.9, 0.31, "bottle"), obs(0.0, 0.0, "cup", 1)],
+            [obs(1.8, 0.33, "bottle"), obs(1.0, 0.5, "chair", 1)]]
+    frontend = FrontEnd([FrameRecord(i, i / 30, odometry[i], [], [], seen[i]) for i in range(3)], {}, "edge")
+    # Before, solve gave the chair id 1 again and iSAM2 refused it ("key already exists").
+    for solution in (solve(frontend), resolve(frontend, np.array(odometry))):
+        assert [(lm.id, lm.label) for lm in solution.landmarks] == [(0, "bottle"), (2, "chair")]
+        assert [[(a.landmark, a.new) for a in r.associations] for r in solution.records] == \
+            [[(0, True)], [(0, False)], [(0, False), (2, True)]]
+        assert [r.variable for r in solution.repairs] == ["l1"]
