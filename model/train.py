@@ -18,6 +18,8 @@ from model.networks import ACTIVATIONS, ARCHITECTURES, build, parameter_count, z
 from model.windows import (
     CORRECTION_ENCODINGS,
     ENCODINGS,
+    HIGH,
+    LOW,
     Normaliser,
     decode_outputs,
     encode_inputs,
@@ -39,7 +41,11 @@ class TrainSettings:
     # same recurrent layers run once along each trajectory (increments encoding), carrying their state,
     # trained by back-propagation truncated to `chunk` steps: 1/window of the windows' work per epoch.
     form: str = "windows"
-    chunk: int = 200
+    chunk: int = 100
+    # The stream form's loss: "drift" (the mean position error, plus heading at THETA_LEVER, of the poses
+    # the corrected motions integrate to from the true pose at each chunk's start: the score, on the
+    # chunk) or "motion" (the weighted L1 of each motion's correction, as the windowed forms).
+    loss: str = "drift"
     window: int = 30
     stride: int = 1  # between the last poses of consecutive training windows
     epochs: int = 1000  # the paper's; early stopping ends it sooner
@@ -338,6 +344,7 @@ def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Norm
         "window": (lambda v: is_int(v) and 1 <= v <= MAX_WINDOW, f"an integer 1-{MAX_WINDOW}"),
         "encoding": (lambda v: v in ENCODINGS, f"one of {', '.join(ENCODINGS)}"),
         "form": (lambda v: v in FORMS, f"one of {', '.join(FORMS)}"),
+        "loss": (lambda v: v in LOSSES, f"one of {', '.join(LOSSES)}"),
         "chunk": (lambda v: is_int(v) and v >= 1, "a whole number of steps, 1 or more"),
         "gain": (lambda v: is_number(v) and 0.0 <= v <= 1.0, "a number 0-1"),
         "overrides": (lambda v: isinstance(v, dict), "an object"),
@@ -398,6 +405,47 @@ def _masked_l1(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tenso
     return ((prediction - target).abs() * weights)[mask].mean()
 
 
+LOSSES = ("drift", "motion")
+
+
+class DriftLoss(nn.Module):
+    """The mean ATE of a chunk as the correction makes it: the SLAM motions plus the (denormalised)
+    corrections, integrated from the true pose before the chunk; plus THETA_LEVER metres per radian of
+    heading error. A bias in the correction grows along the chunk, while the motions' random part
+    averages out, so the systematic error is what this loss sees."""
+
+    def __init__(self, norm: Normaliser) -> None:
+        super().__init__()
+        lo, hi = (torch.as_tensor(v, dtype=torch.float32) for v in (norm.target_lo, norm.target_hi))
+        self.register_buffer("scale", (hi - lo) / (HIGH - LOW))
+        self.register_buffer("offset", lo - LOW * (hi - lo) / (HIGH - LOW))
+        self.lever = THETA_LEVER["increments"]
+
+    def forward(self, out: torch.Tensor, motion: torch.Tensor, truth: torch.Tensor, before: torch.Tensor,
+                mask: torch.Tensor) -> torch.Tensor:
+        m = motion + out * self.scale + self.offset
+        heading = before[:, None, 2] + torch.cumsum(m[..., 2], dim=1)
+        previous = torch.cat([before[:, None, 2], heading[:, :-1]], dim=1)
+        c, s = torch.cos(previous), torch.sin(previous)
+        steps = torch.stack([c * m[..., 0] - s * m[..., 1], s * m[..., 0] + c * m[..., 1]], dim=-1)
+        position = before[:, None, :2] + torch.cumsum(steps, dim=1)
+        error = torch.linalg.vector_norm(position - truth[..., :2], dim=-1)
+        turn = heading - truth[..., 2]
+        error = error + self.lever * torch.atan2(torch.sin(turn), torch.cos(turn)).abs()
+        return error[mask].mean()
+
+
+def _raw(pairs, longest: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(P, T, 3) SLAM motions and ground-truth poses, padded (zeros) to `longest`."""
+    motion = np.zeros((len(pairs), longest, 3), np.float32)
+    truth = np.zeros((len(pairs), longest, 3), np.float32)
+    for i, p in enumerate(pairs):
+        motion[i, :len(p.slam)] = motions(p.slam)
+        truth[i, :len(p.slam)] = p.ground_truth
+        truth[i, len(p.slam):] = p.ground_truth[-1]
+    return torch.as_tensor(motion), torch.as_tensor(truth)
+
+
 STREAM_BATCH = 8  # trajectories side by side per update; with `chunk` steps each
 
 
@@ -424,6 +472,8 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
         model = build(settings.architecture, settings.window, **settings.overrides)
         zero_output_layer(model)
     xt, yt, mt = _padded(train_pairs, norm)
+    raw_motion, truth = _raw(train_pairs, xt.shape[1])
+    drift = DriftLoss(norm)
     weights = torch.as_tensor(norm.target_units() * np.array([1.0, 1.0, THETA_LEVER["increments"]]), dtype=torch.float32)
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
     best, best_state, since, history = np.inf, None, 0, []
@@ -441,9 +491,13 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
                 if not m.any():
                     break
                 optimiser.zero_grad()
-                out, state = model.stream(xt[idx, c:c + settings.chunk], state)
+                span = slice(c, c + settings.chunk)
+                out, state = model.stream(xt[idx, span], state)
                 state = [(h.detach(), cell.detach()) for h, cell in state]
-                loss = _masked_l1(out, yt[idx, c:c + settings.chunk], m, weights)
+                if settings.loss == "drift":
+                    loss = drift(out, raw_motion[idx, span], truth[idx, span], truth[idx, max(c - 1, 0)], m)
+                else:
+                    loss = _masked_l1(out, yt[idx, span], m, weights)
                 loss.backward()
                 optimiser.step()
                 total += loss.item() * int(m.sum())
@@ -453,7 +507,8 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
         # change too small to stop on.
         val_ate = float(np.mean([mean_ate(correct_stream(model, replace(settings, gain=1.0), norm, p.slam),
                                           p.ground_truth, settings.window - 1) for p in val_pairs]))
-        history.append({"epoch": epoch + 1, "train_mae": total / steps, "val_mae": _stream_loss(model, val_pairs, norm, weights),
+        history.append({"epoch": epoch + 1, f"train_{settings.loss}": total / steps,
+                        "val_mae": _stream_loss(model, val_pairs, norm, weights),
                         "val_mean_ate": val_ate})
         bar.set_postfix(train=f"{total / steps:.5f}", val_ate=f"{val_ate:.4f}")
         if val_ate < best:
