@@ -79,7 +79,7 @@ def training_pass(model_name: str) -> None:
         torch.nn.functional.l1_loss(model(xt[k:k + 100]), yt[k:k + 100]).backward()
         opt.step()
     windowed = time.perf_counter() - start
-    inputs, targets = stream_arrays(pair)
+    inputs, targets = stream_arrays(pair, settings)
     xs = torch.as_tensor(norm.forward(inputs)[None], dtype=torch.float32)
     ys = torch.as_tensor(norm.forward_target(targets)[None], dtype=torch.float32)
     start = time.perf_counter()

@@ -13,7 +13,16 @@ from sklearn.neighbors import KDTree
 from sklearn.svm import SVR
 
 from model.train import TrainSettings, windows_of
-from model.windows import Normaliser, decode_outputs, encode_inputs, integrate, motions, window_indices
+from model.windows import (
+    Normaliser,
+    calibrate,
+    decode_outputs,
+    encode_inputs,
+    fit_calibration,
+    integrate,
+    motions,
+    window_indices,
+)
 from slam.geometry import wrap_angle
 
 
@@ -92,19 +101,12 @@ class MotionCalibration:
 
 
 def train_calibration(train_pairs) -> MotionCalibration:
-    rows, truths = [], []
-    for p in train_pairs:
-        rows.append(motions(p.slam)[1:])
-        truths.append(motions(p.ground_truth)[1:])
-    x = np.concatenate(rows)
-    if not len(x):
+    slam = [motions(p.slam)[1:] for p in train_pairs]
+    if not sum(len(m) for m in slam):
         raise ValueError("no training trajectory has two poses")
-    design = np.column_stack([x, np.ones(len(x))])
-    coefficients, *_ = np.linalg.lstsq(design, np.concatenate(truths), rcond=None)
-    return MotionCalibration(coefficients)
+    truth = [motions(p.ground_truth)[1:] for p in train_pairs]
+    return MotionCalibration(fit_calibration(np.concatenate(slam), np.concatenate(truth)))
 
 
 def correct_calibration(model: MotionCalibration, slam: np.ndarray) -> np.ndarray:
-    motion = motions(slam)
-    motion[1:] = np.column_stack([motion[1:], np.ones(len(slam) - 1)]) @ model.coefficients
-    return integrate(slam[0], motion)
+    return integrate(slam[0], calibrate(motions(slam), model.coefficients))

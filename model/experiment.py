@@ -22,17 +22,20 @@ from slam.fileio import atomic_directory
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
            "shallow": "SNN", "deep": "DNN", "svr": "SVM",
-           # model.train's stream form of the recurrent networks (increments encoding)
-           "stacked-stream": "Stacked LSTM (stream)", "vanilla-stream": "Vanilla LSTM (stream)"}
-STREAM = "-stream"
+           # model.train's stream form of the recurrent networks (increments encoding), on SLAM's motions or
+           # on the linear motion calibration's
+           "stacked-stream": "Stacked LSTM (stream)", "vanilla-stream": "Vanilla LSTM (stream)",
+           "stacked-calibrated": "Stacked LSTM (stream, on the calibration)"}
+STREAM, CALIBRATED = "-stream", "-calibrated"
 
 
 def method_settings(method: str, base: TrainSettings, minutes: float | None = None) -> TrainSettings:
     """The TrainSettings of one --methods entry ("stacked", "stacked-stream", ...)."""
     budget = base.max_minutes if minutes is None else minutes
-    if method.endswith(STREAM):
-        return replace(base, architecture=method.removesuffix(STREAM), form="stream", encoding="increments",
-                       max_minutes=budget)
+    for suffix, on in ((STREAM, "slam"), (CALIBRATED, "calibration")):
+        if method.endswith(suffix):
+            return replace(base, architecture=method.removesuffix(suffix), form="stream", encoding="increments",
+                           base=on, max_minutes=budget)
     return replace(base, architecture=method if method != "svr" else "stacked", form="windows", max_minutes=budget)
 
 
@@ -176,7 +179,7 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
     _write_table(out / "table3", table3, f"Table III: mean ATE (m) per test trajectory (split: {split}; networks "
                  f"apply the share of their correction fitted on validation: {gains}; '(gain 1)': all of it)")
     _write_table(out / "table4", table4, f"Table IV: mean ATE (m) per set (split: {split})")
-    plotted = next((m for m in ("stacked-stream", "stacked") if m in methods), None)
+    plotted = next((m for m in ("stacked-calibrated", "stacked-stream", "stacked") if m in methods), None)
     if plotted:
         # The plots show the network's own output (gain 1), which the fitted gain may scale down to nothing.
         fixed = corrected.get(f"{plotted} raw", corrected[plotted])

@@ -21,9 +21,11 @@ from model.windows import (
     HIGH,
     LOW,
     Normaliser,
+    calibrate,
     decode_outputs,
     encode_inputs,
     encode_targets,
+    fit_calibration,
     integrate,
     motions,
     window_indices,
@@ -46,6 +48,11 @@ class TrainSettings:
     # the corrected motions integrate to from the true pose at each chunk's start: the score, on the
     # chunk) or "motion" (the weighted L1 of each motion's correction, as the windowed forms).
     loss: str = "drift"
+    # What the stream form's correction is added to: SLAM's motions ("slam"), or ("calibration") those
+    # motions mapped by a least-squares affine calibration fitted on the training trajectories (kept
+    # here as `calibration`, 4 x 3), so that the zero-initialised network starts at the calibration.
+    base: str = "slam"
+    calibration: list | None = None
     window: int = 30
     stride: int = 1  # between the last poses of consecutive training windows
     epochs: int = 1000  # the paper's; early stopping ends it sooner
@@ -98,7 +105,12 @@ FORMS = ("windows", "stream")
 STREAM_ARCHITECTURES = ("stacked", "vanilla")  # causal recurrent networks
 
 
+BASES = ("slam", "calibration")
+
+
 def check_form(settings: TrainSettings) -> None:
+    if settings.base == "calibration" and settings.form != "stream":
+        raise InputError("a calibration base is for the stream form only")
     if settings.form == "stream" and (settings.encoding != "increments" or settings.architecture not in STREAM_ARCHITECTURES):
         raise InputError(f"the stream form runs the {' or '.join(STREAM_ARCHITECTURES)} LSTM on the increments encoding, "
                          f"not the {settings.architecture} network on {settings.encoding}")
@@ -345,6 +357,9 @@ def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Norm
         "encoding": (lambda v: v in ENCODINGS, f"one of {', '.join(ENCODINGS)}"),
         "form": (lambda v: v in FORMS, f"one of {', '.join(FORMS)}"),
         "loss": (lambda v: v in LOSSES, f"one of {', '.join(LOSSES)}"),
+        "base": (lambda v: v in BASES, f"one of {', '.join(BASES)}"),
+        "calibration": (lambda v: v is None or (isinstance(v, list) and len(v) == 4 and all(
+            isinstance(r, list) and len(r) == 3 and all(is_number(x) for x in r) for r in v)), "null or 4 rows of 3 numbers"),
         "chunk": (lambda v: is_int(v) and v >= 1, "a whole number of steps, 1 or more"),
         "gain": (lambda v: is_number(v) and 0.0 <= v <= 1.0, "a number 0-1"),
         "overrides": (lambda v: isinstance(v, dict), "an object"),
@@ -378,15 +393,21 @@ def _checkpoint_metadata(meta: object, where: Path) -> tuple[TrainSettings, Norm
     return settings, Normaliser.from_dict(norm)
 
 
-def stream_arrays(pair) -> tuple[np.ndarray, np.ndarray]:
-    """The stream form's inputs (SLAM's per-frame motions) and targets (their corrections) along a pair."""
-    slam_motion = motions(pair.slam)
-    target = motions(pair.ground_truth) - slam_motion
+def base_motions(slam: np.ndarray, settings: TrainSettings) -> np.ndarray:
+    """The motions the stream form's correction is added to (see TrainSettings.base)."""
+    slam_motion = motions(slam)
+    return slam_motion if settings.calibration is None else calibrate(slam_motion, np.asarray(settings.calibration))
+
+
+def stream_arrays(pair, settings: TrainSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The stream form's inputs (SLAM's per-frame motions) and targets (the corrections of the base
+    motions) along a pair."""
+    target = motions(pair.ground_truth) - base_motions(pair.slam, settings)
     target[:, 2] = wrap_angle(target[:, 2])
-    return slam_motion, target
+    return motions(pair.slam), target
 
 
-def _padded(pairs, norm: Normaliser) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _padded(pairs, norm: Normaliser, settings: TrainSettings) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(P, T, 3) normalised inputs and targets, padded to the longest pair, and the (P, T) mask of real
     motions (row 0 of each pair made none)."""
     longest = max(len(p.slam) for p in pairs)
@@ -394,7 +415,7 @@ def _padded(pairs, norm: Normaliser) -> tuple[torch.Tensor, torch.Tensor, torch.
     y = np.full((len(pairs), longest, 3), 0.5, np.float32)
     mask = np.zeros((len(pairs), longest), bool)
     for i, p in enumerate(pairs):
-        inputs, targets = stream_arrays(p)
+        inputs, targets = stream_arrays(p, settings)
         x[i, :len(p.slam)] = norm.forward(inputs)
         y[i, :len(p.slam)] = norm.forward_target(targets)
         mask[i, 1:len(p.slam)] = True
@@ -435,12 +456,12 @@ class DriftLoss(nn.Module):
         return error[mask].mean()
 
 
-def _raw(pairs, longest: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(P, T, 3) SLAM motions and ground-truth poses, padded (zeros) to `longest`."""
+def _raw(pairs, longest: int, settings: TrainSettings) -> tuple[torch.Tensor, torch.Tensor]:
+    """(P, T, 3) base motions and ground-truth poses, padded (zeros) to `longest`."""
     motion = np.zeros((len(pairs), longest, 3), np.float32)
     truth = np.zeros((len(pairs), longest, 3), np.float32)
     for i, p in enumerate(pairs):
-        motion[i, :len(p.slam)] = motions(p.slam)
+        motion[i, :len(p.slam)] = base_motions(p.slam, settings)
         truth[i, :len(p.slam)] = p.ground_truth
         truth[i, len(p.slam):] = p.ground_truth[-1]
     return torch.as_tensor(motion), torch.as_tensor(truth)
@@ -466,13 +487,18 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
             raise InputError(f"{settings.init}: a {loaded.settings.architecture} network ({loaded.settings.form} form) "
                              f"cannot be fine-tuned as a {settings.architecture} in the stream form")
         model, norm = loaded.model, loaded.normaliser
+        settings = replace(settings, base=loaded.settings.base, calibration=loaded.settings.calibration)
     else:
-        inputs, targets = zip(*(stream_arrays(p) for p in train_pairs), strict=True)
+        if settings.base == "calibration":
+            slam = np.concatenate([motions(p.slam)[1:] for p in train_pairs])
+            truth = np.concatenate([motions(p.ground_truth)[1:] for p in train_pairs])
+            settings = replace(settings, calibration=fit_calibration(slam, truth).tolist())
+        inputs, targets = zip(*(stream_arrays(p, settings) for p in train_pairs), strict=True)
         norm = Normaliser.fit(np.concatenate(inputs)[:, None], np.concatenate(targets), "increments")
         model = build(settings.architecture, settings.window, **settings.overrides)
         zero_output_layer(model)
-    xt, yt, mt = _padded(train_pairs, norm)
-    raw_motion, truth = _raw(train_pairs, xt.shape[1])
+    xt, yt, mt = _padded(train_pairs, norm, settings)
+    raw_motion, truth = _raw(train_pairs, xt.shape[1], settings)
     drift = DriftLoss(norm)
     weights = torch.as_tensor(norm.target_units() * np.array([1.0, 1.0, THETA_LEVER["increments"]]), dtype=torch.float32)
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
@@ -508,7 +534,7 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
         val_ate = float(np.mean([mean_ate(correct_stream(model, replace(settings, gain=1.0), norm, p.slam),
                                           p.ground_truth, settings.window - 1) for p in val_pairs]))
         history.append({"epoch": epoch + 1, f"train_{settings.loss}": total / steps,
-                        "val_mae": _stream_loss(model, val_pairs, norm, weights),
+                        "val_mae": _stream_loss(model, val_pairs, norm, weights, settings),
                         "val_mean_ate": val_ate})
         bar.set_postfix(train=f"{total / steps:.5f}", val_ate=f"{val_ate:.4f}")
         if val_ate < best:
@@ -530,11 +556,11 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
 
 
 @torch.no_grad()
-def _stream_loss(model: nn.Module, pairs, norm: Normaliser, weights: torch.Tensor) -> float:
+def _stream_loss(model: nn.Module, pairs, norm: Normaliser, weights: torch.Tensor, settings: TrainSettings) -> float:
     model.eval()
     total, steps = 0.0, 0
     for p in pairs:
-        x, y, m = _padded([p], norm)
+        x, y, m = _padded([p], norm, settings)
         out, _ = model.stream(x)
         total += float(_masked_l1(out, y, m, weights)) * int(m.sum())
         steps += int(m.sum())
@@ -549,10 +575,9 @@ def correct_stream(model: nn.Module, settings: TrainSettings, norm: Normaliser, 
     model.eval()
     dtype = torch.bfloat16 if bf16 else torch.float32
     net = copy.deepcopy(model).to(dtype) if bf16 else model
-    slam_motion = motions(slam)
-    x = torch.as_tensor(norm.forward(slam_motion)[None], dtype=dtype)
+    x = torch.as_tensor(norm.forward(motions(slam))[None], dtype=dtype)
     out = net.stream(x)[0][0].float().numpy().astype(np.float64)
-    motion = slam_motion.copy()
+    motion = base_motions(slam, settings)
     motion[1:] += norm.inverse_target(out[1:])
     corrected = integrate(slam[0], motion)
     return corrected if settings.gain == 1.0 else blend(slam, corrected, settings.gain)

@@ -68,6 +68,20 @@ def integrate(first: np.ndarray, motion: np.ndarray) -> np.ndarray:
     return out
 
 
+def fit_calibration(slam_motion: np.ndarray, true_motion: np.ndarray) -> np.ndarray:
+    """(4, 3) least-squares affine map from SLAM's motions to the true ones (rows: dx, dy, dtheta, 1)."""
+    design = np.column_stack([slam_motion, np.ones(len(slam_motion))])
+    coefficients, *_ = np.linalg.lstsq(design, true_motion, rcond=None)
+    return coefficients
+
+
+def calibrate(motion: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """`motions`' rows mapped by a calibration (row 0, no motion, stays as it is)."""
+    out = motion.copy()
+    out[1:] = np.column_stack([motion[1:], np.ones(len(motion) - 1)]) @ coefficients
+    return out
+
+
 def encode_inputs(slam: np.ndarray, window: int, encoding: str, ends: np.ndarray | None = None) -> np.ndarray:
     """(M, window, 3) windows ending at `ends` (default: every pose from window-1 on)."""
     ends = window_indices(len(slam), window) if ends is None else ends

@@ -329,3 +329,21 @@ def test_the_stream_form_learns_a_miscalibration_and_round_trips(tmp_path: Path)
     (tmp_path / "s.json").write_text(meta)
     with pytest.raises(InputError, match="s.json: the stream form runs"):
         load_checkpoint(tmp_path / "s.pt")
+
+
+def test_the_stream_form_on_the_calibration_starts_at_it_and_round_trips(tmp_path: Path) -> None:
+    from model.baselines import correct_calibration, train_calibration
+
+    train_p, val_p = miscalibrated_pairs(6, 4), miscalibrated_pairs(7, 2)
+    settings = TrainSettings(architecture="stacked", encoding="increments", form="stream", base="calibration", epochs=1,
+                             patience=1, seed=0, learning_rate=0.0, overrides={"units": 16, "head": (16,)})
+    trained = train(train_p, val_p, settings, progress=False)
+    assert np.asarray(trained.settings.calibration).shape == (4, 3)
+    # Not trained (learning rate 0): the zero-initialised correction leaves the calibration's poses.
+    calibration = train_calibration(train_p)
+    test = miscalibrated_pairs(8, 1)[0]
+    assert np.allclose(trained.correct(test.slam, gain=1.0), correct_calibration(calibration, test.slam), atol=1e-6)
+    save_checkpoint(trained, tmp_path / "c.pt")
+    assert np.allclose(load_checkpoint(tmp_path / "c.pt").correct(test.slam), trained.correct(test.slam))
+    with pytest.raises(InputError, match="calibration base is for the stream form only"):
+        train(train_p, val_p, TrainSettings(base="calibration", epochs=1), progress=False)
