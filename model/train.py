@@ -64,7 +64,8 @@ class TrainSettings:
     overrides: dict = field(default_factory=dict)  # network sizes (architecture search)
     init: str | None = None  # fine-tune from this checkpoint (keeps its normalisation)
     # Share of the network's correction that is applied, fitted on the validation trajectories after
-    # training (0: the network never helped there, so the SLAM poses are kept as they are).
+    # training (0: the network never helped there, so the SLAM poses are kept as they are; on a
+    # calibration base, the calibrated poses).
     gain: float = 1.0
 
 
@@ -94,6 +95,18 @@ class Trained:
     normaliser: Normaliser
     history: list[dict]
     metadata: dict
+
+    @property
+    def first_corrected(self) -> int:
+        """The first pose the model corrects: every one from the second on (stream form), or from the
+        end of the first window."""
+        return 1 if self.settings.form == "stream" else self.settings.window - 1
+
+    def describe(self) -> str:
+        s = self.settings
+        if s.form == "stream":
+            return f"{s.architecture}, stream form" + (", on a motion calibration" if s.base == "calibration" else "")
+        return f"{s.architecture}, window {s.window}"
 
     def correct(self, slam: np.ndarray, gain: float | None = None, bf16: bool = False) -> np.ndarray:
         """`slam` corrected (see `correct`), with the model's fitted gain unless `gain` is given."""
@@ -232,7 +245,11 @@ def fit_gain(model: nn.Module, settings: TrainSettings, norm: Normaliser, val_pa
         return 1.0, {}
     scores = {}
     for g in GAINS:
-        scores[str(g)] = float(np.mean([mean_ate(blend(p.slam, f, g), p.ground_truth, start) for p, f in raw]))
+        if settings.base == "calibration":  # the gain scales the network's share, on top of the calibration
+            fixed = [(p, correct(model, replace(settings, gain=g), norm, p.slam)) for p, _ in raw]
+            scores[str(g)] = float(np.mean([mean_ate(f, p.ground_truth, start) for p, f in fixed]))
+        else:
+            scores[str(g)] = float(np.mean([mean_ate(blend(p.slam, f, g), p.ground_truth, start) for p, f in raw]))
     best = min(GAINS, key=lambda g: scores[str(g)])
     return float(best), scores
 
@@ -578,6 +595,9 @@ def correct_stream(model: nn.Module, settings: TrainSettings, norm: Normaliser, 
     x = torch.as_tensor(norm.forward(motions(slam))[None], dtype=dtype)
     out = net.stream(x)[0][0].float().numpy().astype(np.float64)
     motion = base_motions(slam, settings)
+    if settings.base == "calibration":  # the gain is the network's share on top of the calibration
+        motion[1:] += settings.gain * norm.inverse_target(out[1:])
+        return integrate(slam[0], motion)
     motion[1:] += norm.inverse_target(out[1:])
     corrected = integrate(slam[0], motion)
     return corrected if settings.gain == 1.0 else blend(slam, corrected, settings.gain)

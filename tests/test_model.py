@@ -343,6 +343,7 @@ def test_the_stream_form_on_the_calibration_starts_at_it_and_round_trips(tmp_pat
     calibration = train_calibration(train_p)
     test = miscalibrated_pairs(8, 1)[0]
     assert np.allclose(trained.correct(test.slam, gain=1.0), correct_calibration(calibration, test.slam), atol=1e-6)
+    assert np.allclose(trained.correct(test.slam, gain=0.0), correct_calibration(calibration, test.slam), atol=1e-9)
     save_checkpoint(trained, tmp_path / "c.pt")
     assert np.allclose(load_checkpoint(tmp_path / "c.pt").correct(test.slam), trained.correct(test.slam))
     with pytest.raises(InputError, match="calibration base is for the stream form only"):

@@ -46,10 +46,10 @@ def run(args: argparse.Namespace) -> int:
     except InputError as e:
         raise InputError(f"{args.estimate}: {e}") from None
     xyz = np.column_stack([fixed[:, :2], est.xyz[:, 2]])
-    header = f"{CORRECTED_HEADER}{args.model.name} ({settings.architecture}, window {settings.window})"
+    header = f"{CORRECTED_HEADER}{args.model.name} ({trained.describe()})"
     write_output_text(args.out, "corrected", format_tum_trajectory(TumTrajectory(est.stamps, xyz, yaw_quat(fixed[:, 2])),
                                                                    header), inputs)
-    print(f"corrected {len(fixed) - settings.window + 1} of {len(fixed)} poses; wrote {args.out}")
+    print(f"corrected {max(0, len(fixed) - trained.first_corrected)} of {len(fixed)} poses; wrote {args.out}")
     if settings.gain < 1.0:
         tail = "; so it leaves the poses as they are)" if settings.gain == 0 else ")"
         print(f"note: {args.model.name} applies {settings.gain:.0%} of its network's correction (the share that "
