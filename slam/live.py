@@ -165,7 +165,7 @@ class LiveFrontEnd:
             pool = helper()
             if pool is not None:  # started now, so that its imports are done before the first re-run
                 pool.submit(cluster_labels, [], 0.1)
-            detector = make_detector(self.sequence, self.settings, None) if self.simulated else None
+            detector = make_detector(self.sequence, self.settings) if self.simulated else None
             scale = getattr(self.sequence, "depth_scale", None)
             records, inputs = self.base.records, []
             images = ("depth", "instances") if self.simulated else ("depth",)
@@ -208,7 +208,7 @@ class LiveFrontEnd:
 
     # -- inside ---------------------------------------------------------------------------------
     def _rerun(self, settings: RunSettings) -> FrontEnd:
-        detector = make_detector(self.sequence, settings, None) if self.simulated else None
+        detector = make_detector(self.sequence, settings) if self.simulated else None
         segmenter = EuclideanClusterSegmenter(self.sequence.camera, settings.segmentation)
         inputs, records = self.inputs, self.base.records
         assert inputs is not None

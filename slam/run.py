@@ -53,7 +53,7 @@ def detector_name(sequence: Sequence, settings: RunSettings) -> str:
     return settings.detector_name
 
 
-def make_detector(sequence: Sequence, settings: RunSettings, cache_dir: Path | None) -> Detector:
+def make_detector(sequence: Sequence, settings: RunSettings) -> Detector:
     """The detector by name: 'simulated' (needs a simulated sequence), 'yolo' (YOLOv3-tiny),
     'onnx:PATH' (a YOLOv5/YOLOv8 ONNX export, with --classes), or 'auto' (simulated where the
     sequence has its world, else yolo)."""
@@ -77,7 +77,7 @@ def make_detector(sequence: Sequence, settings: RunSettings, cache_dir: Path | N
 
 
 def frontend_for(sequence: Sequence, settings: RunSettings, cache_dir: Path | None, progress: bool) -> FrontEnd:
-    detector = make_detector(sequence, settings, cache_dir)
+    detector = make_detector(sequence, settings)
     segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
     return run_frontend(sequence, detector, segmenter, settings.observation, cache_dir, progress)
 
