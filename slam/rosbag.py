@@ -111,7 +111,6 @@ class BagSequence:
         if self.odometry is not None:
             self.odometry_source = "wheel"
         self.ground_truth = self._ground_truth()
-        self.accelerometer = None
 
     def _times(self, role: str) -> np.ndarray:
         """Record times (ns) of a topic's messages, from the bag's index where it has one."""

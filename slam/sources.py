@@ -462,8 +462,6 @@ class TumFolder:
         self.ground_truth, self.ground_truth_camera = poses.ground_truth, poses.ground_truth_camera
         self.odometry, self.warnings = poses.odometry, poses.warnings
         self.odometry_source = "wheel" if self.odometry is not None else "none"
-        acc = self.path / "accelerometer.txt"
-        self.accelerometer = read_accelerometer(acc) if acc.exists() and restamp is None else None
 
     # Each image is a file of its own, so frames_ahead may decode several at once, on several threads.
     concurrent_reads = True
@@ -526,22 +524,6 @@ def depth_scale_hint(sequence: Sequence, samples: int = 5) -> str | None:
     what = KNOWN_DEPTH_SCALES.get(likely, f"{likely:g} units per metre")
     return (f"{sequence.name}: depth looks like {what}: try --depth-scale {likely:g} (the median depth of "
             f"{len(picked)} frames is {median:.3g} m at {scale:g} per metre, {units / likely:.3g} m at {likely:g})")
-
-
-def read_accelerometer(path: Path, text: str | None = None) -> np.ndarray:
-    """TUM accelerometer.txt: (N,4) timestamp ax ay az (m/s^2, the Kinect's frame)."""
-    rows = []
-    for number, line in enumerate((Path(path).read_text() if text is None else text).splitlines(), start=1):
-        if not line.strip() or line.startswith("#"):
-            continue
-        try:
-            values = [float(v) for v in line.split()]
-        except ValueError:
-            raise InputError(f"{path}:{number}: expected 'timestamp ax ay az'") from None
-        if len(values) != 4:
-            raise InputError(f"{path}:{number}: expected 4 numbers 'timestamp ax ay az', found {len(values)}")
-        rows.append(values)
-    return np.array(rows).reshape(-1, 4)
 
 
 def open_sequence(path: str | Path, camera_file: Path | None = None, topics: dict[str, str] | None = None,

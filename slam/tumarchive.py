@@ -20,7 +20,6 @@ from slam.sources import (
     decode_rgb,
     depth_scale_for,
     load_camera_file,
-    read_accelerometer,
     reading_digest,
     recorded_poses,
 )
@@ -85,9 +84,6 @@ class TumArchive:
         self.ground_truth, self.ground_truth_camera = poses.ground_truth, poses.ground_truth_camera
         self.odometry, self.warnings = poses.odometry, poses.warnings
         self.odometry_source = "wheel" if self.odometry is not None else "none"
-        acc = text("accelerometer.txt")
-        self.accelerometer = None if acc is None or restamp is not None else read_accelerometer(
-            Path(label + "accelerometer.txt"), acc)
         index.close()
         # One reader per image kind: each only ever seeks forward while frames are read in order.
         self._readers: dict[str, tarfile.TarFile] = {}

@@ -66,7 +66,7 @@ def test_tum_folder_associates_rgb_and_depth_itself(tum_folder: Path, real_path_
     assert len(seq) == len(sim) == 60
     assert np.allclose(seq.stamps, sim.stamps)
     assert seq.odometry is None and seq.odometry_source == "none"
-    assert seq.camera == FREIBURG2 and seq.accelerometer.shape == (2, 4)
+    assert seq.camera == FREIBURG2  # accelerometer.txt (unused) is no obstacle
     assert np.allclose(seq.ground_truth, sim.ground_truth, atol=1e-6, equal_nan=True)
     assert np.array_equal(seq.frame(10).depth(), sim.frame(10).depth())
 

@@ -112,7 +112,6 @@ class SimulatedSequence:
         self.odometry = noisy_odometry(self.poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
         self.odometry_source = "wheel"
         self.ground_truth = self.poses.copy()
-        self.accelerometer = None
         self._cached: tuple[int, tuple] | None = None
         self._visible: dict[int, dict[int, np.ndarray]] = {}
 
