@@ -67,7 +67,6 @@ class RgbdOdometry:
         self.mount = base_to_camera_matrix()
         # The last frame registered well (images and resized depth): the next one is registered against it.
         self.previous: tuple[o3d.geometry.RGBDImage, np.ndarray] | None = None
-        self.failures = 0
         # The camera's SE(3) pose in the world of the first base pose (the first frame taken as level,
         # at the mount's height): kept for the planarity check, which the planar motion cannot give.
         self.camera_pose = self.mount.copy()
@@ -118,7 +117,8 @@ class RgbdOdometry:
 
     def step(self, rgb: np.ndarray, depth: np.ndarray) -> OdometryStep:
         """The base's planar motion since the previous frame (zero for the first frame). Where the
-        odometry fails, zero with the reason (counted in `failures`)."""
+        odometry fails, zero with the reason (`failure`: each one is in the frame's record, and the
+        run's metrics.json counts them in `visual_odometry`)."""
         s = self.settings
         reason = self._unusable(rgb, depth)
         if reason is not None:
@@ -156,7 +156,6 @@ class RgbdOdometry:
     def _failed(self, reason: str, current: tuple[o3d.geometry.RGBDImage, np.ndarray] | None = None) -> OdometryStep:
         """A failed step. An unusable frame (`current` None) leaves the last good frame as the reference;
         a usable one that did not register becomes the reference, or every later frame would fail too."""
-        self.failures += 1
         if current is not None:
             self.previous = current
         return OdometryStep(np.zeros(3), reason)

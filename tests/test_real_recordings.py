@@ -284,7 +284,6 @@ def test_an_odometry_jump_beyond_a_frames_reach_is_a_failure(base: Path) -> None
     assert vo.step(seq.frame(0).rgb(), seq.frame(0).depth()).failure is None
     step = vo.step(seq.frame(6).rgb(), seq.frame(6).depth())
     assert step.failure is not None and step.failure.startswith("jump (") and np.all(step.delta == 0)
-    assert vo.failures == 1
 
 
 # --- the back-end's last line of defence ----------------------------------------------------------------
