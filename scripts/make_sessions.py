@@ -4,7 +4,9 @@
   or cut, the cluster something behind it), found by comparing each observation with the true object;
 - threshold-tuning.json: starts with a too-loose association threshold (2 m) that merges
   neighbouring objects; bookmarks where a 1 m threshold associates differently;
-- tum-pioneer-template.json: a template for a real freiburg2 pioneer sequence (edit "sequence").
+- tum-pioneer-template.json: a template for a real freiburg2 pioneer sequence (edit "sequence");
+- lstm-correction.json: a paper-preset demo drive (seed 7007, none the shipped model trained or
+  validated on) with the shipped paper-room model, bookmarking where the correction helps most.
 
 Usage: .venv/bin/python scripts/make_sessions.py
 """
@@ -76,6 +78,37 @@ def main() -> None:
                                    "taken from this file's folder). YOLOv3-tiny detects, open3d RGB-D odometry stands "
                                    "in for the wheel odometry the folders lack, and the ATE is after SE(2) alignment.")
     _write(template, "tum-pioneer-template.json")
+
+    _write(lstm_correction(), "lstm-correction.json")
+
+
+CORRECTION_DEMO = {"frames": 900, "seed": 7007, "trajectory": "random", "preset": "paper"}
+
+
+def lstm_correction() -> Session:
+    """The shipped paper-room model on a drive in the paper's error regime that no model saw."""
+    from slam.presets import apply_run_preset
+    from slam.run import RunSettings
+
+    state = AppState.open(demo_sequence(**CORRECTION_DEMO), apply_run_preset(RunSettings(), "paper"))
+    state.set_model("paper-room")
+    corrected = state.correct()
+    slam_err, fixed_err = state.errors(state.solution.trajectory), state.errors(corrected)
+    gained = slam_err - fixed_err
+    picks = sorted(np.argsort(gained)[::-1][:1].tolist() + [len(gained) // 3, 2 * len(gained) // 3, len(gained) - 1])
+    state.bookmarks = [Bookmark(int(i), f"SLAM {slam_err[i]:.2f} m from the truth here, corrected {fixed_err[i]:.2f} m")
+                       for i in picks]
+    state.frame = picks[-1]
+    meta = state.model.metadata
+    return session_of(state, {"demo": CORRECTION_DEMO}, layers={"corrected": True, "ground_truth": True},
+                      title="The LSTM correction in the paper's error regime",
+                      description=f"A {CORRECTION_DEMO['frames']}-frame drive simulated and solved with --preset paper "
+                                  f"(seed {CORRECTION_DEMO['seed']}; the shipped model saw seeds 1000-1071 only). "
+                                  f"Mean ATE: iSAM2 {np.nanmean(slam_err):.3f} m, corrected by the shipped paper-room "
+                                  f"model ({state.model.describe()}, gain {state.model.settings.gain:g}) "
+                                  f"{np.nanmean(fixed_err):.3f} m. Green: corrected, blue: iSAM2, black: ground truth; "
+                                  f"the ATE plot shows both curves. Trained for {meta.get('seconds', 0) / 60:.0f} min "
+                                  "on this CPU; see model/shipped/paper-room.json for its data, seeds and scores.")
 
 
 def _write(session: Session, name: str) -> None:

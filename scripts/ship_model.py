@@ -2,7 +2,10 @@
 checkpoint's JSON (window, normalisation, gain, history) plus the dataset it came from (its
 dataset.json: generator, world, seeds) and the experiment's Table IV scores.
 
-Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME
+Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME [METHOD]
+(METHOD: which of the experiment's checkpoints, e.g. stacked-calibrated; default "best": of the
+stacked LSTMs it saved, the one with the lowest mean ATE on the validation trajectories, never the
+test ones.)
 """
 
 from __future__ import annotations
@@ -17,26 +20,45 @@ from slam.fileio import atomic_write_text
 SHIPPED = Path(__file__).resolve().parent.parent / "model" / "shipped"
 
 
-def main(experiment: Path, dataset: Path, name: str) -> None:
-    meta = json.loads((experiment / "stacked.json").read_text())
+REPO = SHIPPED.parent.parent
+
+
+def best_on_validation(experiment: Path, results: dict) -> str:
+    from model.experiment import METHODS
+
+    validation = next(r for r in results["table4"] if r["set"] == "validation")
+    saved = [m for m in results["methods"] if (experiment / f"{m}.pt").exists()]
+    if not saved:
+        raise SystemExit(f"{experiment}: no stacked LSTM checkpoint to ship")
+    return min(saved, key=lambda m: validation[METHODS[m]])
+
+
+def main(experiment: Path, dataset: Path, name: str, method: str = "best") -> None:
     results = json.loads((experiment / "results.json").read_text())
+    if method == "best":
+        method = best_on_validation(experiment, results)
+    meta = json.loads((experiment / f"{method}.json").read_text())
     data = json.loads((dataset / "dataset.json").read_text())
     meta["shipped_as"] = name
     meta["made_by"] = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER"
-    meta["training_data"] = {"folder": str(dataset), **{k: v for k, v in data.items() if k != "trajectories"},
+    folder = dataset.resolve()
+    where = folder.relative_to(REPO) if folder.is_relative_to(REPO) else dataset
+    meta["training_data"] = {"folder": str(where), **{k: v for k, v in data.items() if k != "trajectories"},
                              "trajectories": [t["name"] for t in data["trajectories"]],
                              "seeds": [t["params"].get("simulation", {}).get("seed") for t in data["trajectories"]]}
-    meta["scores"] = {"split": results["split"], "table4_mean_ate_m": results["table4"], "table3_mean_ate_m": results["table3"]}
-    size = (experiment / "stacked.pt").stat().st_size
+    meta["experiment_method"] = method
+    meta["scores"] = {"split": results["split"], **{k: results[k] for k in ("train", "validation", "test") if k in results},
+                      "table4_mean_ate_m": results["table4"], "table3_mean_ate_m": results["table3"]}
+    size = (experiment / f"{method}.pt").stat().st_size
     if size > 10 * 2**20:
-        raise SystemExit(f"{experiment / 'stacked.pt'}: {size / 2**20:.1f} MiB, over the 10 MiB a shipped model may take")
-    shutil.copyfile(experiment / "stacked.pt", SHIPPED / f".{name}.pt.partial")
+        raise SystemExit(f"{experiment / f'{method}.pt'}: {size / 2**20:.1f} MiB, over the 10 MiB a shipped model may take")
+    shutil.copyfile(experiment / f"{method}.pt", SHIPPED / f".{name}.pt.partial")
     (SHIPPED / f".{name}.pt.partial").replace(SHIPPED / f"{name}.pt")
     atomic_write_text(SHIPPED / f"{name}.json", json.dumps(meta, indent=1) + "\n")
     by_gain = meta["val_mean_ate_by_gain"]
-    print(f"shipped {name}: {size / 2**20:.1f} MiB, gain {meta['settings']['gain']}, "
+    print(f"shipped {name} ({method}): {size / 2**20:.1f} MiB, gain {meta['settings']['gain']}, "
           f"validation mean ATE at gain 0 / 1: {by_gain['0.0']:.3f} / {by_gain['1.0']:.3f} m")
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3])
+    main(Path(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:5])
