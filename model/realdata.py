@@ -19,7 +19,7 @@ from slam.errors import InputError
 from slam.fileio import read_tum_trajectory
 from slam.geometry import base_poses_from_camera, matrix_to_quat, quat_to_matrix
 from slam.metrics import associate
-from slam.sources import MAX_STAMP_DIFF, planar_at
+from slam.reading import MAX_STAMP_DIFF, planar_at
 
 
 def _matrices(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ import tarfile
 from pathlib import Path, PurePosixPath
 
 from slam.errors import InputError
-from slam.sources import (
+from slam.reading import (
     ASSOCIATION_FILES,
     Frame,
     associated_file_lists,
