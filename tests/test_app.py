@@ -178,3 +178,28 @@ def test_a_run_folder_opens_with_its_sequence_and_settings(drift_run: tuple[Path
     opened = AppState.open(rundir, cache_dir=tmp_path)
     assert opened.frames == metrics["frames"]
     assert opened.mean_ate(opened.solution.trajectory) == pytest.approx(metrics["slam"]["ate_mean"], abs=1e-6)
+
+
+def test_the_grid_covers_the_room_and_layers_toggle_by_visibility(state: AppState, drift_sequence: Path) -> None:
+    from app.viewer import Viewer
+
+    viewer = Viewer(state, str(drift_sequence), "127.0.0.1", free_port())
+    try:
+        # The room's bounds reach the grid (once the check for them was never true, and the grid took
+        # the area the robot drove instead).
+        x0, y0, x1, y1 = state.sequence.world["bounds"]
+        grid = viewer.scene.grid
+        assert (grid.width, grid.height) == pytest.approx((x1 - x0, y1 - y0))
+        assert tuple(grid.position) == pytest.approx(((x0 + x1) / 2, (y0 + y1) / 2, 0.0))
+        # A layer is turned off and on through its nodes' .visible, without redrawing the frame; the
+        # ellipses go with the landmarks.
+        redraws = viewer.redraws
+        for layer, with_it in (("point_cloud", ()), ("true_objects", ()), ("landmarks", ("ellipses",))):
+            viewer.set_layer(layer, False)
+            assert not any(n.visible for k in (layer, *with_it) for n in viewer.scene.nodes[k]), layer
+            viewer.set_layer(layer, True)
+            assert viewer.scene.nodes[layer] and all(n.visible for n in viewer.scene.nodes[layer]), layer
+        assert viewer.redraws == redraws
+        state.live_frontend().prepare()  # the pass the viewer began on opening, done before it closes
+    finally:
+        viewer.close()

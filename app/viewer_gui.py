@@ -1,0 +1,179 @@
+"""The viewer's GUI: declared once (`ViewerGui.__init__`), wired to the viewer's actions (`wire`), filled
+from the state (`show_*`, texts from `app.viewer_panels`) and made to show a reopened session (`show_state`)."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from app import drawing
+from app import viewer_panels as panels
+from app.state import AppState, Tuning
+from app.viewer_scene import LAYERS, FrameView
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    import viser
+
+    from app.state import Change
+    from app.viewer import Viewer
+
+NAVIGATION = {"largest-error": "Largest error", "new-landmark": "Next new landmark",
+              "unclustered": "Next detection without cluster", "association-change": "Next changed association",
+              "bookmark": "Next bookmark"}
+
+
+class ViewerGui:
+    def __init__(self, server: viser.ViserServer, s: AppState, layers: dict[str, bool], session_file: Path | None) -> None:
+        self.gui = gui = server.gui
+        self.syncing = False  # set while the GUI is made to show a reopened session: its updates are not actions
+        with gui.add_folder("Frame"):
+            self.frame_slider = gui.add_slider("frame", 0, max(1, s.frames - 1), 1, s.frame, hint="N / P step, space plays")
+            self.step_buttons = gui.add_button_group("step", ("◀ prev", "next ▶"))
+            self.play = gui.add_checkbox("play", False)
+            self.speed = gui.add_slider("speed (fps)", 1, 60, 1, 15)
+            self.status = gui.add_markdown("")
+        with gui.add_folder("Images"):
+            self.rgb_image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="RGB + detections", format="jpeg")
+            self.depth_image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="depth", format="jpeg")
+        with gui.add_folder("ATE along the sequence"):
+            self.ate_plot = gui.add_uplot(panels.plot_data(s), panels.plot_series(), title="position error (m)",
+                                          scales=panels.plot_scales(s), aspect=2.0)
+            self.ate_text = gui.add_markdown("")
+        with gui.add_folder("This frame"):
+            self.table = gui.add_markdown("")
+        with gui.add_folder("Navigate"):
+            self.nav_buttons = {k: gui.add_button(label) for k, label in NAVIGATION.items()}
+            self.note = gui.add_text("note", "")
+            self.bookmark_button = gui.add_button("Bookmark this frame")
+            self.bookmark_list = gui.add_markdown("")
+            self.nav_status = gui.add_markdown("")
+        with gui.add_folder("Live tuning"):
+            self.sliders = self._tuning_sliders(s)
+            self.tuning_status = gui.add_markdown("")
+        with gui.add_folder("Correction model"):
+            from model.shipped import shipped_models
+
+            options = ["none", *shipped_models()]
+            self.model_dropdown = gui.add_dropdown("model", options, initial_value=s.model_name if s.model_name in options
+                                                   else "none")
+            self.model_path = gui.add_text("or checkpoint", "" if s.model_name in options else s.model_name)
+            self.model_status = gui.add_markdown("")
+        with gui.add_folder("Layers", expand_by_default=False):
+            self.layer_boxes = {k: gui.add_checkbox(k.replace("_", " "), layers[k]) for k in LAYERS}
+        with gui.add_folder("Session and exports", expand_by_default=False):
+            self.session_path = gui.add_text("session file", str(session_file or Path("sessions") / "my-session.json"))
+            self.save_button = gui.add_button("Save session")
+            self.open_button = gui.add_button("Open session")
+            self.export_path = gui.add_text("rerun file", "slamscope.rrd")
+            self.export_button = gui.add_button("Export rerun recording")
+            self.file_status = gui.add_markdown("")
+
+    def _tuning_sliders(self, s: AppState) -> dict:
+        t, gui = s.tuning, self.gui
+
+        def slider(key: str, label: str, step: float, hint: str | None = None):
+            # The slider's range widened to hold a run's own value (viser refuses one outside it).
+            lo, hi = Tuning.RANGES[key]
+            value = getattr(t, key)
+            return gui.add_slider(label, min(lo, value), max(hi, value), step, value, hint=hint)
+
+        # A Mahalanobis run gates by chi-square, not by metres: its slider is the gate.
+        gate = (("gate", slider("gate", "Mahalanobis gate (chi², 2 dof)", 0.25)) if s.settings.association.mahalanobis
+                else ("threshold", slider("threshold", "association threshold (m)", 0.05)))
+        sliders = {
+            gate[0]: gate[1],
+            "odometry_noise": slider("odometry_noise", "odometry noise ×", 0.1),
+            "measurement_noise": slider("measurement_noise", "measurement noise ×", 0.1),
+            "min_confidence": slider("min_confidence", "detection confidence", 0.05),
+            "cluster_tolerance": slider("cluster_tolerance", "cluster tolerance (m)", 0.01, "re-runs segmentation (seconds)"),
+        }
+        if s.sequence.world is not None and s.settings.detector_name in ("auto", "simulated"):
+            sliders["miss_rate"] = slider("miss_rate", "sim. miss rate", 0.05, "re-runs the simulated detector (seconds)")
+            sliders["box_jitter"] = slider("box_jitter", "sim. box jitter (px)", 0.5)
+        return sliders
+
+    def wire(self, v: Viewer) -> None:
+        """Every widget and hotkey to its action on the viewer (updates made by `show_state` are not actions)."""
+        def unless_syncing(action):
+            return lambda _: None if self.syncing else action()
+
+        self.frame_slider.on_update(lambda _: v.show(int(self.frame_slider.value)))
+        self.step_buttons.on_click(lambda _: v.step(1 if self.step_buttons.value.startswith("next") else -1))
+        self.play.on_update(lambda _: setattr(v.player, "playing", bool(self.play.value)))
+        for kind, button in self.nav_buttons.items():
+            button.on_click(lambda _, k=kind: v.navigate(k))
+        self.bookmark_button.on_click(lambda _: v.add_bookmark(self.note.value))
+        for slider in self.sliders.values():
+            slider.on_update(unless_syncing(lambda: v.request_tuning(self.slider_tuning(v.state.tuning))))
+        self.model_dropdown.on_update(unless_syncing(lambda: v.choose_model(self.model_dropdown.value)))
+        self.model_path.on_update(unless_syncing(lambda: v.choose_model(self.model_path.value.strip()
+                                                                        or self.model_dropdown.value)))
+        for k, box in self.layer_boxes.items():
+            box.on_update(unless_syncing(lambda k=k, box=box: v.set_layer(k, bool(box.value))))
+        self.save_button.on_click(lambda _: v.save_session(Path(self.session_path.value)))
+        self.open_button.on_click(lambda _: v.open_session(Path(self.session_path.value)))
+        self.export_button.on_click(lambda _: v.export_rerun(Path(self.export_path.value)))
+        # N / P rather than the arrows: a focused slider already steps on the arrows, and both would fire.
+        self.gui.add_command("Next frame", hotkey="N").on_trigger(lambda _: v.step(1))
+        self.gui.add_command("Previous frame", hotkey="P").on_trigger(lambda _: v.step(-1))
+        self.gui.add_command("Play / pause", hotkey="space").on_trigger(
+            lambda _: setattr(self.play, "value", not self.play.value))
+        self.gui.add_command("Bookmark this frame", hotkey="B").on_trigger(lambda _: v.add_bookmark(self.note.value))
+
+    def slider_tuning(self, tuning: Tuning) -> Tuning:
+        """`tuning` with the sliders' values."""
+        return replace(tuning, **{k: float(h.value) for k, h in self.sliders.items()})
+
+    @contextmanager
+    def _syncing(self) -> Iterator[None]:
+        self.syncing = True
+        try:
+            yield
+        finally:
+            self.syncing = False
+
+    def show_state(self, s: AppState, saved_layers: dict, layers: dict[str, bool]) -> None:
+        """The widgets set to a reopened session's state and layers (`layers`, the viewer's, updated too)."""
+        with self._syncing():
+            self.frame_slider.max = max(1, s.frames - 1)
+            for k, handle in self.sliders.items():
+                handle.value = getattr(s.tuning, k)
+            options = list(self.model_dropdown.options)
+            self.model_dropdown.value = s.model_name if s.model_name in options else "none"
+            self.model_path.value = "" if s.model_name in options else s.model_name
+            for k, on in saved_layers.items():
+                if k in self.layer_boxes:
+                    layers[k] = bool(on)
+                    self.layer_boxes[k].value = bool(on)
+
+    # -- filled from the state -----------------------------------------------------------------
+    def show_images(self, v: FrameView) -> None:
+        rgb, depth = v.images
+        self.rgb_image.image = drawing.annotated_rgb(rgb, v.record)
+        self.depth_image.image = drawing.coloured_depth(depth)
+
+    def show_frame(self, v: FrameView) -> None:
+        """The frame's table, the plot's marker and the status line."""
+        self.table.content = drawing.frame_table(v.record)
+        self.ate_plot.data = panels.plot_data(v.state)
+        self.ate_plot.scales = panels.plot_scales(v.state)
+        self.status.content = panels.status_line(v)
+
+    def show_ate(self, s: AppState) -> None:
+        self.ate_text.content = panels.ate_summary(s)
+
+    def show_tuning(self, change: Change, s: AppState) -> None:
+        self.tuning_status.content = panels.tuning_table(change)
+        self.show_ate(s)
+
+    def show_progress(self, what: str, share: float) -> None:
+        self.tuning_status.content = panels.tuning_progress(what, share)
+
+    def show_bookmarks(self, s: AppState) -> None:
+        self.bookmark_list.content = panels.bookmark_list(s.bookmarks)

@@ -1,0 +1,89 @@
+"""What the viewer's side panels say: the status line, the ATE plot's data and range, the ATE summary,
+the before/after table of a live change, the correction model's line and the bookmark list. Pure
+functions of the state; `app.viewer_gui` puts them in their widgets."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser.uplot as uplot
+
+if TYPE_CHECKING:
+    from app.state import AppState, Bookmark, Change
+    from app.viewer_scene import FrameView
+
+
+def metres(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3f} m"
+
+
+def status_line(v: FrameView) -> str:
+    s, i, record = v.state, v.i, v.record
+    err = s.errors(s.solution.trajectory)
+    e_now = "" if err is None or np.isnan(err[i]) else f", SLAM error here {err[i]:.3f} m"
+    corrected = v.poses["corrected"]
+    if corrected is not None:
+        d = corrected[i] - v.poses["estimate"][i]
+        e_now += f"; LSTM correction here ({d[0]:+.3f}, {d[1]:+.3f}) m, {np.degrees(d[2]):+.2f}°"
+    return (f"**frame {i} / {s.frames - 1}**, t = {record.stamp:.2f} s, {len(record.detections)} "
+            f"detections, {len(record.observations)} observed, "
+            f"{sum(a.new for a in record.associations)} new landmarks{e_now}")
+
+
+def plot_series() -> tuple:
+    return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke="#1e6ee6", width=1.5),
+            uplot.Series(label="corrected", stroke="#14aa3c", width=1.5),
+            uplot.Series(label="now", stroke="#ff7800", width=0, points={"show": True, "size": 9, "fill": "#ff7800"}))
+
+
+def plot_scales(s: AppState) -> dict:
+    """A y range of our own: uPlot's automatic one turns NaN when a series is all NaN (no model)."""
+    errs = [e for e in (s.errors(s.solution.trajectory), s.errors(s.corrected) if s.corrected is not None else None)
+            if e is not None and not np.isnan(e).all()]
+    top = max((float(np.nanmax(e)) for e in errs), default=0.0)
+    return {"x": {"time": False}, "y": {"range": [0.0, 1.1 * top if top > 0 else 1.0]}}
+
+
+def plot_data(s: AppState) -> tuple:
+    x = np.arange(s.frames, dtype=np.float64)
+    slam = s.errors(s.solution.trajectory)
+    slam = np.zeros(s.frames) if slam is None else slam
+    corr = s.errors(s.corrected) if s.corrected is not None else None
+    corr = np.full(s.frames, np.nan) if corr is None else corr
+    now = np.full(s.frames, np.nan)
+    now[s.frame] = 0.0 if np.isnan(slam[s.frame]) else slam[s.frame]
+    return (x, slam, corr, now)
+
+
+def ate_summary(s: AppState) -> str:
+    rows = [f"SLAM mean ATE: **{metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
+    if s.alignment == "none":
+        rows.append(f"odometry: {metres(s.mean_ate(s.solution.odometry))}")
+    if s.corrected is not None:
+        rows.append(f"corrected ({s.model_name}): **{metres(s.mean_ate(s.corrected))}**")
+    return "  \n".join(rows)
+
+
+def tuning_table(change: Change) -> str:
+    return (f"| | before | after |\n|---|---|---|\n"
+            f"| mean ATE | {metres(change.ate_before)} | **{metres(change.ate_after)}** |\n"
+            f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n"
+            f"re-solved in {change.seconds:.2f} s{' (segmentation re-run)' if change.frontend_rerun else ''}")
+
+
+def tuning_progress(what: str, share: float) -> str:
+    # After the front-end's last step comes the back-end's solve.
+    done = what == "re-segmenting" and share >= 1
+    return "_re-solving…_" if done else f"_{what}: {100 * share:.0f} %_"
+
+
+def correction_line(s: AppState, fixed: np.ndarray | None, took: float) -> str:
+    if fixed is None:
+        return "_no correction model_"
+    shift = np.linalg.norm(fixed[:, :2] - s.solution.trajectory[:, :2], axis=1)
+    return f"{s.model_name}: mean correction {shift.mean():.3f} m, largest {shift.max():.3f} m ({took:.2f} s)"
+
+
+def bookmark_list(bookmarks: list[Bookmark]) -> str:
+    return "\n".join(f"- frame {b.frame}: {b.note}" for b in bookmarks) or "_none_"
