@@ -16,7 +16,7 @@ from slam.associate import observation_information
 from slam.errors import InputError
 from slam.fileio import TumTrajectory, atomic_directory, read_json, read_tum_trajectory, to_json
 from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, wrap_angle, yaw_poses
-from slam.metrics import associate
+from slam.metrics import MIN_OBSERVATIONS, associate, landmark_position_errors
 from slam.pipeline import load_records
 from slam.run import open_run_sequence, run_settings_from_dict
 from slam.sources import Sequence
@@ -28,7 +28,6 @@ STAMP_MATCH = 1e-3  # seconds: the run's files write stamps to the microsecond
 # Metres and radians: a run's records hold the sequence's poses rounded to 1e-6; odometry noise and other
 # trajectories differ by far more.
 POSE_MATCH = 1e-4
-MIN_OBSERVATIONS = 3  # landmarks seen fewer times are not scored against the true objects (as metrics.json)
 
 # A fixed palette (tab10) so a label has the same colour in every export.
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
@@ -200,26 +199,6 @@ def reproject_landmarks(records: list[FrameRecord], poses: np.ndarray) -> list[M
         z = float(np.mean(heights[k])) if heights[k] else 0.0
         out.append(MapLandmark(k, labels[k], np.array([xy[0], xy[1], z]), cov, counts[k]))
     return out
-
-
-def landmark_position_errors(landmarks: list[tuple[str, np.ndarray, int]], world: dict | None,
-                             min_observations: int = MIN_OBSERVATIONS) -> dict | None:
-    """(label, position, observations) of each landmark against the true objects of a simulated
-    world: the distance (x-y) to the nearest true object of the same label, over the landmarks
-    seen at least `min_observations` times; None where there is nothing to score."""
-    if not world or not landmarks:
-        return None
-    objects = world["objects"]
-    dists = []
-    for label, position, observations in landmarks:
-        same = [np.hypot(o["x"] - position[0], o["y"] - position[1]) for o in objects if o["label"] == label]
-        if same and observations >= min_observations:
-            dists.append(min(same))
-    if not dists:
-        return None
-    d = np.array(dists)
-    return {"landmarks_scored": len(d), "mean": float(d.mean()), "median": float(np.median(d)), "max": float(d.max()),
-            "true_objects": len(objects)}
 
 
 def depth_points(depth: np.ndarray, camera: Camera, pose: np.ndarray, stride: int = 2,

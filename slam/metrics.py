@@ -2,7 +2,8 @@
 
 ATE is evo's APE on the translation part; RPE is evo's RPE on the translation part with a
 delta of one frame. Association, Umeyama alignment and the statistics follow evo so that the
-same files and options give the same numbers (checked against evo in the tests).
+same files and options give the same numbers (checked against evo in the tests). Beside them, the
+landmarks' position error against a simulated world (metrics.json's and map.json's landmark_error).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from slam.geometry import quat_to_matrix
 
 ALIGNMENTS = ("none", "se2", "se3")
 STAT_NAMES = ("max", "mean", "median", "min", "rmse", "sse", "std")
+MIN_OBSERVATIONS = 3  # landmarks seen fewer times are not scored against the true objects
 
 
 def associate(stamps_ref: np.ndarray, stamps_est: np.ndarray, max_diff: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -169,3 +171,23 @@ def rpe(
     e = np.linalg.inv(rel_q) @ rel_p
     errors = np.linalg.norm(e[:, :3, 3], axis=1)
     return TrajectoryError("RPE", "none", Stats.of(errors), errors, stamps_est[i_est][b], len(errors))
+
+
+def landmark_position_errors(landmarks: list[tuple[str, np.ndarray, int]], world: dict | None,
+                             min_observations: int = MIN_OBSERVATIONS) -> dict | None:
+    """(label, position, observations) of each landmark against the true objects of a simulated
+    world: the distance (x-y) to the nearest true object of the same label, over the landmarks
+    seen at least `min_observations` times; None where there is nothing to score."""
+    if not world or not landmarks:
+        return None
+    objects = world["objects"]
+    dists = []
+    for label, position, observations in landmarks:
+        same = [np.hypot(o["x"] - position[0], o["y"] - position[1]) for o in objects if o["label"] == label]
+        if same and observations >= min_observations:
+            dists.append(min(same))
+    if not dists:
+        return None
+    d = np.array(dists)
+    return {"landmarks_scored": len(d), "mean": float(d.mean()), "median": float(np.median(d)), "max": float(d.max()),
+            "true_objects": len(objects)}

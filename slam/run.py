@@ -14,7 +14,7 @@ from slam.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
 from slam.errors import InputError, warn
 from slam.fileio import TumTrajectory, atomic_directory, format_tum_trajectory, to_json
 from slam.geometry import Planarity, planarity, yaw_quat
-from slam.metrics import TrajectoryError, ate, rpe
+from slam.metrics import TrajectoryError, ate, landmark_position_errors, rpe
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, run_frontend, save_records, solve
 from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.sources import Sequence, depth_scale_hint, open_sequence
@@ -119,8 +119,6 @@ def relative_errors(solution: Solution) -> dict[str, TrajectoryError]:
 
 def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
     """Simulated sequences: each landmark's distance to the nearest true object of its label."""
-    from slam.mapping import landmark_position_errors
-
     return landmark_position_errors([(lm.label, lm.position, lm.observations) for lm in solution.landmarks], world)
 
 

@@ -11,7 +11,8 @@ import open3d as o3d
 import pytest
 from conftest import assert_clean_error, slamscope
 
-from slam.mapping import landmark_position_errors, open_run, poses_at_frames, reproject_landmarks
+from slam.mapping import open_run, poses_at_frames, reproject_landmarks
+from slam.metrics import landmark_position_errors
 from slam.sources import open_sequence
 from slam.types import Association, FrameRecord, Observation
 
