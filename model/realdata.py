@@ -17,16 +17,9 @@ import numpy as np
 from model.dataset import TrajectoryPair, write_dataset
 from slam.errors import InputError
 from slam.fileio import read_tum_trajectory
-from slam.geometry import base_poses_from_camera, matrix_to_quat, quat_to_matrix
-from slam.metrics import associate
+from slam.geometry import base_poses_from_camera, matrix_to_quat
+from slam.metrics import associate, se3_matrices
 from slam.reading import MAX_STAMP_DIFF, planar_at
-
-
-def _matrices(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    t = np.tile(np.eye(4), (len(xyz), 1, 1))
-    t[:, :3, :3] = quat_to_matrix(quat)
-    t[:, :3, 3] = xyz
-    return t
 
 
 def pair_from_tum(estimate: str | Path, ground_truth: str | Path, name: str | None = None) -> TrajectoryPair:
@@ -39,8 +32,8 @@ def pair_from_tum(estimate: str | Path, ground_truth: str | Path, name: str | No
         raise InputError(f"{estimate}: no pose within {MAX_STAMP_DIFF} s of a pose of {ground_truth}")
     k = int(np.argmin(i_est))
     first, at = int(i_est[k]), int(i_gt[k])
-    t_est = _matrices(est.xyz, est.quat)
-    anchor = _matrices(gt.xyz[at][None], gt.quat[at][None])[0] @ np.linalg.inv(t_est[first])
+    t_est = se3_matrices(est.xyz, est.quat)
+    anchor = se3_matrices(gt.xyz[at][None], gt.quat[at][None])[0] @ np.linalg.inv(t_est[first])
     in_world = anchor @ t_est
     slam = base_poses_from_camera(in_world[:, :3, 3], matrix_to_quat(in_world[:, :3, :3]))
     truth = planar_at(gt.stamps, gt.xyz, gt.quat, est.stamps, str(ground_truth), camera_frame=True)

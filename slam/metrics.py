@@ -139,7 +139,8 @@ def ate(
     return TrajectoryError("APE", align, Stats.of(errors), errors, stamps_est[i_est], len(i_ref), r, t)
 
 
-def _se3(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
+def se3_matrices(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    """(N,4,4) SE(3) matrices of poses given as positions (N,3) and TUM quaternions (N,4)."""
     t = np.tile(np.eye(4), (len(xyz), 1, 1))
     t[:, :3, :3] = quat_to_matrix(quat)
     t[:, :3, 3] = xyz
@@ -163,8 +164,8 @@ def rpe(
     i_ref, i_est = associate(stamps_ref, stamps_est, max_diff)
     if len(i_ref) <= delta:
         raise ValueError(f"need more than {delta} matched poses for RPE, found {len(i_ref)}")
-    q = _se3(xyz_ref[i_ref], quat_ref[i_ref])
-    p = _se3(xyz_est[i_est], quat_est[i_est])
+    q = se3_matrices(xyz_ref[i_ref], quat_ref[i_ref])
+    p = se3_matrices(xyz_est[i_est], quat_est[i_est])
     a, b = np.arange(0, len(q) - delta, delta), np.arange(delta, len(q), delta)
     rel_q = np.linalg.inv(q[a]) @ q[b]
     rel_p = np.linalg.inv(p[a]) @ p[b]
