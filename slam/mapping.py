@@ -15,10 +15,11 @@ from tqdm import tqdm
 from slam.associate import observation_information
 from slam.errors import InputError
 from slam.fileio import TumTrajectory, atomic_directory, read_json, read_tum_trajectory, to_json
-from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, wrap_angle, yaw_poses
+from slam.geometry import wrap_angle, yaw_poses
 from slam.metrics import MIN_OBSERVATIONS, associate, landmark_position_errors
 from slam.pipeline import load_records
 from slam.run import open_run_sequence, run_settings_from_dict
+from slam.segment import back_project
 from slam.sources import Sequence
 from slam.types import Camera, FrameRecord
 
@@ -208,8 +209,7 @@ def depth_points(depth: np.ndarray, camera: Camera, pose: np.ndarray, stride: in
     rays = camera.normalized_grid()[::stride, ::stride].reshape(-1, 2)
     z = depth[::stride, ::stride].reshape(-1).astype(np.float64)
     valid = (z > 0) & (z < max_range)
-    cam = np.column_stack([rays[valid, 0] * z[valid], rays[valid, 1] * z[valid], z[valid]])
-    base = cam @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
+    base = back_project(rays[valid], z[valid])
     c, s = np.cos(pose[2]), np.sin(pose[2])
     world = np.column_stack([pose[0] + c * base[:, 0] - s * base[:, 1], pose[1] + s * base[:, 0] + c * base[:, 1],
                              base[:, 2]])

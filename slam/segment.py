@@ -14,6 +14,13 @@ from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM
 from slam.types import Camera, Cluster, Detection, Observation
 
 
+def back_project(rays: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Depth samples through the camera and the mount: the normalised (undistorted) rays (N,2) of their
+    pixels at depths z (N,) metres to points (N,3) in the base frame (segmentation and the map export)."""
+    cam_pts = np.stack([rays[:, 0] * z, rays[:, 1] * z, z], axis=1)
+    return cam_pts @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
+
+
 class Segmenter(Protocol):
     def segment(self, depth: np.ndarray, detection: Detection) -> Cluster | None: ...
     def settings_dict(self) -> dict: ...
@@ -95,9 +102,7 @@ class EuclideanClusterSegmenter:
             return None
         i, j = np.nonzero(valid)  # row-major, as a boolean mask over the grid orders them
         u, v, z_valid = cols[j], rows[i], z[i, j]
-        rays = cam.normalized_grid()[v, u]  # undistorted where the camera has distortion
-        cam_pts = np.stack([rays[:, 0] * z_valid, rays[:, 1] * z_valid, z_valid], axis=1)
-        pts = cam_pts @ R_BASE_CAM.T + np.array([MOUNT_FORWARD, 0.0, MOUNT_HEIGHT])
+        pts = back_project(cam.normalized_grid()[v, u], z_valid)  # rays undistorted where the camera has distortion
         keep = pts[:, 2] > s.floor_height
         pts, u, v = pts[keep], u[keep], v[keep]
         if len(pts) < s.min_cluster_points:
