@@ -190,7 +190,7 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
 
 
 def _source(p: TrajectoryPair) -> str:
-    return str(p.params.get("source", p.name)) if isinstance(p.params, dict) else p.name
+    return str(p.params.get("window_of", p.name)) if isinstance(p.params, dict) else p.name
 
 
 def _by_source(pairs: list[TrajectoryPair]) -> dict[str, list[TrajectoryPair]]:
@@ -233,7 +233,7 @@ def random_window_split(pairs: list[TrajectoryPair], window: int, seed: int, sha
     `window - 1` before it) is dealt to train / validation / test at random, so a test window's
     poses are, all but one, inputs of training windows too. Each window becomes a pair of `window`
     poses (views into the trajectory, not copies) whose last pose is the one scored; its source
-    trajectory is kept in params["source"]."""
+    trajectory is kept in params["window_of"]."""
     rng = np.random.default_rng(seed)
     sets: tuple[list[TrajectoryPair], ...] = ([], [], [])
     for p in pairs:
@@ -242,7 +242,7 @@ def random_window_split(pairs: list[TrajectoryPair], window: int, seed: int, sha
         for e, k in zip(ends, which, strict=True):
             lo = e - window + 1
             sets[k].append(TrajectoryPair(f"{p.name}-w{e}", p.stamps[lo:e + 1], p.slam[lo:e + 1], p.ground_truth[lo:e + 1],
-                                          {"source": p.name}))
+                                          {"window_of": p.name}))
     if not all(sets):
         raise ValueError(f"too few windows of {window} poses for a 70/15/15 split by window")
     return sets
