@@ -16,7 +16,7 @@ import numpy as np
 from slam.checks import is_number, quoted
 from slam.errors import InputError
 from slam.live import LiveFrontEnd, Progress
-from slam.metrics import umeyama
+from slam.metrics import aligned_poses, mean_error, planar_alignment, position_errors
 from slam.pipeline import FrontEnd, Solution, default_cache_dir, resolve, solve
 from slam.run import RunSettings, frontend_for, open_run_sequence
 from slam.sources import Sequence
@@ -190,43 +190,36 @@ class AppState:
     def frames(self) -> int:
         return len(self.solution.records)
 
+    def _alignment_of(self, trajectory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """SE(2) that puts a SLAM estimate on the ground truth (identity for simulated runs)."""
+        if self.alignment == "se2" and self.ground_truth is not None:
+            return planar_alignment(trajectory, self.ground_truth)
+        return np.eye(3), np.zeros(3)
+
     def _alignment(self) -> tuple[np.ndarray, np.ndarray]:
-        """SE(2) that puts the SLAM estimate on the ground truth (identity for simulated runs)."""
-        gt = self.ground_truth
+        """The current solution's alignment, kept while it is the current one."""
         # Keyed by the solution object itself: an id() could be reused by a later solution.
         if self._align_cache and self._align_cache[0] is self.solution:
             return self._align_cache[1]
-        rt = (np.eye(3), np.zeros(3))
-        if self.alignment == "se2" and gt is not None:
-            ok = ~np.isnan(gt).any(axis=1)
-            if ok.sum() >= 3:
-                est = np.column_stack([self.solution.trajectory[ok, :2], np.zeros(ok.sum())])
-                ref = np.column_stack([gt[ok, :2], np.zeros(ok.sum())])
-                try:
-                    rt = umeyama(est, ref, dims=2)
-                except ValueError:
-                    pass
+        rt = self._alignment_of(self.solution.trajectory)
         self._align_cache = (self.solution, rt)
         return rt
 
     def aligned(self, poses: np.ndarray) -> np.ndarray:
         """Planar poses in the ground truth's frame (the SLAM estimate's alignment applied)."""
-        r, t = self._alignment()
-        if np.allclose(r, np.eye(3)) and not t.any():
-            return poses
-        yaw = np.arctan2(r[1, 0], r[0, 0])
-        xy = poses[:, :2] @ r[:2, :2].T + t[:2]
-        return np.column_stack([xy, poses[:, 2] + yaw])
+        return aligned_poses(poses, *self._alignment())
 
     def errors(self, poses: np.ndarray | None) -> np.ndarray | None:
         """Per-frame position error (m) against ground truth after the alignment; nan where none."""
-        if poses is None or self.ground_truth is None:
+        return None if poses is None else self._errors(poses, self._alignment())
+
+    def _errors(self, poses: np.ndarray, alignment: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+        if self.ground_truth is None:
             return None
-        return np.linalg.norm(self.aligned(poses)[:, :2] - self.ground_truth[:, :2], axis=1)
+        return position_errors(aligned_poses(poses, *alignment)[:, :2], self.ground_truth[:, :2])
 
     def mean_ate(self, poses: np.ndarray | None) -> float | None:
-        e = self.errors(poses)
-        return None if e is None or np.isnan(e).all() else float(np.nanmean(e))
+        return mean_error(self.errors(poses))
 
     # -- changes ------------------------------------------------------------------------------
     def live_frontend(self) -> LiveFrontEnd:

@@ -11,6 +11,7 @@ import numpy as np
 
 from slam.errors import InputError
 from slam.fileio import atomic_directory, read_json, to_json
+from slam.metrics import position_errors
 
 
 @dataclass
@@ -156,7 +157,7 @@ def load_dataset(folder: str | Path) -> list[TrajectoryPair]:
 def summary(pairs: list[TrajectoryPair]) -> str:
     rows = []
     for p in pairs:
-        err = np.linalg.norm(p.slam[:, :2] - p.ground_truth[:, :2], axis=1)
+        err = position_errors(p.slam[:, :2], p.ground_truth[:, :2])  # no alignment: both in the world frame
         rows.append(f"{p.name}: {len(p.stamps)} poses, SLAM mean ATE {err.mean():.3f} m")
     return "\n".join(rows)
 

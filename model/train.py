@@ -234,7 +234,9 @@ def blend(slam: np.ndarray, fixed: np.ndarray, gain: float) -> np.ndarray:
 
 def mean_ate(est: np.ndarray, gt: np.ndarray, start: int) -> float:
     """Mean ATE (no alignment: SLAM and ground truth share the world frame) from pose `start` on."""
-    return float(np.linalg.norm(est[start:, :2] - gt[start:, :2], axis=1).mean())
+    from slam.metrics import position_errors
+
+    return float(position_errors(est[start:, :2], gt[start:, :2]).mean())
 
 
 def fit_gain(model: nn.Module, settings: TrainSettings, norm: Normaliser, val_pairs) -> tuple[float, dict[str, float]]:

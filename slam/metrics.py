@@ -2,8 +2,11 @@
 
 ATE is evo's APE on the translation part; RPE is evo's RPE on the translation part with a
 delta of one frame. Association, Umeyama alignment and the statistics follow evo so that the
-same files and options give the same numbers (checked against evo in the tests). Beside them, the
-landmarks' position error against a simulated world (metrics.json's and map.json's landmark_error).
+same files and options give the same numbers (checked against evo in the tests). Beneath ATE, the
+pieces every ATE in slamscope is made of (the run's, the app's, the training's and the dataset's):
+an alignment (`fit_alignment`, `planar_alignment`), the per-pose position errors after it
+(`position_errors`) and their mean (`mean_error`). Beside them, the landmarks' position error against
+a simulated world (metrics.json's and map.json's landmark_error).
 """
 
 from __future__ import annotations
@@ -117,6 +120,57 @@ def _check_alignment(align: str) -> None:
         raise ValueError(f"alignment must be one of {', '.join(ALIGNMENTS)}, not {align!r}")
 
 
+def fit_alignment(est: np.ndarray, ref: np.ndarray, align: str) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of `align` that puts positions `est` on `ref` (N,3, paired row by row): the identity for
+    "none", else Umeyama's SE(2) ("se2") or SE(3) ("se3"); ValueError where the points are degenerate."""
+    _check_alignment(align)
+    if align == "none":
+        return np.eye(3), np.zeros(3)
+    return umeyama(est, ref, dims=2 if align == "se2" else 3)
+
+
+def planar_alignment(est: np.ndarray, ref: np.ndarray, min_pairs: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """The SE(2) alignment of planar poses `est` onto `ref` ((N,3) x, y, theta, frame by frame) over the
+    frames where `ref` has a pose (no nan): the identity where fewer than `min_pairs` have one, or where
+    their positions are degenerate (a best effort, for drawing and the app's errors)."""
+    ok = ~np.isnan(ref).any(axis=1)
+    if ok.sum() < min_pairs:
+        return np.eye(3), np.zeros(3)
+    try:
+        return fit_alignment(np.column_stack([est[ok, :2], np.zeros(ok.sum())]),
+                             np.column_stack([ref[ok, :2], np.zeros(ok.sum())]), "se2")
+    except ValueError:
+        return np.eye(3), np.zeros(3)
+
+
+def aligned_poses(poses: np.ndarray, rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """Planar poses (N,3) moved by a planar alignment (R, t) (their yaw turned with them); as they are
+    where it is the identity."""
+    if np.allclose(rotation, np.eye(3)) and not translation.any():
+        return poses
+    yaw = np.arctan2(rotation[1, 0], rotation[0, 0])
+    xy = poses[:, :2] @ rotation[:2, :2].T + translation[:2]
+    return np.column_stack([xy, poses[:, 2] + yaw])
+
+
+def position_errors(est: np.ndarray, ref: np.ndarray, rotation: np.ndarray | None = None,
+                    translation: np.ndarray | None = None) -> np.ndarray:
+    """Each pose's position error |ref - (R est + t)| (metres), row by row over the columns given (x-y of
+    planar poses, or x-y-z); no alignment where `rotation` is None; nan where either has no pose."""
+    if rotation is not None:
+        d = est.shape[1]
+        est = est @ rotation[:d, :d].T + translation[:d]
+    return np.linalg.norm(ref - est, axis=1)
+
+
+def mean_error(errors: np.ndarray | None) -> float | None:
+    """The mean of per-pose errors over the poses that have one (nan: no reference there); None where
+    none has."""
+    if errors is None or np.isnan(errors).all():
+        return None
+    return float(np.nanmean(errors))
+
+
 def ate(
     stamps_ref: np.ndarray,
     xyz_ref: np.ndarray,
@@ -131,11 +185,8 @@ def ate(
     if len(i_ref) == 0:
         raise ValueError(f"no timestamps match within {max_diff} s")
     ref, est = xyz_ref[i_ref], xyz_est[i_est]
-    r, t = np.eye(3), np.zeros(3)
-    if align != "none":
-        r, t = umeyama(est, ref, dims=2 if align == "se2" else 3)
-        est = est @ r.T + t
-    errors = np.linalg.norm(ref - est, axis=1)
+    r, t = fit_alignment(est, ref, align)
+    errors = position_errors(est, ref, *((r, t) if align != "none" else ()))
     return TrajectoryError("APE", align, Stats.of(errors), errors, stamps_est[i_est], len(i_ref), r, t)
 
 

@@ -14,7 +14,7 @@ from evo.core import sync
 from evo.tools import file_interface
 
 from slam.fileio import read_tum_trajectory
-from slam.metrics import associate, ate, rpe, umeyama
+from slam.metrics import aligned_poses, associate, ate, mean_error, planar_alignment, position_errors, rpe, umeyama
 
 SEQUENCES = ["360", "slam", "slam2"]
 
@@ -85,6 +85,34 @@ def test_se2_alignment_recovers_a_planar_rigid_motion() -> None:
     stamps = np.arange(50.0)
     assert ate(stamps, moved, stamps, pts, "se2").stats.max < 1e-9
     assert ate(stamps, moved, stamps, pts, "none").stats.mean > 1.0
+
+
+def test_planar_alignment_and_position_errors_as_the_app_uses_them() -> None:
+    """The app's ATE: the SE(2) alignment over the frames with ground truth, the per-frame errors after
+    it (nan where there is none) and their mean; the identity where too few frames have ground truth."""
+    rng = np.random.default_rng(1)
+    truth = np.column_stack([rng.uniform(-3, 3, (40, 2)), rng.uniform(-np.pi, np.pi, 40)])
+    a, shift = -0.4, np.array([0.5, 2.0])
+    c, s = np.cos(a), np.sin(a)
+    est = np.column_stack([truth[:, :2] @ np.array([[c, -s], [s, c]]).T + shift, truth[:, 2] + a])
+    truth[[3, 7]] = np.nan  # frames without ground truth
+    r, t = planar_alignment(est, truth)
+    moved = aligned_poses(est, r, t)
+    errors = position_errors(moved[:, :2], truth[:, :2])
+    assert np.isnan(errors[[3, 7]]).all() and np.nanmax(errors) < 1e-9
+    assert np.allclose(np.delete(moved, [3, 7], axis=0), np.delete(truth, [3, 7], axis=0), atol=1e-9)
+    assert mean_error(errors) < 1e-9 and mean_error(np.full(4, np.nan)) is None
+    # The same errors as position_errors with the alignment given to it, and as ate with se2.
+    assert np.allclose(position_errors(est[:, :2], truth[:, :2], r, t), errors, equal_nan=True)
+    ok = ~np.isnan(truth).any(axis=1)
+    stamps = np.arange(40.0)
+    xyz = np.column_stack([truth[ok, :2], np.zeros(ok.sum())])
+    assert ate(stamps[ok], xyz, stamps, np.column_stack([est[:, :2], np.zeros(40)]), "se2").stats.mean \
+        == pytest.approx(mean_error(errors), abs=1e-12)
+    few = np.full_like(truth, np.nan)
+    few[:2] = truth[:2]
+    r, t = planar_alignment(est, few)
+    assert np.array_equal(r, np.eye(3)) and not t.any() and aligned_poses(est, r, t) is est
 
 
 def test_evaluate_command_matches_evo(tmp_path) -> None:
