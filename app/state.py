@@ -102,7 +102,9 @@ class Bookmark:
 
 @dataclass
 class Change:
-    """What one live change did: the ATE before and after, and how long it took."""
+    """What one live change did: the ATE and landmarks before and after, and how long the re-solve took.
+    Both sides come from one solver: a side that is the iSAM2 seed, compared with a batch re-solve, is
+    the batch re-solve at the seed settings (AppState.retune)."""
 
     ate_before: float | None
     ate_after: float | None
@@ -221,6 +223,20 @@ class AppState:
     def mean_ate(self, poses: np.ndarray | None) -> float | None:
         return mean_error(self.errors(poses))
 
+    def _mean_ate_of(self, solution: Solution) -> float | None:
+        """A solution's mean ATE after its own alignment (what mean_ate says of it while it is the current one)."""
+        return mean_error(self._errors(solution.trajectory, self._alignment_of(solution.trajectory)))
+
+    def _batch_seed(self, frontend: FrontEnd, initial: Solution) -> Solution:
+        """The seed settings re-solved in batch from the seed's trajectory, as any other values of the live
+        parameters are: what stands for the iSAM2 seed in a before/after comparison with a batch
+        re-solve, so that the two sides differ in their parameters only (solved once per front-end)."""
+        cached = getattr(self, "_batch_seeded", None)
+        if cached is None or cached[0] is not frontend:
+            seed = Tuning.seed_settings(self.settings)
+            cached = self._batch_seeded = (frontend, resolve(frontend, initial.trajectory, seed.association, seed.backend))
+        return cached[1]
+
     # -- changes ------------------------------------------------------------------------------
     def live_frontend(self) -> LiveFrontEnd:
         """What front-end changes re-run from (slam.live): the front-end the state opened with, and per
@@ -233,9 +249,9 @@ class AppState:
     def retune(self, tuning: Tuning, progress: Progress | None = None) -> Change:
         """Re-solve with new parameters from the cached front-end (segmentation re-run only when
         its own parameters changed, `progress(what, share)` hearing how far it is); the previous
-        solution is kept for comparison."""
+        solution is kept for comparison. The Change compares like with like (see Change)."""
         t0 = time.perf_counter()
-        before, landmarks_before = self.mean_ate(self.solution.trajectory), len(self.solution.landmarks)
+        before, frontend_before, seed_before = self.solution, self.frontend, self.initial
         rerun = any(getattr(tuning, k) != getattr(self.tuning, k) for k in Tuning.FRONTEND)
         live = self.live_frontend() if rerun else None  # made (if not yet) before the settings change
         self.settings = tuning.applied(self.settings)
@@ -244,8 +260,17 @@ class AppState:
                              else frontend_for(self.sequence, self.settings, self.cache_dir, progress=False))
         self.previous, self.solution = self.solution, self._solution()
         self.corrected = None
-        change = Change(before, self.mean_ate(self.solution.trajectory), time.perf_counter() - t0, rerun,
-                        landmarks_before, len(self.solution.landmarks))
+        seconds = time.perf_counter() - t0
+        # One solver on both sides of the table: where one side is the iSAM2 seed and the other a batch
+        # re-solve, the seed's side is the batch re-solve at the seed settings (not timed: not the change's).
+        after = self.solution
+        if (before is seed_before) != (after is self.initial):
+            if before is seed_before:
+                before = self._batch_seed(frontend_before, seed_before)
+            else:
+                after = self._batch_seed(self.frontend, self.initial)
+        change = Change(self._mean_ate_of(before), self._mean_ate_of(after), seconds, rerun,
+                        len(before.landmarks), len(after.landmarks))
         self.last_change = change
         return change
 

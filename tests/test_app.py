@@ -15,7 +15,7 @@ from conftest import assert_clean_error, free_port, slamscope, wait_until
 
 from app.navigator import changed_association_frames, next_frame, unclustered_frames
 from app.session import open_session, read_session, session_of, write_session
-from app.state import AppState, Bookmark
+from app.state import AppState, Bookmark, Tuning
 from slam.errors import InputError
 
 
@@ -53,6 +53,25 @@ def test_retune_re_solves_and_keeps_the_previous_solution(state: AppState) -> No
     assert again.ate_after == pytest.approx(loose.ate_after)
     assert np.allclose(state.solution.trajectory, before.trajectory)
     state.retune(base)
+
+
+def test_the_before_and_after_of_a_change_come_from_one_solver(opened_state: AppState, drift_sequence: Path) -> None:
+    """The app opens on the iSAM2 seed, and a change re-solves in batch: the table's "before" is then the
+    batch re-solve at the seed settings, not iSAM2's solution; likewise the "after" of a change back to them."""
+    from slam.pipeline import resolve
+
+    fresh = AppState.open(drift_sequence, cache_dir=opened_state.cache_dir)
+    assert fresh.solution is fresh.initial
+    seed = Tuning.seed_settings(fresh.settings)
+    batch = resolve(fresh.frontend, fresh.initial.trajectory, seed.association, seed.backend)
+    change = fresh.retune(replace(fresh.tuning, threshold=0.5))
+    assert change.ate_before == pytest.approx(fresh.mean_ate(batch.trajectory), abs=1e-12)
+    assert change.landmarks_before == len(batch.landmarks)
+    assert fresh.previous is fresh.initial  # what the navigator compares with is still the solution shown
+    back = fresh.retune(replace(Tuning.from_settings(seed), min_confidence=seed.association.min_confidence))
+    assert fresh.solution is fresh.initial
+    assert back.ate_before == pytest.approx(change.ate_after, abs=1e-12)
+    assert back.ate_after == pytest.approx(change.ate_before, abs=1e-12) and back.landmarks_after == len(batch.landmarks)
 
 
 def test_confidence_filter_drops_observations(state: AppState) -> None:
