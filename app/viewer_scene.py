@@ -22,8 +22,7 @@ if TYPE_CHECKING:
     import viser
 
     from app.state import AppState
-    from slam.pipeline import Landmark
-    from slam.types import FrameRecord
+    from slam.types import FrameRecord, Landmark
 
 COLOURS = {"odometry": (200, 60, 60), "estimate": (30, 110, 230), "corrected": (20, 170, 60), "ground_truth": (20, 20, 20)}
 LAYERS = ("odometry", "estimate", "corrected", "corrections", "ground_truth", "point_cloud", "clusters", "landmarks", "ellipses",

@@ -3,24 +3,32 @@ otherwise a new landmark. Mahalanobis gating (chi-square) is an option."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-from slam.types import Association, Observation
+from slam.types import Association, Landmark, Observation
 
 CHI2_2DOF_99 = 9.21
 
 
 @dataclass
 class LandmarkMap:
-    """The back-end's current landmarks: ids, labels, positions (K,2), covariances (K,2,2) or None."""
+    """The associator's view of the back-end's current landmarks, as columns for matching them all at
+    once: ids, labels, positions (K,2), covariances (K,2,2) or None. Made from the landmark records
+    (`of`), or directly in tests."""
 
     ids: list[int] = field(default_factory=list)
     labels: list[str] = field(default_factory=list)
     positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     covariances: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, landmarks: Sequence[Landmark]) -> LandmarkMap:
+        return cls([lm.id for lm in landmarks], [lm.label for lm in landmarks],
+                   np.array([lm.position for lm in landmarks], dtype=float).reshape(-1, 2))
 
 
 class Associator(Protocol):

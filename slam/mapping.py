@@ -21,7 +21,7 @@ from slam.pipeline import load_records
 from slam.run import open_run_sequence, run_settings_from_dict
 from slam.segment import back_project
 from slam.sources import Sequence
-from slam.types import Camera, FrameRecord
+from slam.types import Camera, FrameRecord, Landmark
 
 TRAJECTORIES = {"estimate": "estimate.txt", "odometry": "odometry.txt", "groundtruth": "groundtruth.txt",
                 "corrected": "corrected.txt"}
@@ -47,7 +47,7 @@ class RunFolder:
     records: list[FrameRecord]
     settings: dict
     metrics: dict
-    landmarks: list[dict]  # landmarks.json: id, label, position (x, y), covariance, observations, first_frame
+    landmarks: list[Landmark]  # landmarks.json (the solution's), as written
 
     @property
     def stamps(self) -> np.ndarray:
@@ -142,8 +142,17 @@ def open_run(path: str | Path) -> RunFolder:
     if not records:
         raise InputError(f"{path / 'records'}: the run has no frames")
     metrics = read_json(path / "metrics.json") if (path / "metrics.json").is_file() else {}
-    landmarks = read_json(path / "landmarks.json").get("landmarks", []) if (path / "landmarks.json").is_file() else []
+    landmarks = read_landmarks(path / "landmarks.json") if (path / "landmarks.json").is_file() else []
     return RunFolder(path, records, read_json(path / "settings.json"), metrics, landmarks)
+
+
+def read_landmarks(path: Path) -> list[Landmark]:
+    """A run's landmarks.json (what slam.run.write_run writes: Landmark.as_dict of each), or one InputError."""
+    try:
+        return [Landmark.from_dict(d) for d in read_json(path).get("landmarks", [])]
+    except (AttributeError, KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{path}: expected a 'landmarks' list of id, label, position, covariance, observations "
+                         f"and first_frame ({type(e).__name__}: {e})") from None
 
 
 def poses_at_frames(traj: TumTrajectory, stamps: np.ndarray) -> np.ndarray:
@@ -154,30 +163,28 @@ def poses_at_frames(traj: TumTrajectory, stamps: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass
-class MapLandmark:
-    id: int
-    label: str
-    position: np.ndarray  # (3,) x, y (least squares over its observations) and the mean height of its clusters
-    covariance: np.ndarray  # (2,2) of x, y given the poses (the observations' sigmas only)
-    observations: int  # observations used: those at frames with a pose
-
-    def as_dict(self) -> dict:
-        return {"id": self.id, "label": self.label, "position": [round(float(v), 5) for v in self.position],
-                "covariance": [[round(float(v), 8) for v in row] for row in self.covariance],
-                "observations": self.observations}
+def map_entry(lm: Landmark) -> dict:
+    """What map.json holds of a re-estimated landmark: its position with its height, x-y covariance and
+    observations (as many digits as map.json has always had)."""
+    return {"id": lm.id, "label": lm.label,
+            "position": [round(float(v), 5) for v in (*lm.position, lm.height or 0.0)],
+            "covariance": [[round(float(v), 8) for v in row] for row in lm.covariance],
+            "observations": lm.observations}
 
 
-def reproject_landmarks(records: list[FrameRecord], poses: np.ndarray) -> list[MapLandmark]:
+def reproject_landmarks(records: list[FrameRecord], poses: np.ndarray) -> list[Landmark]:
     """Each landmark re-estimated from the observations the run associated with it, seen from
     `poses` (one per record, nan where none): the weighted least-squares point, each
     observation's point weighted by its information (range sigma along the ray, bearing sigma
-    across it). With the poses fixed this is the landmark's own maximum-likelihood position."""
+    across it). With the poses fixed this is the landmark's own maximum-likelihood position; its
+    covariance is that of x, y given the poses (the observations' sigmas only), its observations and
+    first frame those at frames with a pose, its height the mean of its clusters' (0 where none)."""
     info: dict[int, np.ndarray] = {}
     vec: dict[int, np.ndarray] = {}
     heights: dict[int, list[float]] = {}
     labels: dict[int, str] = {}
     counts: dict[int, int] = {}
+    first: dict[int, int] = {}
     for r, pose in zip(records, poses, strict=True):
         if not np.isfinite(pose).all():
             continue
@@ -188,6 +195,7 @@ def reproject_landmarks(records: list[FrameRecord], poses: np.ndarray) -> list[M
             info[a.landmark] = info.get(a.landmark, np.zeros((2, 2))) + lam
             vec[a.landmark] = vec.get(a.landmark, np.zeros(2)) + lam @ point
             labels.setdefault(a.landmark, o.label)
+            first.setdefault(a.landmark, r.index)
             counts[a.landmark] = counts.get(a.landmark, 0) + 1
             cluster = r.clusters[o.detection] if o.detection < len(r.clusters) else None
             heights.setdefault(a.landmark, [])
@@ -198,7 +206,7 @@ def reproject_landmarks(records: list[FrameRecord], poses: np.ndarray) -> list[M
         cov = np.linalg.inv(info[k])
         xy = cov @ vec[k]
         z = float(np.mean(heights[k])) if heights[k] else 0.0
-        out.append(MapLandmark(k, labels[k], np.array([xy[0], xy[1], z]), cov, counts[k]))
+        out.append(Landmark(k, labels[k], xy, cov, counts[k], first[k], z))
     return out
 
 
@@ -251,7 +259,7 @@ def depth_cloud(sequence: Sequence, indices: list[int], poses: np.ndarray, voxel
 @dataclass
 class MapResult:
     trajectory: str
-    landmarks: list[MapLandmark]
+    landmarks: list[Landmark]
     cloud_points: int
     cloud_frames: int
     errors: dict  # "estimate" and "reprojected": landmark_position_errors, where the world is known
@@ -284,25 +292,25 @@ def export_map(run: RunFolder, trajectory: str, out: Path, voxel: float = 0.05, 
     world = sequence.world
     errors = {}
     if world is not None and run.in_world_frame:
-        own = landmark_position_errors([(lm["label"], np.array(lm["position"]), lm["observations"])
-                                        for lm in run.landmarks], world)
+        own = landmark_position_errors(run.landmarks, world)
         if own:
             errors["estimate"] = own
     if world is not None and (trajectory == "groundtruth" or run.in_world_frame):
-        again = landmark_position_errors([(lm.label, lm.position, lm.observations) for lm in landmarks], world)
+        again = landmark_position_errors(landmarks, world)
         if again:
             errors["reprojected"] = again
-    own_positions = {lm["id"]: lm["position"] for lm in run.landmarks}
+    own_positions = {lm.id: lm.position.tolist() for lm in run.landmarks}
     summary = {"run": str(run.path), "trajectory": trajectory, "trajectory_source": source,
                "frame": "world" if trajectory == "groundtruth" or run.in_world_frame else f"the {trajectory} trajectory's own",
                "frames": len(run.records), "frames_with_pose": int(with_pose.sum()),
                "cloud": {"file": "map.ply", "points": len(cloud.points), "frames": len(picked), "every": every,
                          "voxel": voxel},
                "landmarks_file": "landmarks.ply",
-               "landmarks": [{**lm.as_dict(), "estimate_position": own_positions.get(lm.id)} for lm in landmarks]}
+               "landmarks": [{**map_entry(lm), "estimate_position": own_positions.get(lm.id)} for lm in landmarks]}
     if errors:
         summary["landmark_error"] = {**errors, "min_observations": MIN_OBSERVATIONS}
-    lm_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array([lm.position for lm in landmarks]).reshape(-1, 3)))
+    lm_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
+        np.array([[*lm.position, lm.height] for lm in landmarks]).reshape(-1, 3)))
     lm_cloud.colors = o3d.utility.Vector3dVector(np.array([label_colour(lm.label) for lm in landmarks]).reshape(-1, 3) / 255.0)
     with atomic_directory(out, "map", [run.path, getattr(sequence, "path", None)]) as tmp:
         for name, pc in (("map.ply", cloud), ("landmarks.ply", lm_cloud)):

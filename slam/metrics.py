@@ -11,11 +11,13 @@ a simulated world (metrics.json's and map.json's landmark_error).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from slam.geometry import quat_to_matrix
+from slam.types import Landmark
 
 ALIGNMENTS = ("none", "se2", "se3")
 STAT_NAMES = ("max", "mean", "median", "min", "rmse", "sse", "std")
@@ -225,18 +227,19 @@ def rpe(
     return TrajectoryError("RPE", "none", Stats.of(errors), errors, stamps_est[i_est][b], len(errors))
 
 
-def landmark_position_errors(landmarks: list[tuple[str, np.ndarray, int]], world: dict | None,
+def landmark_position_errors(landmarks: Sequence[Landmark], world: dict | None,
                              min_observations: int = MIN_OBSERVATIONS) -> dict | None:
-    """(label, position, observations) of each landmark against the true objects of a simulated
-    world: the distance (x-y) to the nearest true object of the same label, over the landmarks
-    seen at least `min_observations` times; None where there is nothing to score."""
+    """Landmarks against the true objects of a simulated world: the distance (x-y) to the nearest true
+    object of the same label, over the landmarks seen at least `min_observations` times; None where
+    there is nothing to score."""
     if not world or not landmarks:
         return None
     objects = world["objects"]
     dists = []
-    for label, position, observations in landmarks:
-        same = [np.hypot(o["x"] - position[0], o["y"] - position[1]) for o in objects if o["label"] == label]
-        if same and observations >= min_observations:
+    for lm in landmarks:
+        x, y = lm.position[0], lm.position[1]
+        same = [np.hypot(o["x"] - x, o["y"] - y) for o in objects if o["label"] == lm.label]
+        if same and lm.observations >= min_observations:
             dists.append(min(same))
     if not dists:
         return None

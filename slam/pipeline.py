@@ -23,7 +23,7 @@ from slam.fileio import temporary_sibling
 from slam.geometry import compose, matrix_to_quat
 from slam.segment import ObservationSettings, Segmenter, observe, plausible_range
 from slam.sources import Sequence, frames_ahead
-from slam.types import Association, Cluster, Detection, FrameRecord, Observation
+from slam.types import Association, Cluster, Detection, FrameRecord, Landmark, Observation
 
 FRONTEND_VERSION = 2
 
@@ -208,21 +208,6 @@ def load_records(folder: Path) -> list[FrameRecord]:
 
 
 @dataclass
-class Landmark:
-    id: int
-    label: str
-    position: np.ndarray
-    covariance: np.ndarray
-    observations: int
-    first_frame: int
-
-    def as_dict(self) -> dict:
-        return {"id": self.id, "label": self.label, "position": [round(float(v), 6) for v in self.position],
-                "covariance": [[round(float(v), 9) for v in row] for row in self.covariance],
-                "observations": self.observations, "first_frame": self.first_frame}
-
-
-@dataclass
 class Solution:
     records: list[FrameRecord]  # the front-end's records with associations and online estimates
     trajectory: np.ndarray  # (N,3) smoothed estimate after the last frame
@@ -258,18 +243,16 @@ def associate_and_solve(frontend: FrontEnd, associator: Associator, backend: Bac
     Frame by frame: the back-end says where the frame is (`predict`); the associator matches its
     observations there against the back-end's landmarks (with their covariances when it gates by
     them); the frame goes into the back-end with its associations, less those a repair took out of
-    the graph. Here, and only here, are landmark ids handed out (never one twice), and each
-    landmark's label, observation count and first frame kept. The map is refreshed from the
-    back-end after a frame that associated something or a repair that removed a landmark of it.
+    the graph. Here, and only here, are landmark ids handed out (never one twice), each landmark's
+    record (slam.types.Landmark: label, observation count, first frame) made and kept. The records'
+    positions, and the associator's view of them (LandmarkMap.of), are refreshed from the back-end
+    after a frame that associated something or a repair that removed a landmark of it.
     At the end (`finish`): the trajectory and the landmarks still in the graph; each record keeps
     the associations of those landmarks, and its estimate and landmark positions are the back-end's
     right after the frame where it gives them (iSAM2), else the final ones (the batch). Every
     observation in the records is used (`solve` and `resolve` first leave out the unconfident)."""
-    landmarks = LandmarkMap()
-    row: dict[int, int] = {}  # landmark id -> its row in landmarks.positions
-    labels: dict[int, str] = {}  # in the order made
-    counts: dict[int, int] = {}
-    first: dict[int, int] = {}
+    made: dict[int, Landmark] = {}  # every landmark made here, by id in the order made
+    landmarks = LandmarkMap()  # the associator's view of those in the back-end's map
     steps: list[tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]] = []  # per record
     next_id = 0
     for r in tqdm(frontend.records, desc="back-end", unit="frame", disable=not progress):
@@ -281,17 +264,18 @@ def associate_and_solve(frontend: FrontEnd, associator: Associator, backend: Bac
         added = backend.add(r, pose, assocs)
         kept = [a for a in assocs if a.landmark not in added.dropped]
         for a in kept:
-            counts[a.landmark] = counts.get(a.landmark, 0) + 1
             if a.new:
-                first[a.landmark] = r.index
-                labels[a.landmark] = r.observations[a.observation].label
+                made[a.landmark] = Landmark(a.landmark, r.observations[a.observation].label, np.full(2, np.nan),
+                                            np.full((2, 2), np.nan), 0, r.index)
+            made[a.landmark].observations += 1
         if kept or added.removed & set(landmarks.ids):
             ids, positions = backend.landmarks()
-            landmarks = LandmarkMap(ids, [labels[k] for k in ids], positions)
-            row = {k: j for j, k in enumerate(ids)}
+            for k, position in zip(ids, positions, strict=True):
+                made[k].position = position
+            landmarks = LandmarkMap.of([made[k] for k in ids])
         seen = {}
         if added.estimate is not None:
-            seen = {a.landmark: landmarks.positions[row[a.landmark]].copy() for a in kept}
+            seen = {a.landmark: made[a.landmark].position.copy() for a in kept}
         steps.append((kept, added.estimate, seen))
     result = backend.finish()
     final = result.landmarks
@@ -302,9 +286,10 @@ def associate_and_solve(frontend: FrontEnd, associator: Associator, backend: Bac
             estimate, seen = result.trajectory[i], {a.landmark: final[a.landmark] for a in assocs}
         out.append(replace(r, associations=assocs, estimate=estimate,
                            landmarks={k: v for k, v in seen.items() if k in final}))
-    nan = np.full((2, 2), np.nan)
-    kept_landmarks = [Landmark(k, label, final[k], result.covariances.get(k, nan), counts[k], first[k])
-                      for k, label in labels.items() if k in final]
+    kept_landmarks = [lm for k, lm in made.items() if k in final]
+    for lm in kept_landmarks:
+        lm.position = final[lm.id]
+        lm.covariance = result.covariances.get(lm.id, lm.covariance)  # else nan: the back-end gave none
     settings = {"associator": associator.settings_dict(), "backend": backend.settings_dict()}
     return Solution(out, result.trajectory, kept_landmarks, settings, result.pose_covariances, result.repairs)
 

@@ -119,7 +119,7 @@ def relative_errors(solution: Solution) -> dict[str, TrajectoryError]:
 
 def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
     """Simulated sequences: each landmark's distance to the nearest true object of its label."""
-    return landmark_position_errors([(lm.label, lm.position, lm.observations) for lm in solution.landmarks], world)
+    return landmark_position_errors(solution.landmarks, world)
 
 
 def camera_planarity(sequence: Sequence, solution: Solution) -> tuple[str, Planarity] | None:

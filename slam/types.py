@@ -137,6 +137,34 @@ class Association:
 
 
 @dataclass
+class Landmark:
+    """One landmark: the one record the solution, the run folder (landmarks.json), the map export and the
+    app read; the associator matches against a column view of these (slam.associate.LandmarkMap)."""
+
+    id: int
+    label: str
+    position: np.ndarray  # (2,) x, y in the world (the solution's estimate, or re-estimated along a trajectory)
+    covariance: np.ndarray  # (2,2) of x, y (nan where the back-end gave none)
+    observations: int  # how many observations it holds
+    first_frame: int  # the frame of its first observation
+    height: float | None = None  # mean height of its clusters, where computed (the map export)
+
+    def as_dict(self) -> dict:
+        """What a run's landmarks.json holds of it."""
+        return {"id": self.id, "label": self.label, "position": [round(float(v), 6) for v in self.position],
+                "covariance": [[round(float(v), 9) for v in row] for row in self.covariance],
+                "observations": self.observations, "first_frame": self.first_frame}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Landmark:
+        """The inverse of as_dict (KeyError, TypeError or ValueError where `d` is not one)."""
+        position, covariance = np.array(d["position"], dtype=float), np.array(d["covariance"], dtype=float)
+        if position.shape != (2,) or covariance.shape != (2, 2):
+            raise ValueError("expected a position (x, y) and a 2x2 covariance")
+        return cls(int(d["id"]), str(d["label"]), position, covariance, int(d["observations"]), int(d["first_frame"]))
+
+
+@dataclass
 class FrameRecord:
     """What happened at one frame: the one record the viewer, exports and tests read."""
 

@@ -82,6 +82,7 @@ def test_reprojection_recovers_a_point_seen_from_known_poses() -> None:
         records.append(FrameRecord(i, i / 30, np.zeros(3), [], [None], [obs], [Association(0, 7, i == 0, np.nan)]))
     (lm,) = reproject_landmarks(records, poses)
     assert lm.id == 7 and lm.label == "chair" and lm.observations == 3  # the frame without a pose is left out
+    assert lm.first_frame == 0 and lm.height == 0.0  # no clusters: no height seen
     assert np.allclose(lm.position[:2], point, atol=1e-9)
     moved = reproject_landmarks(records, poses + np.array([0.5, 0.0, 0.0]))[0]  # a shifted trajectory moves the map
     assert np.allclose(moved.position[:2], point + [0.5, 0.0], atol=1e-9)
@@ -92,8 +93,7 @@ def test_landmarks_along_ground_truth_beat_those_along_drifting_odometry(drift_r
     world = open_sequence(run.settings["sequence"]).world
 
     def error(trajectory: str) -> dict:
-        found = reproject_landmarks(run.records, run.poses(trajectory))
-        return landmark_position_errors([(lm.label, lm.position, lm.observations) for lm in found], world)
+        return landmark_position_errors(reproject_landmarks(run.records, run.poses(trajectory)), world)
 
     gt, odometry, estimate = error("groundtruth"), error("odometry"), error("estimate")
     assert gt["median"] < 0.1
@@ -101,6 +101,24 @@ def test_landmarks_along_ground_truth_beat_those_along_drifting_odometry(drift_r
     assert estimate["median"] < odometry["median"]
     # Along the estimate, the re-estimated landmarks are close to the run's own (iSAM2 solved both).
     assert abs(estimate["median"] - drift_run[1]["landmark_error"]["median"]) < 0.05
+
+
+def test_a_run_folder_reads_back_the_landmarks_it_wrote(drift_run: tuple[Path, dict], tmp_path: Path) -> None:
+    """landmarks.json holds the solution's landmark records, and reads back as the same records: written
+    again they are the same bytes; a damaged file is one InputError naming it."""
+    from slam.errors import InputError
+    from slam.fileio import to_json
+
+    run = open_run(drift_run[0])
+    written = (drift_run[0] / "landmarks.json").read_text()
+    assert len(run.landmarks) == drift_run[1]["landmarks"] > 0
+    assert to_json({"landmarks": [lm.as_dict() for lm in run.landmarks]}) == written
+    assert all(lm.position.shape == (2,) and lm.covariance.shape == (2, 2) for lm in run.landmarks)
+    copy = tmp_path / "run"
+    shutil.copytree(drift_run[0], copy)
+    (copy / "landmarks.json").write_text(json.dumps({"landmarks": [{"id": 0, "label": "chair"}]}))
+    with pytest.raises(InputError, match="landmarks.json"):
+        open_run(copy)
 
 
 def test_poses_at_frames_leave_frames_without_a_pose_nan(drift_run: tuple[Path, dict]) -> None:
@@ -183,7 +201,8 @@ def test_corrected_map_needs_corrected_txt_or_a_model(drift_run: tuple[Path, dic
     summary = json.loads((out / "map.json").read_text())
     assert summary["trajectory_source"] == "corrected.txt"
     along_estimate = reproject_landmarks(open_run(run_dir).records, open_run(run_dir).poses("estimate"))
-    assert np.allclose([lm["position"] for lm in summary["landmarks"]], [lm.position for lm in along_estimate], atol=1e-4)
+    assert np.allclose([lm["position"] for lm in summary["landmarks"]], [[*lm.position, lm.height] for lm in along_estimate],
+                       atol=1e-4)
 
 
 @pytest.mark.parametrize("args,needles", [
