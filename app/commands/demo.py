@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import app.commands.run as run_command
 from app.argtypes import COUNT, ZERO_OR_MORE
 
 
@@ -17,9 +18,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import main  # the whole command line, run again (not at import: app.cli imports this)
+    """`slamscope run SEQUENCE --out OUT` on the demo sequence: the run command's own parser (so its
+    defaults) and function, called directly (the command line's error handling is the caller's)."""
     from app.demo import demo_sequence
 
     sequence = demo_sequence(args.frames, args.seed)
     out = args.out or sequence.parent / f"run-seed{args.seed}-{args.frames}"
-    return main(["run", str(sequence), "--out", str(out)])
+    parser = argparse.ArgumentParser(prog="slamscope")
+    run_command.add_parser(parser.add_subparsers())
+    run_args = parser.parse_args(["run", str(sequence), "--out", str(out)])
+    return run_command.run(run_args)
