@@ -129,6 +129,24 @@ def check_form(settings: TrainSettings) -> None:
                          f"not the {settings.architecture} network on {settings.encoding}")
 
 
+class EarlyStopping:
+    """Keeps the best model's weights by a validation score (lower is better) and says when to stop:
+    `patience` epochs without a better one, or the wall-clock budget spent."""
+
+    def __init__(self, settings: TrainSettings, start: float) -> None:
+        self.patience, self.minutes, self.start = settings.patience, settings.max_minutes, start
+        self.best, self.best_state, self.since = np.inf, None, 0
+
+    def done(self, score: float, model: nn.Module) -> bool:
+        if score < self.best:
+            self.best, self.since = score, 0
+            self.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            self.since += 1
+        over = bool(self.minutes) and time.monotonic() - self.start > 60 * self.minutes
+        return self.since >= self.patience or over
+
+
 def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True) -> Trained:
     from tqdm import tqdm
 
@@ -158,8 +176,9 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
     yt, yv = as_tensor(norm.forward_target(y_train)), as_tensor(norm.forward_target(y_val))
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
     loss_fn = training_loss(settings.encoding, norm, dev)
-    best, best_state, since, history = np.inf, None, 0, []
+    history: list[dict] = []
     start = time.monotonic()
+    stopping = EarlyStopping(settings, start)
     bar = tqdm(range(settings.epochs), desc=f"train {settings.architecture}", unit="epoch", disable=not progress)
     for epoch in bar:
         model.train()
@@ -175,21 +194,14 @@ def train(train_pairs, val_pairs, settings: TrainSettings, progress: bool = True
         val = evaluate_loss(model, xv, yv, loss_fn)
         history.append({"epoch": epoch + 1, "train_mae": total / len(xt), "val_mae": val})
         bar.set_postfix(train=f"{total / len(xt):.4f}", val=f"{val:.4f}")
-        if val < best:
-            best, since = val, 0
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        else:
-            since += 1
-        if since >= settings.patience:
-            break
-        if settings.max_minutes and time.monotonic() - start > 60 * settings.max_minutes:
+        if stopping.done(val, model):
             break
     bar.close()
-    model.load_state_dict(best_state)
+    model.load_state_dict(stopping.best_state)
     model = model.cpu()
     gain, by_gain = fit_gain(model, settings, norm, val_pairs)
     meta = {"architecture": settings.architecture, "parameters": parameter_count(model), "epochs_run": len(history),
-            "best_val_mae": best, "train_windows": len(xt), "val_windows": len(xv), "device": str(dev),
+            "best_val_mae": stopping.best, "train_windows": len(xt), "val_windows": len(xv), "device": str(dev),
             "seconds": round(time.monotonic() - start, 1), "gain": gain, "val_mean_ate_by_gain": by_gain}
     return Trained(model, replace(settings, gain=gain), norm, history, meta)
 
@@ -521,8 +533,9 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
     drift = DriftLoss(norm)
     weights = torch.as_tensor(norm.target_units() * np.array([1.0, 1.0, THETA_LEVER["increments"]]), dtype=torch.float32)
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
-    best, best_state, since, history = np.inf, None, 0, []
+    history: list[dict] = []
     start = time.monotonic()
+    stopping = EarlyStopping(settings, start)
     bar = tqdm(range(settings.epochs), desc=f"train {settings.architecture} (stream)", unit="epoch", disable=not progress)
     for epoch in bar:
         model.train()
@@ -556,20 +569,13 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
                         "val_mae": _stream_loss(model, val_pairs, norm, weights, settings),
                         "val_mean_ate": val_ate})
         bar.set_postfix(train=f"{total / steps:.5f}", val_ate=f"{val_ate:.4f}")
-        if val_ate < best:
-            best, since = val_ate, 0
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        else:
-            since += 1
-        if since >= settings.patience:
-            break
-        if settings.max_minutes and time.monotonic() - start > 60 * settings.max_minutes:
+        if stopping.done(val_ate, model):
             break
     bar.close()
-    model.load_state_dict(best_state)
+    model.load_state_dict(stopping.best_state)
     gain, by_gain = fit_gain(model, settings, norm, val_pairs)
     meta = {"architecture": settings.architecture, "form": "stream", "parameters": parameter_count(model),
-            "epochs_run": len(history), "best_val_mean_ate": best, "train_steps": int(mt.sum()), "device": "cpu",
+            "epochs_run": len(history), "best_val_mean_ate": stopping.best, "train_steps": int(mt.sum()), "device": "cpu",
             "seconds": round(time.monotonic() - start, 1), "gain": gain, "val_mean_ate_by_gain": by_gain}
     return Trained(model, replace(settings, gain=gain), norm, history, meta)
 
