@@ -22,7 +22,7 @@ def main() -> None:
     torch.manual_seed(0)
     t = np.linspace(0, 12 * np.pi, 4600)
     slam = np.column_stack([4 * np.cos(t), 3 * np.sin(t), np.angle(np.exp(1j * (t + np.pi / 2)))])
-    settings = TrainSettings()
+    settings = TrainSettings(encoding="absolute")  # the windowed form, as the paper
     x, y = windows_of([TrajectoryPair("bench", t, slam, slam, {})], settings)
     norm = Normaliser.fit(x, y, settings.encoding)
     model = build("stacked", settings.window)

@@ -111,6 +111,10 @@ class Trained:
     def correct(self, slam: np.ndarray, gain: float | None = None, bf16: bool = False) -> np.ndarray:
         """`slam` corrected (see `correct`), with the model's fitted gain unless `gain` is given."""
         settings = self.settings if gain is None else replace(self.settings, gain=gain)
+        if bf16 and settings.encoding == "increments":
+            raise InputError("bfloat16 is for models that correct each pose on its own: this one integrates its corrected "
+                             "motions, so bfloat16's rounding adds up to centimetres within a few hundred poses; run it in "
+                             "float32 (drop --bf16)")
         return correct(self.model, settings, self.normaliser, slam, bf16=bf16)
 
 

@@ -126,7 +126,7 @@ def test_random_window_split_deals_single_windows_and_rewards_memorising() -> No
 
     pairs = circle_pairs(4, 6)
     train_p, val_p, test_p = random_window_split(pairs, window=10, seed=0)
-    every = [(p.params["source"], p.name) for p in train_p + val_p + test_p]
+    every = [(p.params["window_of"], p.name) for p in train_p + val_p + test_p]
     assert len(every) == len(set(every)) == sum(len(p.slam) - 9 for p in pairs)  # each window in exactly one set
     assert all(len(p.slam) == 10 for p in test_p)
     assert 0.6 < len(train_p) / len(every) < 0.8 and 0.1 < len(test_p) / len(every) < 0.2
@@ -209,8 +209,14 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
             assert key in shipped.metadata, key
         assert shipped.metadata["settings"]["window"] == shipped.settings.window and 0.0 <= shipped.settings.gain <= 1.0
         poses = circle(120)
-        exact, fast = shipped.correct(poses, gain=1.0), shipped.correct(poses, gain=1.0, bf16=True)
-        assert np.abs(fast[:, :2] - exact[:, :2]).max() < 0.01  # bfloat16: millimetres for the relative encoding
+        exact = shipped.correct(poses, gain=1.0)
+        assert np.isfinite(exact).all() and not np.allclose(exact, poses)
+        if shipped.settings.encoding == "increments":  # integrated motions: bfloat16's rounding would add up
+            with pytest.raises(InputError, match="float32"):
+                shipped.correct(poses, bf16=True)
+        else:
+            fast = shipped.correct(poses, gain=1.0, bf16=True)
+            assert np.abs(fast[:, :2] - exact[:, :2]).max() < 0.01  # bfloat16: millimetres for the relative encoding
     gt = circle(200)
     est = tmp_path / "est.txt"
     est.write_text(format_tum_trajectory(TumTrajectory(np.arange(200) / 30.0, np.column_stack([gt[:, :2], np.zeros(200)]),
@@ -348,3 +354,23 @@ def test_the_stream_form_on_the_calibration_starts_at_it_and_round_trips(tmp_pat
     assert np.allclose(load_checkpoint(tmp_path / "c.pt").correct(test.slam), trained.correct(test.slam))
     with pytest.raises(InputError, match="calibration base is for the stream form only"):
         train(train_p, val_p, TrainSettings(base="calibration", epochs=1), progress=False)
+
+
+def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_saw() -> None:
+    """Issue 9's bar, re-measured from the repository: the shipped paper-room model on the held-out
+    test trajectories of the dataset it was made from (its JSON names them; it trained on others and
+    chose its gain on others again) takes the mean ATE to at most half the SLAM input's."""
+    from model.dataset import load_dataset
+    from model.shipped import shipped_model
+    from model.train import mean_ate
+
+    shipped = load_checkpoint(shipped_model("paper-room"))
+    data = shipped.metadata["training_data"]
+    test_names = set(shipped.metadata["scores"]["test"])
+    assert test_names and not test_names & set(shipped.metadata["scores"]["train"])
+    pairs = [p for p in load_dataset(Path(__file__).parents[1] / data["folder"]) if p.name in test_names]
+    assert len(pairs) == len(test_names) >= 10
+    start = shipped.first_corrected
+    before = np.mean([mean_ate(p.slam, p.ground_truth, start) for p in pairs])
+    after = np.mean([mean_ate(shipped.correct(p.slam), p.ground_truth, start) for p in pairs])
+    assert after <= 0.5 * before, (before, after)

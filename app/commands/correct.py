@@ -14,7 +14,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, help="checkpoint (.pt, with its .json beside it) or a shipped model's name; "
                    "default: the shipped model for --world")
     p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
-    p.add_argument("--bf16", action="store_true", help="run the network in bfloat16 (faster on CPUs with AMX; ~mm changes)")
+    p.add_argument("--bf16", action="store_true", help="run a windowed network in bfloat16 (faster on CPUs with AMX; ~mm "
+                   "changes); models that integrate their motions (the shipped ones) run in float32")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=run)
 
