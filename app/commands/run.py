@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.argtypes import NON_NEGATIVE, POSITIVE, PROBABILITY, ZERO_OR_MORE, integer
+from app.commands.common import override
 from slam.errors import InputError
 from slam.presets import PRESETS
 
@@ -64,30 +65,12 @@ def run(args: argparse.Namespace) -> int:
         from slam.presets import apply_run_preset
 
         apply_run_preset(s, args.preset)
-    if args.yolo_size is not None:
-        s.yolo.input_size = args.yolo_size
-    if args.confidence is not None:
-        s.yolo.confidence = args.confidence
-        s.detector.min_confidence = args.confidence
-    if args.assoc_threshold is not None:
-        s.association.threshold = args.assoc_threshold
+    override(s, args, {"yolo_size": "yolo.input_size", "confidence": ("yolo.confidence", "detector.min_confidence"),
+                       "assoc_threshold": "association.threshold", "gate": "association.gate",
+                       "robust": "backend.robust", "miss_rate": "detector.miss_rate", "box_jitter": "detector.box_jitter",
+                       "false_positives": "detector.false_positive_rate", "label_confusion": "detector.label_confusion",
+                       "detector_seed": "detector.seed", "cluster_tolerance": "segmentation.cluster_tolerance"})
     s.association.mahalanobis = args.mahalanobis
-    if args.gate is not None:
-        s.association.gate = args.gate
-    if args.robust:
-        s.backend.robust = args.robust
-    if args.miss_rate is not None:
-        s.detector.miss_rate = args.miss_rate
-    if args.box_jitter is not None:
-        s.detector.box_jitter = args.box_jitter
-    if args.false_positives is not None:
-        s.detector.false_positive_rate = args.false_positives
-    if args.label_confusion is not None:
-        s.detector.label_confusion = args.label_confusion
-    if args.detector_seed is not None:
-        s.detector.seed = args.detector_seed
-    if args.cluster_tolerance is not None:
-        s.segmentation.cluster_tolerance = args.cluster_tolerance
     metrics, errors = run(args.sequence, args.out, s, cache_dir=args.cache_dir, use_cache=not args.no_cache,
                           progress=not args.quiet)
     if metrics["odometry_source"] != "wheel":

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.argtypes import COUNT, SYSTEMATIC_ERROR, ZERO_OR_MORE
+from app.commands.common import override
 from slam.presets import PRESETS
 
 
@@ -34,10 +35,8 @@ def run(args: argparse.Namespace) -> int:
         from slam.presets import apply_simulation_preset
 
         apply_simulation_preset(settings, args.preset)
-    if args.wheel_radius_error is not None:
-        settings.odometry_noise.wheel_radius_error = args.wheel_radius_error
-    if args.wheelbase_error is not None:
-        settings.odometry_noise.wheelbase_error = args.wheelbase_error
+    override(settings, args, {"wheel_radius_error": "odometry_noise.wheel_radius_error",
+                              "wheelbase_error": "odometry_noise.wheelbase_error"})
     out = simulate(settings, args.out)
     print(f"wrote {out}")
     return 0
