@@ -2,7 +2,7 @@
 most 1 s in float32), for the shipped model (the stream form) and, given `--windowed CKPT`, for the
 paper's windowed form; and the training work of one pass over the same poses in each form.
 
-    .venv/bin/python bench/bench_correct.py [--windowed model/results/paper-preset/stacked.pt]
+    .venv/bin/python bench/bench_correct.py [--windowed CKPT (e.g. an experiment's stacked.pt)]
 
 The whole command is timed (a fresh process each time: Python, torch, the checkpoint), on a long
 and on a 60-pose trajectory; the difference is what the 4,600 poses cost. Ratios come from one run.
@@ -56,7 +56,7 @@ def command_cost(model: str, folder: Path) -> tuple[float, float]:
 
 def training_pass(model_name: str) -> None:
     """One pass of training over the same 4,600 poses: the windowed form (every window, batch 100) and
-    the stream form (one sequence, chunks of 200): poses trained on per second."""
+    the stream form (one sequence, chunks of TrainSettings.chunk): poses trained on per second."""
     import torch
 
     from model.dataset import TrajectoryPair
@@ -84,15 +84,16 @@ def training_pass(model_name: str) -> None:
     ys = torch.as_tensor(norm.forward_target(targets)[None], dtype=torch.float32)
     start = time.perf_counter()
     state = None
-    for c in range(0, POSES, 200):
+    for c in range(0, POSES, settings.chunk):
         opt.zero_grad()
-        out, state = model.stream(xs[:, c:c + 200], state)
+        out, state = model.stream(xs[:, c:c + settings.chunk], state)
         state = [(h.detach(), s.detach()) for h, s in state]
-        torch.nn.functional.l1_loss(out, ys[:, c:c + 200]).backward()
+        torch.nn.functional.l1_loss(out, ys[:, c:c + settings.chunk]).backward()
         opt.step()
     stream = time.perf_counter() - start
     print(f"training, one pass over {POSES:,} poses ({torch.get_num_threads()} threads): windowed {windowed:.2f} s "
-          f"({len(xt):,} windows of 30, batch 100), stream {stream:.2f} s (chunks of 200): {windowed / stream:.1f} x less "
+          f"({len(xt):,} windows of 30, batch 100), stream {stream:.2f} s (chunks of {settings.chunk}): "
+          f"{windowed / stream:.1f} x less "
           "time per pass in the stream form")
 
 

@@ -222,3 +222,18 @@ def test_the_grid_covers_the_room_and_layers_toggle_by_visibility(state: AppStat
         state.live_frontend().prepare()  # the pass the viewer began on opening, done before it closes
     finally:
         viewer.close()
+
+
+def test_the_shipped_lstm_session_shows_a_correction_closer_to_the_truth(tmp_path: Path) -> None:
+    """sessions/lstm-correction.json: a paper-preset drive no model saw, opened as a user would (its
+    demo sequence simulated on first use); the shipped model's corrected trajectory is the one the
+    ATE plot's second curve draws, and it is much closer to the ground truth than iSAM2's."""
+    from app.session import open_session
+
+    path = Path(__file__).parents[1] / "sessions" / "lstm-correction.json"
+    state, session = open_session(path)
+    assert session.model == "paper-room" and session.sequence["demo"]["preset"] == "paper"
+    assert state.settings.backend.robust == "none"  # the preset's back-end, from the session
+    slam, corrected = state.mean_ate(state.solution.trajectory), state.mean_ate(state.correct())
+    assert slam > 0.17 and corrected < 0.5 * slam, (slam, corrected)  # the paper's band, and issue 9's bar
+    assert f"iSAM2 {slam:.3f} m" in session.description and f"model ({state.model.describe()}" in session.description
