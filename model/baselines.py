@@ -101,11 +101,7 @@ class MotionCalibration:
 
 
 def train_calibration(train_pairs) -> MotionCalibration:
-    slam = [motions(p.slam)[1:] for p in train_pairs]
-    if not sum(len(m) for m in slam):
-        raise ValueError("no training trajectory has two poses")
-    truth = [motions(p.ground_truth)[1:] for p in train_pairs]
-    return MotionCalibration(fit_calibration(np.concatenate(slam), np.concatenate(truth)))
+    return MotionCalibration(fit_calibration(train_pairs))
 
 
 def correct_calibration(model: MotionCalibration, slam: np.ndarray) -> np.ndarray:

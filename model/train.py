@@ -27,6 +27,7 @@ from model.windows import (
     encode_targets,
     fit_calibration,
     integrate,
+    motion_corrections,
     motions,
     window_indices,
 )
@@ -437,9 +438,7 @@ def base_motions(slam: np.ndarray, settings: TrainSettings) -> np.ndarray:
 def stream_arrays(pair, settings: TrainSettings) -> tuple[np.ndarray, np.ndarray]:
     """The stream form's inputs (SLAM's per-frame motions) and targets (the corrections of the base
     motions) along a pair."""
-    target = motions(pair.ground_truth) - base_motions(pair.slam, settings)
-    target[:, 2] = wrap_angle(target[:, 2])
-    return motions(pair.slam), target
+    return motions(pair.slam), motion_corrections(base_motions(pair.slam, settings), pair.ground_truth)
 
 
 def _padded(pairs, norm: Normaliser, settings: TrainSettings) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -525,9 +524,7 @@ def train_stream(train_pairs, val_pairs, settings: TrainSettings, progress: bool
         settings = replace(settings, base=loaded.settings.base, calibration=loaded.settings.calibration)
     else:
         if settings.base == "calibration":
-            slam = np.concatenate([motions(p.slam)[1:] for p in train_pairs])
-            truth = np.concatenate([motions(p.ground_truth)[1:] for p in train_pairs])
-            settings = replace(settings, calibration=fit_calibration(slam, truth).tolist())
+            settings = replace(settings, calibration=fit_calibration(train_pairs).tolist())
         inputs, targets = zip(*(stream_arrays(p, settings) for p in train_pairs), strict=True)
         norm = Normaliser.fit(np.concatenate(inputs)[:, None], np.concatenate(targets), "increments")
         model = build(settings.architecture, settings.window, **settings.overrides)

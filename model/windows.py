@@ -8,7 +8,7 @@ window's last SLAM heading plus the wrapped difference to it, so a turn through 
 step instead of a 2 pi jump, and all headings lie within (-2 pi, 2 pi], the fixed range theta is
 normalised over. A prediction's heading is wrapped back to (-pi, pi].
 
-Three encodings:
+Four encodings:
 - "absolute" (the paper, kept as the reference): (x, y, theta) in the world; the output is the
   corrected pose, which the network must learn to reproduce from scratch.
 - "relative" (ours): each pose of the window in the frame of its last pose, and the output is the
@@ -68,10 +68,23 @@ def integrate(first: np.ndarray, motion: np.ndarray) -> np.ndarray:
     return out
 
 
-def fit_calibration(slam_motion: np.ndarray, true_motion: np.ndarray) -> np.ndarray:
-    """(4, 3) least-squares affine map from SLAM's motions to the true ones (rows: dx, dy, dtheta, 1)."""
-    design = np.column_stack([slam_motion, np.ones(len(slam_motion))])
-    coefficients, *_ = np.linalg.lstsq(design, true_motion, rcond=None)
+def motion_corrections(base: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """(N, 3) what turns each of the `base` motions (SLAM's, or calibrated ones) into the true motion
+    of the ground truth `gt`, theta wrapped (row 0, no motion, is zero)."""
+    out = motions(gt) - base
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
+def fit_calibration(pairs) -> np.ndarray:
+    """(4, 3) least-squares affine map from SLAM's motions to the true ones over the pairs' motions
+    (rows: dx, dy, dtheta, 1)."""
+    slam = [motions(p.slam)[1:] for p in pairs]
+    if not sum(len(m) for m in slam):
+        raise ValueError("no training trajectory has two poses")
+    truth = np.concatenate([motions(p.ground_truth)[1:] for p in pairs])
+    design = np.column_stack([np.concatenate(slam), np.ones(len(truth))])
+    coefficients, *_ = np.linalg.lstsq(design, truth, rcond=None)
     return coefficients
 
 
@@ -111,10 +124,7 @@ def encode_targets(slam: np.ndarray, gt: np.ndarray, window: int, encoding: str,
         out[:, 2] = wrap_angle(out[:, 2])
         return out
     if encoding == "increments":
-        before = np.maximum(ends - 1, 0)  # pose 0 made no motion
-        out = between(gt[before], truth) - between(slam[before], last)
-        out[:, 2] = wrap_angle(out[:, 2])
-        return out
+        return motion_corrections(motions(slam), gt)[ends]
     return between(last, truth)
 
 
