@@ -1,327 +1,260 @@
-"""The pipeline: a front-end pass (detect, segment, observe) that is cached per sequence and
-settings, and a back-end pass over its records: one association loop (`associate_and_solve`) with
-the associator and the back-end passed in, as iSAM2 frame by frame (`solve`) or as the live batch
-re-solve from a given trajectory (`resolve`)."""
+"""`slamscope run`: the whole pipeline over a sequence, written to a run folder atomically."""
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-import shutil
+import time
 from collections.abc import Callable
-from contextlib import closing
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from slam.associate import AssociationSettings, Associator, LandmarkMap, NearestNeighbourAssociator
-from slam.backend import Backend, BackendSettings, BatchBackend, ISAM2Backend, Repair
-from slam.detect import Detector
-from slam.fileio import temporary_sibling
-from slam.geometry import compose, matrix_to_quat
-from slam.segment import ObservationSettings, Segmenter, observe, plausible_range
-from slam.sources import Sequence, frames_ahead
-from slam.types import Association, Cluster, Detection, FrameRecord, Landmark, Observation
-
-FRONTEND_VERSION = 2
-
-
-def default_cache_dir() -> Path:
-    base = os.environ.get("SLAMSCOPE_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "slamscope")
-    return Path(base)
+from slam.associate import AssociationSettings
+from slam.backend import BackendSettings
+from slam.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
+from slam.errors import InputError, warn
+from slam.fileio import TumTrajectory, atomic_directory, format_tum_trajectory, to_json
+from slam.geometry import Planarity, planarity, yaw_quat
+from slam.metrics import TrajectoryError, ate, landmark_position_errors, rpe
+from slam.pipeline import FrontEnd, Solution, default_cache_dir, run_frontend, save_records, solve
+from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
+from slam.sources import Sequence, depth_scale_hint, open_sequence
+from slam.yolo import YoloSettings
 
 
 @dataclass
-class FrontEnd:
-    """The front-end's result for a whole sequence: one record per frame with detections,
-    clusters and observations (no associations or estimates yet)."""
-
-    records: list[FrameRecord]
-    settings: dict
-    key: str
-
-    @property
-    def odometry_source(self) -> str:
-        return "visual (open3d RGB-D odometry)" if "visual_odometry" in self.settings else "wheel"
-
-
-def frontend_key(sequence: Sequence, settings: dict) -> str:
-    blob = json.dumps({"version": FRONTEND_VERSION, "sequence": sequence.fingerprint(), **settings}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:20]
-
-
-def frontend_settings(detector: dict, segmenter: Segmenter, observation: ObservationSettings) -> dict:
-    """What a front-end pass depends on besides the sequence (and visual odometry's settings, where it
-    runs), the detector's settings given as its settings_dict: what the pass's cache key is made of."""
-    return {"detector": detector, "segmenter": segmenter.settings_dict(), "observation": asdict(observation)}
+class RunSettings:
+    detector: SimulatedDetectorSettings = field(default_factory=SimulatedDetectorSettings)
+    segmentation: SegmentationSettings = field(default_factory=SegmentationSettings)
+    observation: ObservationSettings = field(default_factory=ObservationSettings)
+    association: AssociationSettings = field(default_factory=AssociationSettings)
+    backend: BackendSettings = field(default_factory=BackendSettings)
+    align: str | None = None  # None: "none" for simulated sequences (known start), else "se2"
+    detector_name: str = "auto"
+    yolo: YoloSettings = field(default_factory=YoloSettings)
+    classes: str | None = None  # class names file for an ONNX detector
+    camera_file: Path | None = None  # intrinsics that override the sequence's
+    topics: dict[str, str] | None = None  # ROS bag topic names that override the TUM ones
+    depth_scale: float | None = None  # depth PNG units per metre (None: the camera file's, else TUM's 5000)
+    restamp: float | None = None  # Hz: stamp frame i at i / restamp (lists whose stamps are unusable)
+    preset: str | None = None  # slam.presets: the bundle the settings started from
 
 
-def detections_file(sequence: Sequence, detector: Detector, cache_dir: Path) -> Path:
-    """Where the detector's detections on the sequence are cached (keyed by the detector and its
-    settings, so a change of segmentation settings never runs YOLO again)."""
-    key = hashlib.sha256(json.dumps({"sequence": sequence.fingerprint(), **detector.settings_dict()},
-                                    sort_keys=True).encode()).hexdigest()[:20]
-    return cache_dir / f"detections-{key}.jsonl"
+def open_run_sequence(path: str | Path, settings: RunSettings) -> Sequence:
+    """The sequence read the way the run settings say (camera file, bag topics, depth scale,
+    re-stamping): the one way a run, the app and the exports open a run's sequence."""
+    return open_sequence(path, settings.camera_file, settings.topics, settings.depth_scale, settings.restamp)
 
 
-def observations_of(detections: list[Detection], clusters: list[Cluster | None],
-                    settings: ObservationSettings) -> list[Observation]:
-    """A frame's observations: one per cluster, but a cluster at a range no camera measures (bad depth)
-    is kept in the record and not observed."""
-    return [o for o in (observe(c, k, detections[k].label, settings) for k, c in enumerate(clusters) if c is not None)
-            if plausible_range(o, settings)]
+def detector_name(sequence: Sequence, settings: RunSettings) -> str:
+    """The detector the settings name for the sequence ('auto' resolved: simulated where the sequence
+    has its world, else yolo)."""
+    if settings.detector_name == "auto":
+        return "simulated" if sequence.world is not None else "yolo"
+    return settings.detector_name
 
 
-def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, observation: ObservationSettings,
-                 cache_dir: Path | None = None, progress: bool = True,
+def make_detector(sequence: Sequence, settings: RunSettings) -> Detector:
+    """The detector by name: 'simulated' (needs a simulated sequence), 'yolo' (YOLOv3-tiny),
+    'onnx:PATH' (a YOLOv5/YOLOv8 ONNX export, with --classes), or 'auto' (simulated where the
+    sequence has its world, else yolo)."""
+    name = detector_name(sequence, settings)
+    if name == "simulated":
+        if sequence.world is None:
+            raise InputError(f"{sequence.name}: the simulated detector needs a simulated sequence (world.json); "
+                             "use --detector yolo")
+        labels = {int(o["id"]): str(o["label"]) for o in sequence.world["objects"]}
+        return SimulatedDetector(labels, settings.detector)
+    from slam.yolo import YoloDetector
+
+    if name == "yolo":
+        from slam.weights import weights_dir
+
+        # Weights live in the user's cache whatever folder the front-end cache uses.
+        return YoloDetector(weights_dir(default_cache_dir()), settings.yolo)
+    if name.startswith("onnx:"):
+        return YoloDetector.from_onnx(Path(name[5:]), settings.classes, settings.yolo)
+    raise InputError(f"unknown detector {name!r}; expected auto, simulated, yolo or onnx:PATH")
+
+
+def frontend_for(sequence: Sequence, settings: RunSettings, cache_dir: Path | None, progress: bool,
                  report: Callable[[str, float], None] | None = None) -> FrontEnd:
-    """Detect, segment and observe every frame, or load the cached result of an identical pass;
-    `report("front-end", share)` hears how far it is (the app's page shows it while it prepares)."""
-    settings = frontend_settings(detector.settings_dict(), segmenter, observation)
-    vo = None
-    if sequence.odometry is None:
-        # No wheel odometry (TUM folders have none): visual odometry, never the ground truth.
-        from slam.visual_odometry import RgbdOdometry
-
-        vo = RgbdOdometry(sequence.camera)
-        settings["visual_odometry"] = vo.settings_dict()
-    key = frontend_key(sequence, settings)
-    folder = cache_dir / f"frontend-{key}" if cache_dir else None
-    if folder is not None and (folder / "frames.jsonl").exists():
-        try:
-            return FrontEnd(load_records(folder), settings, key)
-        except (OSError, ValueError, KeyError):
-            pass  # a damaged cache is recomputed
-    odometry = sequence.odometry
-    gt = sequence.ground_truth
-    pose = np.zeros(3)
-    det_file = detections_file(sequence, detector, cache_dir) if cache_dir else None
-    cached = load_detections(det_file) if det_file is not None and det_file.exists() else {}
-    fresh = False
-    records = []
-    # The images each frame will need, decoded ahead on other threads (depth always; the detector's
-    # own only where its detections are not cached; colour for visual odometry).
-    reads = tuple(getattr(detector, "reads", ("rgb",)))
-
-    def images(i: int) -> tuple[str, ...]:
-        return ("depth", *(reads if i not in cached else ()), *(("rgb",) if vo is not None else ()))
-
-    # The context closes the bar on an error, so the error prints on a line of its own.
-    with tqdm(total=len(sequence), desc="front-end", unit="frame", disable=not progress) as bar, \
-            closing(frames_ahead(sequence, images)) as frames:
-        for i, frame in enumerate(frames):
-            depth = frame.depth()
-            failure, camera_pose = None, None
-            if vo is not None:
-                step = vo.step(frame.rgb(), depth)
-                pose, failure = compose(pose, step.delta)[0], step.failure
-                camera_pose = np.concatenate([vo.camera_pose[:3, 3], matrix_to_quat(vo.camera_pose[:3, :3])])
-            if i in cached:
-                detections = cached[i]
-            else:
-                detections = cached[i] = detector.detect(frame)
-                fresh = True
-            clusters = [segmenter.segment(depth, d) for d in detections]
-            observations = observations_of(detections, clusters, observation)
-            odo = pose.copy() if odometry is None else odometry[i].copy()
-            records.append(FrameRecord(i, frame.stamp, odo, detections, clusters, observations,
-                                       ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy(),
-                                       odometry_failure=failure, camera_pose=camera_pose))
-            bar.update()
-            if report is not None:
-                report("front-end", (i + 1) / len(sequence))
-    if det_file is not None and fresh:
-        save_detections(cached, det_file)
-    if folder is not None:
-        save_records(records, folder)
-    return FrontEnd(records, settings, key)
+    detector = make_detector(sequence, settings)
+    segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
+    return run_frontend(sequence, detector, segmenter, settings.observation, cache_dir, progress, report)
 
 
-def load_detections(path: Path) -> dict[int, list[Detection]]:
-    try:
-        out = {}
-        with open(path) as f:
-            for line in f:
-                d = json.loads(line)
-                out[int(d["frame"])] = [Detection.from_dict(x) for x in d["detections"]]
-        return out
-    except (OSError, ValueError, KeyError):
-        return {}  # a damaged cache is recomputed
+def planar_tum(stamps: np.ndarray, poses: np.ndarray) -> TumTrajectory:
+    return TumTrajectory(stamps, np.column_stack([poses[:, :2], np.zeros(len(poses))]), yaw_quat(poses[:, 2]))
 
 
-def save_detections(detections: dict[int, list[Detection]], path: Path) -> None:
-    from slam.fileio import atomic_write_text
-
-    lines = [json.dumps({"frame": i, "detections": [d.as_dict() for d in ds]}) for i, ds in sorted(detections.items())]
-    atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def save_records(records: list[FrameRecord], folder: Path) -> None:
-    """frames.jsonl (one FrameRecord a line) and clusters.npz (every cluster's points), atomically."""
-    tmp = temporary_sibling(folder)  # records/ gets the permissions of the rest of the run folder
-    try:
-        points, offsets = [], [0]
-        with open(tmp / "frames.jsonl", "w") as f:
-            for r in records:
-                f.write(json.dumps(r.as_dict()) + "\n")
-                for c in r.clusters:
-                    if c is not None:
-                        points.append(c.points)
-                        offsets.append(offsets[-1] + len(c.points))
-        np.savez(tmp / "clusters.npz", points=np.concatenate(points) if points else np.zeros((0, 3), np.float32),
-                 offsets=np.array(offsets))
-        if folder.exists():
-            shutil.rmtree(folder)
-        os.replace(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+def ground_truth_tum(solution: Solution) -> TumTrajectory | None:
+    """The ground truth at the frames that have one (base frame, z = 0), or None."""
+    rows = [(r.stamp, r.ground_truth) for r in solution.records if r.ground_truth is not None]
+    if not rows:
+        return None
+    return planar_tum(np.array([t for t, _ in rows]), np.array([g for _, g in rows]))
 
 
-def load_records(folder: Path) -> list[FrameRecord]:
-    """Read what save_records wrote (a front-end cache or a run's records)."""
-    with np.load(folder / "clusters.npz") as z:
-        points, offsets = z["points"], z["offsets"]
-    records, k = [], 0
-    with open(folder / "frames.jsonl") as f:
-        for line in f:
-            d = json.loads(line)
-            clusters: list[Cluster | None] = []
-            for c in d["clusters"]:
-                if c is None:
-                    clusters.append(None)
-                    continue
-                clusters.append(Cluster(points[offsets[k]:offsets[k + 1]], np.array(c["centroid"]), c["size"], c["candidates"]))
-                k += 1
-
-            def vec(v: list | None) -> np.ndarray | None:
-                return None if v is None else np.array(v)
-
-            records.append(FrameRecord(
-                d["index"], d["stamp"], np.array(d["odometry"]), [Detection.from_dict(x) for x in d["detections"]],
-                clusters, [Observation.from_dict(x) for x in d["observations"]],
-                [Association(a["observation"], a["landmark"], a["new"], np.nan if a["distance"] is None else a["distance"])
-                 for a in d["associations"]],
-                vec(d["estimate"]), vec(d["ground_truth"]),
-                {int(k): np.array(v) for k, v in d.get("landmarks", {}).items()},
-                d.get("odometry_failure"), vec(d.get("camera_pose"))))
-    return records
+def trajectory_errors(solution: Solution, align: str) -> dict[str, TrajectoryError]:
+    """ATE of odometry and SLAM against ground truth (base frame, x-y), where there is ground truth."""
+    gt = ground_truth_tum(solution)
+    if gt is None:
+        return {}
+    out = {}
+    for name, poses in (("odometry", solution.odometry), ("slam", solution.trajectory)):
+        out[name] = ate(gt.stamps, gt.xyz, solution.stamps, planar_tum(solution.stamps, poses).xyz, align)
+    return out
 
 
-@dataclass
-class Solution:
-    records: list[FrameRecord]  # the front-end's records with associations and online estimates
-    trajectory: np.ndarray  # (N,3) smoothed estimate after the last frame
-    landmarks: list[Landmark]
-    settings: dict = field(default_factory=dict)
-    pose_covariances: np.ndarray | None = None  # (N,3,3) marginals of x, y, theta after the last frame
-    repairs: list[Repair] = field(default_factory=list)  # what the back-end did about indeterminate systems
-
-    @property
-    def odometry(self) -> np.ndarray:
-        return np.array([r.odometry for r in self.records])
-
-    @property
-    def stamps(self) -> np.ndarray:
-        return np.array([r.stamp for r in self.records])
+def relative_errors(solution: Solution) -> dict[str, TrajectoryError]:
+    """RPE (translation, one frame apart) of odometry and SLAM against ground truth."""
+    gt = ground_truth_tum(solution)
+    if gt is None or len(gt) < 2:
+        return {}
+    out = {}
+    for name, poses in (("odometry", solution.odometry), ("slam", solution.trajectory)):
+        est = planar_tum(solution.stamps, poses)
+        out[name] = rpe(gt.stamps, gt.xyz, gt.quat, est.stamps, est.xyz, est.quat)
+    return out
 
 
-def confident(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
-    """The front-end with the observations of detections below `min_confidence` left out."""
-    if min_confidence <= 0:
-        return frontend
-    records = []
-    for r in frontend.records:
-        kept = [o for o in r.observations if r.detections[o.detection].score >= min_confidence]
-        records.append(r if len(kept) == len(r.observations) else replace(r, observations=kept))
-    return FrontEnd(records, frontend.settings, frontend.key)
+def landmark_errors(solution: Solution, world: dict | None) -> dict | None:
+    """Simulated sequences: each landmark's distance to the nearest true object of its label."""
+    return landmark_position_errors(solution.landmarks, world)
 
 
-def associate_and_solve(frontend: FrontEnd, associator: Associator, backend: Backend,
-                        progress: bool = False) -> Solution:
-    """Associate every record's observations and solve: the one loop behind `solve` and `resolve`.
-
-    Frame by frame: the back-end says where the frame is (`predict`); the associator matches its
-    observations there against the back-end's landmarks (with their covariances when it gates by
-    them); the frame goes into the back-end with its associations, less those a repair took out of
-    the graph. Here, and only here, are landmark ids handed out (never one twice), each landmark's
-    record (slam.types.Landmark: label, observation count, first frame) made and kept. The records'
-    positions, and the associator's view of them (LandmarkMap.of), are refreshed from the back-end
-    after a frame that associated something or a repair that removed a landmark of it.
-    At the end (`finish`): the trajectory and the landmarks still in the graph; each record keeps
-    the associations of those landmarks, and its estimate and landmark positions are the back-end's
-    right after the frame where it gives them (iSAM2), else the final ones (the batch). Every
-    observation in the records is used (`solve` and `resolve` first leave out the unconfident)."""
-    made: dict[int, Landmark] = {}  # every landmark made here, by id in the order made
-    landmarks = LandmarkMap()  # the associator's view of those in the back-end's map
-    steps: list[tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]] = []  # per record
-    next_id = 0
-    for r in tqdm(frontend.records, desc="back-end", unit="frame", disable=not progress):
-        pose = backend.predict(r)
-        if associator.needs_covariances and landmarks.ids:
-            landmarks.covariances = backend.landmark_covariances()
-        assocs = associator.associate(r.observations, pose, landmarks, next_id)
-        next_id = max((a.landmark + 1 for a in assocs if a.new), default=next_id)
-        added = backend.add(r, pose, assocs)
-        kept = [a for a in assocs if a.landmark not in added.dropped]
-        for a in kept:
-            if a.new:
-                made[a.landmark] = Landmark(a.landmark, r.observations[a.observation].label, np.full(2, np.nan),
-                                            np.full((2, 2), np.nan), 0, r.index)
-            made[a.landmark].observations += 1
-        if kept or added.removed & set(landmarks.ids):
-            ids, positions = backend.landmarks()
-            for k, position in zip(ids, positions, strict=True):
-                made[k].position = position
-            landmarks = LandmarkMap.of([made[k] for k in ids])
-        seen = {}
-        if added.estimate is not None:
-            seen = {a.landmark: made[a.landmark].position.copy() for a in kept}
-        steps.append((kept, added.estimate, seen))
-    result = backend.finish()
-    final = result.landmarks
-    out = []
-    for i, (r, (assocs, estimate, seen)) in enumerate(zip(frontend.records, steps, strict=True)):
-        assocs = [a for a in assocs if a.landmark in final]  # a repair may have removed one since
-        if estimate is None:
-            estimate, seen = result.trajectory[i], {a.landmark: final[a.landmark] for a in assocs}
-        out.append(replace(r, associations=assocs, estimate=estimate,
-                           landmarks={k: v for k, v in seen.items() if k in final}))
-    kept_landmarks = [lm for k, lm in made.items() if k in final]
-    for lm in kept_landmarks:
-        lm.position = final[lm.id]
-        lm.covariance = result.covariances.get(lm.id, lm.covariance)  # else nan: the back-end gave none
-    settings = {"associator": associator.settings_dict(), "backend": backend.settings_dict()}
-    return Solution(out, result.trajectory, kept_landmarks, settings, result.pose_covariances, result.repairs)
+def camera_planarity(sequence: Sequence, solution: Solution) -> tuple[str, Planarity] | None:
+    """How far the camera strays from the planar robot model, and from what: the ground truth's camera
+    poses where the sequence has them, else the visual odometry's SE(3) estimate (relative to the
+    first frame, taken as level); None with wheel odometry and no 3-D ground truth."""
+    truth = getattr(sequence, "ground_truth_camera", None)  # TUM folders and archives keep it
+    if truth is not None and len(truth):
+        return "ground truth", planarity(truth.xyz, truth.quat)
+    poses = np.array([r.camera_pose for r in solution.records if r.camera_pose is not None])
+    if len(poses):
+        return "visual odometry", planarity(poses[:, :3], poses[:, 3:])
+    return None
 
 
-def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
-          backend: BackendSettings | None = None, progress: bool = False) -> Solution:
-    """Associate and solve frame by frame with iSAM2 (nearest-neighbour association at the odometry's
-    prediction from the last estimate, against iSAM2's landmark estimates and, for Mahalanobis
-    gating, their marginal covariances). Each record's estimate is iSAM2's right after the frame."""
-    association = association or AssociationSettings()
-    return associate_and_solve(confident(frontend, association.min_confidence), NearestNeighbourAssociator(association),
-                               ISAM2Backend(backend), progress)
+def planarity_warning(sequence: Sequence, found: tuple[str, Planarity] | None) -> str | None:
+    if found is None or found[1].holds:
+        return None
+    source, p = found
+    return (f"{sequence.name}: the camera is not on a planar robot (from the {source}): it moves {p.height_offset:.2f} m "
+            f"off its mean height, pitches up to {p.pitch:.0f} deg and rolls up to {p.roll:.0f} deg (the model allows "
+            "0.3 m and 20 deg); the run goes on with the planar model, so expect larger errors")
 
 
-def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
-            backend: BackendSettings | None = None, covariances: bool = False) -> Solution:
-    """Fast re-solve for live tuning: re-associate every frame seen from `poses` (a previous
-    solution's trajectory), then solve the whole graph in one batch (`BatchBackend`).
+def robustness_metrics(solution: Solution) -> dict:
+    """What the run did about bad input: visual odometry failures (weak motion priors), observations
+    rejected for their range, back-end repairs. Empty where nothing happened and there is no visual odometry."""
+    out: dict = {}
+    failed = [(r.index, r.odometry_failure) for r in solution.records if r.odometry_failure is not None]
+    if any(r.camera_pose is not None for r in solution.records) or failed:
+        reasons: dict[str, int] = {}
+        for _, why in failed:
+            kind = why.split(" (")[0]
+            reasons[kind] = reasons.get(kind, 0) + 1
+        out["visual_odometry"] = {"failures": len(failed), "frames": [i for i, _ in failed], "reasons": reasons}
+    clusters = sum(c is not None for r in solution.records for c in r.clusters)
+    rejected = clusters - sum(len(r.observations) for r in solution.records)
+    if rejected:
+        out["observations_rejected"] = rejected  # clusters at a range no camera measures
+    if solution.repairs:
+        out["backend_repairs"] = [r.as_dict() for r in solution.repairs]
+    return out
 
-    Landmark positions during association are running means of their observed points. This is an
-    approximation of `solve` (which re-associates against iSAM2's estimate as it goes); the tests
-    check that both give close ATEs. Each record's `estimate` is the batch pose; `covariances`:
-    the landmarks' marginal covariances (else NaN).
-    """
-    association = association or AssociationSettings()
-    frontend = confident(frontend, association.min_confidence)
-    if len(poses) != len(frontend.records):
-        raise ValueError(f"{len(poses)} poses for {len(frontend.records)} frames")
-    return associate_and_solve(frontend, NearestNeighbourAssociator(association),
-                               BatchBackend(poses, backend, covariances))
+
+def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict,
+              odometry_source: str = "wheel", warnings: list[str] | None = None) -> dict:
+    # Simulated wheel odometry starts at the true first pose, so the run lives in the world frame;
+    # anything else (visual odometry, a real robot's odom frame) is aligned in the plane first.
+    known_start = sequence.world is not None and odometry_source == "wheel"
+    align = settings.align or ("none" if known_start else "se2")
+    errors = trajectory_errors(solution, align)
+    metrics: dict = {"frames": len(solution.records), "landmarks": len(solution.landmarks),
+                     "observations": sum(len(r.observations) for r in solution.records),
+                     "new_landmarks_per_frame": len(solution.landmarks) / max(1, len(solution.records)),
+                     "alignment": align, "frame": "robot base, x-y plane", "odometry_source": odometry_source}
+    for name, err in errors.items():
+        metrics[name] = {"ate_mean": err.stats.mean, "ate_rmse": err.stats.rmse, **err.summary()}
+    for name, err in relative_errors(solution).items():
+        metrics[name]["rpe"] = {"delta_frames": 1, **err.stats.as_dict()}
+    lm_err = landmark_errors(solution, sequence.world) if align == "none" else None
+    if lm_err:
+        metrics["landmark_error"] = lm_err
+    metrics.update(robustness_metrics(solution))
+    found = camera_planarity(sequence, solution)
+    if found is not None:
+        metrics["planarity"] = {"source": found[0], **found[1].as_dict()}
+    if warnings:
+        metrics["warnings"] = warnings
+    metrics["timing"] = timing
+    with atomic_directory(out, "run", [getattr(sequence, "path", None)]) as tmp:
+        stamps = solution.stamps
+        (tmp / "estimate.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.trajectory),
+                                                                "slamscope iSAM2 estimate: robot base in the world"))
+        (tmp / "odometry.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.odometry),
+                                                                "odometry used by the run: robot base"))
+        gt = ground_truth_tum(solution)
+        if gt is not None:
+            (tmp / "groundtruth.txt").write_text(format_tum_trajectory(gt, "ground truth at the frames: robot base in the world"))
+        (tmp / "landmarks.json").write_text(to_json({"landmarks": [lm.as_dict() for lm in solution.landmarks]}))
+        save_records(solution.records, tmp / "records")
+        if solution.pose_covariances is not None:
+            np.save(tmp / "pose_covariances.npy", solution.pose_covariances)
+        (tmp / "settings.json").write_text(to_json({"sequence": str(getattr(sequence, "path", sequence.name)),
+                                                    **asdict(settings), **solution.settings}))
+        (tmp / "metrics.json").write_text(to_json(metrics))
+    return metrics
+
+
+def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None = None,
+        cache_dir: Path | None = None, use_cache: bool = True,
+        progress: bool = True) -> tuple[dict, dict[str, TrajectoryError]]:
+    """Front-end (cached unless use_cache is False), back-end, outputs; returns metrics and ATEs."""
+    settings = settings or RunSettings()
+    sequence = open_run_sequence(sequence_path, settings)
+    # Warned as soon as found (a long front-end follows) and kept in metrics.json.
+    warnings = [warn(w) for w in [*getattr(sequence, "warnings", []), depth_scale_hint(sequence)] if w]
+    cache_dir = (cache_dir or default_cache_dir()) if use_cache else None
+    t0 = time.perf_counter()
+    frontend = frontend_for(sequence, settings, cache_dir, progress)
+    t1 = time.perf_counter()
+    solution = solve(frontend, settings.association, settings.backend, progress)
+    t2 = time.perf_counter()
+    failed = [r.index for r in solution.records if r.odometry_failure is not None]
+    if failed:
+        shown = ", ".join(map(str, failed[:8])) + (", ..." if len(failed) > 8 else "")
+        warnings.append(warn(f"{sequence.name}: visual odometry failed on {len(failed)} of {len(solution.records)} "
+                             f"frames ({shown}); they have a weak motion prior"))
+    warnings += [f"frame {r.frame}: the back-end found an indeterminate system near {r.variable}; {r.action}"
+                 for r in solution.repairs]  # (warned by the back-end as it found them)
+    planar = planarity_warning(sequence, camera_planarity(sequence, solution))
+    if planar:
+        warnings.append(warn(planar))
+    timing = {"frontend_s": round(t1 - t0, 3), "backend_s": round(t2 - t1, 3)}
+    metrics = write_run(solution, sequence, settings, Path(out), timing, frontend.odometry_source, warnings)
+    return metrics, trajectory_errors(solution, metrics["alignment"])
+
+
+
+
+def run_settings_from_dict(d: dict) -> RunSettings:
+    """The inverse of `asdict(RunSettings)`, as kept in a run's settings.json or a session; keys it
+    does not know (a newer writer's) are left out."""
+    settings = RunSettings()
+    for name in RunSettings.__dataclass_fields__:
+        if name not in d:
+            continue
+        current = getattr(settings, name)
+        value = d[name]
+        if hasattr(current, "__dataclass_fields__") and isinstance(value, dict):
+            known = {k: v for k, v in value.items() if k in current.__dataclass_fields__}
+            setattr(settings, name, type(current)(**known))
+        elif name == "camera_file":
+            settings.camera_file = Path(value) if value else None
+        else:
+            setattr(settings, name, value)
+    return settings
