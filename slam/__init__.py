@@ -1,4 +1,5 @@
-"""slamscope's SLAM library: sources, front-end, association, iSAM2 back-end, metrics.
-
-No UI code lives here; ``app/`` imports this package, never the other way round.
-"""
+"""slamscope's SLAM library, a sub-package per stage: `core` (the shared records), `io` (readers,
+formats, the safe writer, the run folder), `frontend` (detect, segment, observe), `backend`
+(associate, iSAM2, batch), `eval` (ATE, RPE, reports), `sim` (the simulator); `pipeline` composes
+them (`RunSettings`, `run()`), `live` re-runs the front-end at live values, `mapping` re-estimates a
+map along a trajectory. Imports point down only, and nothing here imports `model/` or `app/`."""

@@ -21,7 +21,6 @@ import multiprocessing
 import os
 import threading
 from collections import deque
-from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import closing
 from dataclasses import asdict, dataclass, field, replace
@@ -29,23 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.detect import SimulatedDetector, VisiblePart
-from slam.pipeline import (
-    FrontEnd,
-    detections_file,
-    frontend_key,
-    frontend_settings,
-    load_records,
-    observations_of,
-    save_detections,
-    save_records,
-)
-from slam.run import RunSettings, detector_name, make_detector
-from slam.segment import BoxPoints, EuclideanClusterSegmenter, cluster_labels
-from slam.sources import Sequence, frames_ahead
-from slam.types import Cluster, Detection, FrameRecord
+from slam.core.progress import SILENT, Progress
+from slam.core.sequence import Sequence
+from slam.core.types import Cluster, Detection, FrameRecord, FrontEnd
+from slam.frontend.detect import SimulatedDetector, VisiblePart
+from slam.frontend.frontend import detections_file, frontend_key, frontend_settings, observations_of, save_detections
+from slam.frontend.segment import BoxPoints, EuclideanClusterSegmenter, cluster_labels
+from slam.io.prefetch import frames_ahead
+from slam.io.records import load_records, save_records
+from slam.pipeline import RunSettings, detector_name, make_detector
 
-Progress = Callable[[str, float], None]  # what is being done, and the share of it done (0 to 1)
 Box = tuple[int, int, int, int]
 MARGIN = 12  # pixels of depth kept around each visible part: 4 sigma of the default 3 px box jitter
 # Settings a front-end needs besides its stages' (how the sequence is read, which detector).
@@ -137,7 +129,7 @@ class LiveFrontEnd:
         self.segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
         self.inputs: list[FrameInputs] | None = None
         self._clustered_with: dict | None = None  # the segmentation settings of FrameInputs.clusters
-        self.progress: Progress | None = None  # who hears how far the work is (the latest caller)
+        self.progress: Progress = SILENT  # who hears how far the work is (the latest caller)
         self._lock = threading.Lock()
         self._reported: tuple[str, int] | None = None
         # Front-ends made here go to the cache (as run_frontend's do) on a thread of their own, after the change.
@@ -166,7 +158,7 @@ class LiveFrontEnd:
             if pool is not None:  # started now, so that its imports are done before the first re-run
                 pool.submit(cluster_labels, [], 0.1)
             detector = make_detector(self.sequence, self.settings) if self.simulated else None
-            scale = getattr(self.sequence, "depth_scale", None)
+            scale = self.sequence.depth_scale
             records, inputs = self.base.records, []
             images = ("depth", "instances") if self.simulated else ("depth",)
             with closing(frames_ahead(self.sequence, lambda _: images)) as frames:
@@ -188,7 +180,7 @@ class LiveFrontEnd:
         pass was saved, else made from the kept inputs (prepared first, if not yet)."""
         assert self.covers(settings), "a front-end change outside what LiveFrontEnd keeps"
         # The latest caller hears how far it is, the pass included if another thread is making it.
-        self.progress, self._reported = progress, None
+        self.progress, self._reported = progress or SILENT, None
         self.prepare()
         with self._lock:
             return self._rerun(settings)
@@ -227,25 +219,7 @@ class LiveFrontEnd:
             detections = [detector.detect_visible(inp.visible or [], i, inp.shape) for i, inp in enumerate(inputs)]
         else:
             detections = [r.detections for r in records]
-        # Frames with a box whose points are neither kept nor in a window are decoded again.
-        again = [i for i, (inp, dets) in enumerate(zip(inputs, detections, strict=True))
-                 if any(d.box not in inp.points and segmenter.observable(d) and not (inp.windows and inp.windows.holds(d.box))
-                        for d in dets)]
-        margin = max(MARGIN, math.ceil(4 * settings.detector.box_jitter))
-        scale = getattr(self.sequence, "depth_scale", None)
-        # Each frame's points by box: kept, read from a window, or from the frame decoded again.
-        points: list[dict[Box, BoxPoints | None]] = []
-        with closing(frames_ahead(self.sequence, lambda _: ("depth",), again)) as decoded:
-            redo = set(again)
-            for i, (inp, dets) in enumerate(zip(inputs, detections, strict=True)):
-                depth = next(decoded).depth() if i in redo else None
-                mine: dict[Box, BoxPoints | None] = {}
-                for d in dets:
-                    if d.box not in mine:
-                        mine[d.box] = self._points(segmenter, inp, d, depth)
-                points.append(mine)
-                if depth is not None and inp.visible is not None:  # widened for this jitter
-                    inp.windows = self._windows(depth, inp.visible, dets, margin, scale)
+        points = self._gathered(segmenter, inputs, detections, settings.detector.box_jitter)
         # A box clustered at these segmentation settings before (a new miss rate keeps most boxes) is not
         # clustered again; the others are, here and in the helper process.
         same = asdict(settings.segmentation) == self._clustered_with
@@ -270,6 +244,30 @@ class LiveFrontEnd:
         if folder is not None:
             self._writer.submit(self._save, frontend, folder, detector if new_detections else None, detections)
         return frontend
+
+    def _gathered(self, segmenter: EuclideanClusterSegmenter, inputs: list[FrameInputs], detections: list[list[Detection]],
+                  box_jitter: float) -> list[dict[Box, BoxPoints | None]]:
+        """Each frame's points by box: kept, read from a depth window, or from the frame decoded again;
+        the windows of a frame decoded again are widened for this jitter."""
+        # Frames with a box whose points are neither kept nor in a window are decoded again.
+        again = [i for i, (inp, dets) in enumerate(zip(inputs, detections, strict=True))
+                 if any(d.box not in inp.points and segmenter.observable(d) and not (inp.windows and inp.windows.holds(d.box))
+                        for d in dets)]
+        margin = max(MARGIN, math.ceil(4 * box_jitter))
+        scale = self.sequence.depth_scale
+        points: list[dict[Box, BoxPoints | None]] = []
+        with closing(frames_ahead(self.sequence, lambda _: ("depth",), again)) as decoded:
+            redo = set(again)
+            for i, (inp, dets) in enumerate(zip(inputs, detections, strict=True)):
+                depth = next(decoded).depth() if i in redo else None
+                mine: dict[Box, BoxPoints | None] = {}
+                for d in dets:
+                    if d.box not in mine:
+                        mine[d.box] = self._points(segmenter, inp, d, depth)
+                points.append(mine)
+                if depth is not None and inp.visible is not None:  # widened for this jitter
+                    inp.windows = self._windows(depth, inp.visible, dets, margin, scale)
+        return points
 
     def _labels(self, clouds: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
         """cluster_labels of every cloud: clustering is most of a re-run, and open3d holds the GIL while
@@ -350,6 +348,6 @@ class LiveFrontEnd:
     def _report(self, what: str, share: float) -> None:
         # Every 5 %: often enough to watch, seldom enough not to flood a page.
         step = (what, int(share * 20))
-        if self.progress is not None and (step != self._reported or share >= 1):
+        if step != self._reported or share >= 1:
             self._reported = step
-            self.progress(what, share)
+            self.progress.report(what, share)

@@ -1,4 +1,5 @@
-"""Named bundles of settings. `paper` reproduces the error sources and SLAM set-up of Azzam et al.
+"""Named bundles of settings (applied by slam.pipeline.apply_run_preset and
+slam.sim.simulate.apply_simulation_preset). `paper` reproduces the error sources and SLAM set-up of Azzam et al.
 (2021) rather than our own, better SLAM: the defaults stay ours.
 
 Where each setting comes from (the paper's section on the simulated data and SLAM back-end):
@@ -20,13 +21,7 @@ Where each setting comes from (the paper's section on the simulated data and SLA
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-from slam.errors import InputError
-
-if TYPE_CHECKING:
-    from slam.run import RunSettings
-    from slam.sim.simulate import SimulationSettings
+from slam.core.errors import InputError
 
 PRESETS = ("paper",)
 
@@ -36,26 +31,6 @@ PAPER_BACKEND = {"robust": "none", "odom_sigma_xy": 0.0002, "odom_sigma_xy_per_m
                  "odom_sigma_theta_per_rad": 0.005, "odom_sigma_theta_per_m": 0.003}
 
 
-def _check(name: str) -> None:
+def check_preset(name: str) -> None:
     if name not in PRESETS:
         raise InputError(f"--preset {name!r}: unknown; expected one of {', '.join(PRESETS)}")
-
-
-def apply_simulation_preset(settings: SimulationSettings, name: str) -> SimulationSettings:
-    """The preset's odometry error sources; flags given after it override single values."""
-    _check(name)
-    for key, value in PAPER_ODOMETRY.items():
-        setattr(settings.odometry_noise, key, value)
-    settings.preset = name
-    return settings
-
-
-def apply_run_preset(settings: RunSettings, name: str) -> RunSettings:
-    """The preset's detector noise and back-end; flags given after it override single values."""
-    _check(name)
-    for key, value in PAPER_DETECTOR.items():
-        setattr(settings.detector, key, value)
-    for key, value in PAPER_BACKEND.items():
-        setattr(settings.backend, key, value)
-    settings.preset = name
-    return settings

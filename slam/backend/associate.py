@@ -9,7 +9,7 @@ from typing import Protocol
 
 import numpy as np
 
-from slam.types import Association, Landmark, Observation
+from slam.core.types import Association, Landmark, Observation
 
 CHI2_2DOF_99 = 9.21
 

@@ -16,32 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slam.geometry import quat_to_matrix
-from slam.types import Landmark
+from slam.core.geometry import quat_to_matrix
+from slam.core.types import Landmark
+from slam.io.formats import match_stamps
 
 ALIGNMENTS = ("none", "se2", "se3")
 STAT_NAMES = ("max", "mean", "median", "min", "rmse", "sse", "std")
 MIN_OBSERVATIONS = 3  # landmarks seen fewer times are not scored against the true objects
-
-
-def associate(stamps_ref: np.ndarray, stamps_est: np.ndarray, max_diff: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (i_ref, i_est) of pairs of poses whose timestamps differ by at most max_diff.
-
-    As evo: each pose of the shorter trajectory is matched to the nearest stamp of the longer.
-    """
-    second_longer = len(stamps_est) > len(stamps_ref)
-    short, long_ = (stamps_ref, stamps_est) if second_longer else (stamps_est, stamps_ref)
-    idx = np.clip(np.searchsorted(long_, short, side="right"), 0, len(long_) - 1)
-    diff_ub = long_[idx] - short
-    prev = np.clip(idx - 1, 0, len(long_) - 1)
-    diff_lb = np.where(idx > 0, short - long_[prev], np.inf)
-    take_ub = (diff_ub <= max_diff) & (diff_ub < diff_lb)
-    take_lb = ~take_ub & (diff_lb <= max_diff) & (diff_lb <= diff_ub)
-    in_range = (short >= long_[0] - max_diff) & (short <= long_[-1] + max_diff)
-    keep = (take_ub | take_lb) & in_range
-    i_short = np.nonzero(keep)[0]
-    i_long = np.where(take_ub, idx, prev)[keep]
-    return (i_short, i_long) if second_longer else (i_long, i_short)
 
 
 def umeyama(x: np.ndarray, y: np.ndarray, dims: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -183,7 +164,7 @@ def ate(
 ) -> TrajectoryError:
     """Absolute trajectory error (evo's APE, translation part) after association and alignment."""
     _check_alignment(align)
-    i_ref, i_est = associate(stamps_ref, stamps_est, max_diff)
+    i_ref, i_est = match_stamps(stamps_ref, stamps_est, max_diff)
     if len(i_ref) == 0:
         raise ValueError(f"no timestamps match within {max_diff} s")
     ref, est = xyz_ref[i_ref], xyz_est[i_est]
@@ -214,7 +195,7 @@ def rpe(
 
     RPE is invariant to a global rigid alignment, so none is applied.
     """
-    i_ref, i_est = associate(stamps_ref, stamps_est, max_diff)
+    i_ref, i_est = match_stamps(stamps_ref, stamps_est, max_diff)
     if len(i_ref) <= delta:
         raise ValueError(f"need more than {delta} matched poses for RPE, found {len(i_ref)}")
     q = se3_matrices(xyz_ref[i_ref], quat_ref[i_ref])

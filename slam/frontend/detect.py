@@ -12,13 +12,14 @@ from typing import Protocol
 
 import numpy as np
 
-from slam.errors import InputError
-from slam.sources import Frame
-from slam.types import Detection
+from slam.core.errors import InputError
+from slam.core.sequence import Frame
+from slam.core.types import Detection
 
 
 class Detector(Protocol):
     name: str
+    reads: tuple[str, ...]  # the frame's images it decodes ("rgb", "instances"): a front-end pass decodes them ahead
 
     def detect(self, frame: Frame) -> list[Detection]: ...
     def settings_dict(self) -> dict: ...
@@ -46,7 +47,7 @@ class VisiblePart:
 
 class SimulatedDetector:
     name = "simulated"
-    reads = ("instances",)  # the images it decodes (a front-end pass decodes them ahead; a detector without says rgb)
+    reads = ("instances",)
     VISIBLE_SETTINGS = ("min_pixels",)  # what `visible` depends on; the rest is the noise `detect_visible` adds
 
     def __init__(self, labels: dict[int, str], settings: SimulatedDetectorSettings | None = None) -> None:

@@ -10,8 +10,9 @@ from typing import Protocol
 import numpy as np
 import open3d as o3d
 
-from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM
-from slam.types import Camera, Cluster, Detection, Observation
+from slam.core.camera import Camera
+from slam.core.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM
+from slam.core.types import Cluster, Detection, Observation
 
 
 def back_project(rays: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 import open3d as o3d
 
-from slam.geometry import base_to_camera_matrix
-from slam.types import Camera
+from slam.core.camera import Camera
+from slam.core.geometry import base_to_camera_matrix
 
 
 @dataclass

@@ -9,10 +9,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from slam.errors import InputError
-from slam.sources import Frame
-from slam.types import Detection
-from slam.weights import FILES, check_weights
+from slam.core.errors import InputError
+from slam.core.sequence import Frame
+from slam.core.types import Detection
+from slam.frontend.weights import FILES, check_weights
 
 
 @dataclass
@@ -35,6 +35,8 @@ def read_classes(path: Path) -> list[str]:
 class YoloDetector:
     """YOLO through OpenCV's DNN module: YOLOv3-tiny (Darknet, the default), or a YOLOv5 / YOLOv8
     ONNX export (`from_onnx`), whose output rows are (cx, cy, w, h, [objectness], class scores...)."""
+
+    reads = ("rgb",)
 
     def __init__(self, folder: Path, settings: YoloSettings | None = None) -> None:
         weights, cfg, names = (folder / f for f in FILES)

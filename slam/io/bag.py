@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.errors import InputError
-from slam.metrics import associate
-from slam.reading import MAX_STAMP_DIFF, Frame, camera_for, planar_at
-from slam.types import Camera
+from slam.core.camera import Camera
+from slam.core.errors import InputError
+from slam.core.sequence import Frame
+from slam.io.camera_file import camera_for
+from slam.io.formats import match_stamps
+from slam.io.reading import MAX_STAMP_DIFF, planar_at
 
 DEFAULT_TOPICS = {
     "rgb": "/camera/rgb/image_color",
@@ -89,7 +91,7 @@ class BagSequence:
             raise InputError(f"{self.path}: images on {self.topics['rgb']} but no depth topic {self.topics['depth']} "
                              "(use --topic depth=TOPIC)")
         rgb_t, depth_t = self._times("rgb"), self._times("depth")
-        i_rgb, i_depth = associate(rgb_t * 1e-9, depth_t * 1e-9, MAX_STAMP_DIFF)
+        i_rgb, i_depth = match_stamps(rgb_t * 1e-9, depth_t * 1e-9, MAX_STAMP_DIFF)
         if len(i_rgb) == 0:
             raise InputError(f"{self.path}: no {self.topics['rgb']} and {self.topics['depth']} messages within "
                              f"{MAX_STAMP_DIFF} s of each other")
@@ -98,7 +100,7 @@ class BagSequence:
         self._inst_t = None
         if self._conn["instances"] is not None:
             inst_t = self._times("instances")
-            i_a, i_b = associate(self.stamps, inst_t * 1e-9, MAX_STAMP_DIFF)
+            i_a, i_b = match_stamps(self.stamps, inst_t * 1e-9, MAX_STAMP_DIFF)
             if len(i_a) == len(self.stamps):
                 self._inst_t = inst_t[i_b]
         self.camera = self._camera(camera_file)
@@ -111,6 +113,11 @@ class BagSequence:
         if self.odometry is not None:
             self.odometry_source = "wheel"
         self.ground_truth = self._ground_truth()
+        self.ground_truth_camera = None  # a bag's /tf is read as base poses only
+        self.depth_scale = None  # its depth messages carry their own encoding (32FC1 metres or 16UC1 millimetres)
+        self.warnings: list[str] = []
+
+    concurrent_reads = False  # rosbags' reader moves through the bag in order
 
     def _times(self, role: str) -> np.ndarray:
         """Record times (ns) of a topic's messages, from the bag's index where it has one."""

@@ -13,7 +13,7 @@ import struct
 import zlib
 from pathlib import Path
 
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # The IHDR chunk comes first: its length, type, then width and height (big-endian).

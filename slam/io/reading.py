@@ -12,43 +12,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from slam.errors import InputError
-from slam.fileio import TumTrajectory, _check_increasing, _data_lines, read_json, read_tum_trajectory
-from slam.geometry import base_poses_from_camera, interpolate_planar, yaw_poses
-from slam.metrics import associate
-from slam.pngcheck import SIGNATURE as PNG_SIGNATURE
-from slam.pngcheck import check_png_bytes
-from slam.types import FREIBURG1, FREIBURG2, FREIBURG3, Camera
+from slam.core.camera import Camera
+from slam.core.errors import InputError
+from slam.core.geometry import base_poses_from_camera, interpolate_planar, yaw_poses
+from slam.core.sequence import DEPTH_SCALE
+from slam.core.trajectory import TumTrajectory
+from slam.io.formats import check_increasing, data_lines, match_stamps, read_tum_trajectory
+from slam.io.png import SIGNATURE as PNG_SIGNATURE
+from slam.io.png import check_png_bytes
 
-DEPTH_SCALE = 5000.0  # depth PNG units per metre: TUM's (and the simulator's); RealSense and most others write 1000
 MAX_STAMP_DIFF = 0.02  # seconds, for rgb/depth/ground-truth association
 # ORB-SLAM2's pairing of colour and depth images, made by TUM's associate.py (the second name is
 # what some guides write).
 ASSOCIATION_FILES = ("associations.txt", "association.txt")
-
-
-@dataclass
-class Frame:
-    """One RGB-D frame; its images are decoded on first use, from wherever the sequence keeps them."""
-
-    index: int
-    stamp: float
-    source: str  # where the frame lives (folder, archive or bag), for messages
-    load_rgb: Callable[[], np.ndarray]
-    load_depth: Callable[[], np.ndarray]
-    load_instances: Callable[[], np.ndarray | None] | None = None
-
-    def rgb(self) -> np.ndarray:
-        """(H,W,3) uint8, RGB order."""
-        return self.load_rgb()
-
-    def depth(self) -> np.ndarray:
-        """(H,W) float32 metres, 0 = no reading."""
-        return self.load_depth()
-
-    def instances(self) -> np.ndarray | None:
-        """(H,W) uint16 object ids of a simulated sequence (0 = walls and floor), else None."""
-        return None if self.load_instances is None else self.load_instances()
 
 
 def _decode(data: bytes | Path, flags: int, name: str, what: str) -> np.ndarray | None:
@@ -92,108 +68,6 @@ def decode_instances(data: bytes | Path, name: str) -> np.ndarray:
     return img
 
 
-def camera_for(name: str, camera_file: Path | None = None) -> Camera:
-    """A camera file (see load_camera_file), else the freiburg intrinsics the sequence's name says
-    (freiburg2 when it says none)."""
-    if camera_file is not None:
-        return read_camera_file(camera_file)
-    low = name.lower()
-    if "freiburg1" in low or "fr1" in low:
-        return FREIBURG1
-    if "freiburg3" in low or "fr3" in low:
-        return FREIBURG3
-    return FREIBURG2
-
-
-@dataclass(frozen=True)
-class CameraFile:
-    """What a camera file says: the intrinsics and, where it gives one, the depth PNGs' units per metre."""
-
-    camera: Camera
-    depth_scale: float | None = None
-
-
-def read_camera_file(path: Path) -> Camera:
-    return load_camera_file(path).camera
-
-
-def load_camera_file(path: Path) -> CameraFile:
-    """JSON like camera.json (an optional "depth_scale" key), an ORB-SLAM2 settings YAML (Camera.fx,
-    .fy, .cx, .cy, .k1, .k2, .p1, .p2, .k3, DepthMapFactor), or one line 'fx fy cx cy [d0 d1 d2 d3 d4]'."""
-    path = Path(path)
-    if path.suffix == ".json":
-        return camera_file_from_dict(read_json(path), path)
-    if path.suffix in (".yaml", ".yml"):
-        return _read_orbslam_settings(path)
-    try:
-        lines = [ln.split() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
-        values = [float(v) for v in lines[0]]
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except (IndexError, ValueError):
-        raise InputError(f"{path}:1: expected 'fx fy cx cy [d0 d1 d2 d3 d4]'") from None
-    if len(values) not in (4, 9):
-        raise InputError(f"{path}:1: expected 4 or 9 numbers 'fx fy cx cy [d0 d1 d2 d3 d4]', found {len(values)}")
-    return CameraFile(Camera(640, 480, *values[:4], tuple(values[4:])))
-
-
-def camera_file_from_dict(d: dict, where: str | Path) -> CameraFile:
-    """A camera.json's content: Camera.as_dict()'s keys and an optional "depth_scale"."""
-    try:
-        camera = Camera.from_dict(d)
-    except (KeyError, TypeError, ValueError, AttributeError):
-        raise InputError(f"{where}: expected width, height, fx, fy, cx, cy (and distortion, depth_scale)") from None
-    scale = d.get("depth_scale")
-    return CameraFile(camera, None if scale is None else checked_depth_scale(scale, f"{where}: depth_scale"))
-
-
-def checked_depth_scale(value: object, what: str) -> float:
-    """A depth scale (units per metre) must be a finite number above zero."""
-    try:
-        scale = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        scale = float("nan")
-    if isinstance(value, bool) or not np.isfinite(scale) or scale <= 0:
-        raise InputError(f"{what} must be a number of depth units per metre above 0 (e.g. 1000, 5000), found {value!r}")
-    return scale
-
-
-def _read_orbslam_settings(path: Path) -> CameraFile:
-    """ORB-SLAM2's settings file: OpenCV FileStorage YAML (a '%YAML:1.0' header), read by OpenCV itself."""
-    if not path.is_file():
-        raise InputError(f"{path}: file not found")
-    expected = "expected ORB-SLAM2's camera settings (OpenCV YAML with a %YAML:1.0 header: Camera.fx, Camera.fy, ...)"
-    try:
-        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as e:
-        reason = str(e).strip().splitlines()[-1] if str(e).strip() else "unreadable"
-        raise InputError(f"{path}: not an OpenCV YAML file ({reason}); {expected}") from None
-    if not storage.isOpened():
-        raise InputError(f"{path}: cannot be read as OpenCV YAML; {expected}")
-
-    def number(key: str, default: float | None = None) -> float:
-        node = storage.getNode(key)
-        if node.empty() or node.isNone():
-            if default is None:
-                raise InputError(f"{path}: no {key}; {expected}")
-            return default
-        if not (node.isReal() or node.isInt()):
-            raise InputError(f"{path}: {key} must be a number; {expected}")
-        return float(node.real())
-
-    try:
-        fx, fy, cx, cy = (number(f"Camera.{k}") for k in ("fx", "fy", "cx", "cy"))
-        distortion = tuple(number(f"Camera.{k}", 0.0) for k in ("k1", "k2", "p1", "p2", "k3"))
-        # ORB-SLAM2's own example files give no image size; its cameras (TUM, RealSense) are 640 x 480.
-        width, height = int(number("Camera.width", 640)), int(number("Camera.height", 480))
-        factor = storage.getNode("DepthMapFactor")
-        scale = None if factor.empty() or factor.isNone() else checked_depth_scale(number("DepthMapFactor"),
-                                                                                  f"{path}: DepthMapFactor")
-    finally:
-        storage.release()
-    return CameraFile(Camera(width, height, fx, fy, cx, cy, distortion if any(distortion) else ()), scale)
-
-
 def _planar_at(path: Path, stamps: np.ndarray, what: str, camera_frame: bool, text: str | None = None) -> np.ndarray:
     """A TUM trajectory file as planar base poses at `stamps`, nan outside its time range."""
     traj = read_tum_trajectory(path, text)
@@ -228,7 +102,7 @@ def _stamped_lines(path: Path, text: str | None, fields: str) -> tuple[list[floa
     ASSOCIATION_FIELDS): every timestamp field parsed, the order not checked yet."""
     names = fields.split()
     stamps, rows, numbers = [], [], []
-    for number, row in _data_lines(path, text):
+    for number, row in data_lines(path, text):
         if len(row) < len(names):
             raise InputError(f"{path}:{number}: expected '{fields}', found {' '.join(row)!r}")
         for k, name in enumerate(names):
@@ -248,7 +122,7 @@ def _stamped_lines(path: Path, text: str | None, fields: str) -> tuple[list[floa
 
 def _in_order(path: Path, stamps: list[float], numbers: list[int]) -> None:
     try:
-        _check_increasing(path, stamps, numbers)
+        check_increasing(path, stamps, numbers)
     except InputError as e:
         # Capture scripts that write the time since the previous frame (or a clock that jumps) give
         # lists that cannot be timed, but whose order is right: the frame index can stand in.
@@ -281,7 +155,7 @@ def associated_file_lists(rgb: Path, depth: Path, where: str | Path, rgb_text: s
         else:
             _in_order(rgb, rgb_stamps, rgb_numbers)
             _in_order(depth, depth_stamps, depth_numbers)
-            i_rgb, i_depth = associate(np.array(rgb_stamps), np.array(depth_stamps), MAX_STAMP_DIFF)
+            i_rgb, i_depth = match_stamps(np.array(rgb_stamps), np.array(depth_stamps), MAX_STAMP_DIFF)
             if len(i_rgb) == 0:
                 raise InputError(f"{where}: no rgb.txt and depth.txt timestamps match within {MAX_STAMP_DIFF} s")
         out = (np.array(rgb_stamps)[i_rgb], [rgb_rows[i][1] for i in i_rgb], [depth_rows[i][1] for i in i_depth])
@@ -295,15 +169,6 @@ def checked_rate(hz: object) -> float:
     if not np.isfinite(rate) or rate <= 0:
         raise InputError(f"--restamp must be a frame rate in Hz above 0 (e.g. 30), found {hz!r}")
     return rate
-
-
-def depth_scale_for(flag: float | None, camera_file: CameraFile | None) -> float:
-    """Depth units per metre: the flag's, else the camera file's, else TUM's DEPTH_SCALE."""
-    if flag is not None:
-        return checked_depth_scale(flag, "--depth-scale")
-    if camera_file is not None and camera_file.depth_scale is not None:
-        return camera_file.depth_scale
-    return DEPTH_SCALE
 
 
 def reading_digest(camera: Camera, camera_file: Path | None, depth_scale: float, restamp: float | None) -> str:

@@ -8,18 +8,15 @@ import json
 import tarfile
 from pathlib import Path, PurePosixPath
 
-from slam.errors import InputError
-from slam.reading import (
+from slam.core.errors import InputError
+from slam.core.sequence import Frame
+from slam.io.camera_file import CameraFile, camera_file_from_dict, camera_for, depth_scale_for, load_camera_file
+from slam.io.reading import (
     ASSOCIATION_FILES,
-    Frame,
     associated_file_lists,
-    camera_file_from_dict,
-    camera_for,
     decode_depth_png,
     decode_instances,
     decode_rgb,
-    depth_scale_for,
-    load_camera_file,
     reading_digest,
     recorded_poses,
 )
@@ -62,11 +59,7 @@ class TumArchive:
         for name in (self._rgb[0], self._depth[0]):
             if name not in members:
                 raise InputError(f"{self.path}: {name} is listed but not in the archive")
-        cam = text("camera.json")
-        if camera_file is not None:
-            intrinsics = load_camera_file(camera_file)
-        else:
-            intrinsics = None if cam is None else camera_file_from_dict(json.loads(cam), label + "camera.json")
+        intrinsics = _intrinsics(camera_file, text("camera.json"), label)
         self.camera = camera_for(self.name) if intrinsics is None else intrinsics.camera
         self.depth_scale = depth_scale_for(depth_scale, intrinsics)
         self._digest = reading_digest(self.camera, camera_file, self.depth_scale, restamp)
@@ -87,6 +80,8 @@ class TumArchive:
         index.close()
         # One reader per image kind: each only ever seeks forward while frames are read in order.
         self._readers: dict[str, tarfile.TarFile] = {}
+
+    concurrent_reads = False  # its readers only move forward
 
     def _read(self, kind: str, name: str) -> bytes:
         member = self._members.get(name)
@@ -119,3 +114,8 @@ class TumArchive:
         return h.hexdigest()[:16]
 
 
+def _intrinsics(camera_file: Path | None, own: str | None, label: str) -> CameraFile | None:
+    """The camera file given, else the archive's own camera.json (`own`, its text), else None."""
+    if camera_file is not None:
+        return load_camera_file(camera_file)
+    return None if own is None else camera_file_from_dict(json.loads(own), label + "camera.json")

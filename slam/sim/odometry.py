@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from slam.geometry import wrap_angle
+from slam.core.geometry import wrap_angle
 
 
 @dataclass

@@ -14,9 +14,9 @@ import cv2
 import numpy as np
 import open3d as o3d
 
-from slam.geometry import base_to_camera_matrix, planar_to_matrix
+from slam.core.camera import Camera
+from slam.core.geometry import base_to_camera_matrix, planar_to_matrix
 from slam.sim.world import FLOOR_COLOUR, LABEL_COLOURS, WALL_COLOUR, World, object_mesh, room_mesh
-from slam.types import Camera
 
 # The segmenter reads every 3rd pixel of a box (SegmentationSettings.stride), so with a ray per
 # 3 x 3 block each pixel it reads is a ray of its own, at most a pixel from where the full render

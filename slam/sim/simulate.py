@@ -3,26 +3,31 @@
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
-from slam.errors import InputError
-from slam.fileio import TumTrajectory, atomic_directory, format_file_list, format_tum_trajectory, to_json
-from slam.geometry import camera_poses_from_base, yaw_quat
+from slam.core.camera import SIMULATED
+from slam.core.errors import InputError
+from slam.core.geometry import camera_poses_from_base, yaw_quat
+from slam.core.progress import TERMINAL, Progress
+from slam.core.sequence import DEPTH_SCALE, Frame
+from slam.core.trajectory import TumTrajectory
+from slam.io.formats import format_file_list, format_tum_trajectory, to_json
+from slam.io.outputs import OutputKind, atomic_directory, register_output
+from slam.presets import PAPER_ODOMETRY, check_preset
 from slam.sim.odometry import OdometryNoise, noisy_odometry
 from slam.sim.render import DepthNoise, Renderer
 from slam.sim.trajectory import CAMERA_RATE, TRAJECTORY_KINDS, loop_trajectory, random_trajectory, trajectory_from_tum
 from slam.sim.world import World, generate_world_around, load_world
-from slam.types import SIMULATED
 
-DEPTH_SCALE = 5000.0  # TUM: 16-bit PNG, 5000 units per metre
 PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+
+
+SEQUENCE = register_output(OutputKind("sequence", "a simulated sequence", ("simulation.json", "rgb.txt", "depth.txt")))
 
 
 @dataclass
@@ -39,6 +44,15 @@ class SimulationSettings:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+def apply_simulation_preset(settings: SimulationSettings, name: str) -> SimulationSettings:
+    """The preset's odometry error sources (slam.presets); flags given after it override single values."""
+    check_preset(name)
+    for key, value in PAPER_ODOMETRY.items():
+        setattr(settings.odometry_noise, key, value)
+    settings.preset = name
+    return settings
 
 
 def make_trajectory(settings: SimulationSettings, world: World | None) -> tuple[np.ndarray, np.ndarray]:
@@ -58,10 +72,9 @@ def make_trajectory(settings: SimulationSettings, world: World | None) -> tuple[
     return settings.start_time + np.arange(len(poses)) / CAMERA_RATE, poses
 
 
-def simulate(settings: SimulationSettings, out: str | Path, progress: bool = True,
-             report: Callable[[str, float], None] | None = None) -> Path:
-    """Write the sequence folder atomically; the same settings give the same files. `report("simulating",
-    share)` hears how far it is (the app's page shows it while it prepares the demo)."""
+def simulate(settings: SimulationSettings, out: str | Path, progress: Progress = TERMINAL) -> Path:
+    """Write the sequence folder atomically; the same settings give the same files. `progress` hears the
+    step "simulating" as it goes (the app's page shows it while it prepares the demo)."""
     if settings.frames < 2 and not settings.trajectory_from:
         raise InputError(f"--frames must be at least 2, found {settings.frames}")
     world = None if settings.world == "around" else load_world(settings.world)
@@ -73,13 +86,12 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: bool = Tru
     odometry = noisy_odometry(poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
     names = [f"{t:.6f}.png" for t in stamps]
     world_file = settings.world if settings.world.endswith(".json") else None
-    with atomic_directory(out, "sequence", [settings.trajectory_from, world_file]) as tmp:
+    with atomic_directory(out, SEQUENCE, [settings.trajectory_from, world_file]) as tmp:
         for sub in ("rgb", "depth", "instances"):
             (tmp / sub).mkdir()
         # The PNGs are encoded on threads of their own (OpenCV lets the GIL go) while the next frame
         # renders: the same images, the same files, a third of a frame's time no longer in line.
-        with tqdm(total=len(poses), desc="simulate", unit="frame", disable=not progress) as bar, \
-                ThreadPoolExecutor(2, thread_name_prefix="png") as writer:
+        with progress.step("simulating", len(poses)) as advance, ThreadPoolExecutor(2, thread_name_prefix="png") as writer:
             pending: deque[Future] = deque()
             for i in range(len(poses)):
                 rgb, depth, instances = renderer.render(poses[i], np.random.default_rng([settings.seed, 1, i]))
@@ -89,9 +101,7 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: bool = Tru
                     pending.append(writer.submit(_write_png, path, image))
                 while len(pending) > 6:  # two frames in flight at most: memory stays flat
                     pending.popleft().result()
-                bar.update()
-                if report is not None:
-                    report("simulating", (i + 1) / len(poses))
+                advance()
             for done in pending:
                 done.result()
         (tmp / "rgb.txt").write_text(format_file_list(stamps, [f"rgb/{n}" for n in names], "color images"))
@@ -133,8 +143,14 @@ class SimulatedSequence:
         self.odometry = noisy_odometry(self.poses, settings.odometry_noise, np.random.default_rng([settings.seed, 2]))
         self.odometry_source = "wheel"
         self.ground_truth = self.poses.copy()
+        self.path = None  # rendered in memory
+        self.ground_truth_camera = None
+        self.depth_scale = None  # depth is rendered in metres (quantised as the PNGs would be)
+        self.warnings: list[str] = []
         self._cached: tuple[int, tuple] | None = None
         self._visible: dict[int, dict[int, np.ndarray]] = {}
+
+    concurrent_reads = False  # frames are rendered, and the last kept, one at a time
 
     def __len__(self) -> int:
         return len(self.stamps)
@@ -147,9 +163,7 @@ class SimulatedSequence:
             self._cached = (index, (rgb, depth, instances))
         return self._cached[1]
 
-    def frame(self, index: int):
-        from slam.sources import Frame
-
+    def frame(self, index: int) -> Frame:
         return Frame(index, float(self.stamps[index]), self.name, lambda: self._render(index, True)[0],
                      lambda: self._render(index, False)[1], lambda: self._render(index, False)[2])
 

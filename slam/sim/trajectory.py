@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.errors import InputError
-from slam.fileio import read_tum_trajectory
-from slam.geometry import base_poses_from_camera, interpolate_planar, wrap_angle
+from slam.core.errors import InputError
+from slam.core.geometry import base_poses_from_camera, interpolate_planar, wrap_angle
+from slam.io.formats import read_tum_trajectory
 from slam.sim.world import World
 
 CAMERA_RATE = 30.0

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from slam.checks import is_int, is_number, quoted
-from slam.errors import InputError
-from slam.fileio import read_json
+from slam.core.checks import is_int, is_number, quoted
+from slam.core.errors import InputError
+from slam.io.formats import read_json
 
 LABEL_COLOURS = {
     "tvmonitor": (40, 40, 48),

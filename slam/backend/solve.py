@@ -1,0 +1,123 @@
+"""The one solve loop, `associate_and_solve(frontend, associator, backend)`, and its two uses:
+iSAM2 frame by frame (`solve`, what `slamscope run` writes) and the batch re-solve from a given
+trajectory (`resolve`)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from slam.backend.associate import AssociationSettings, Associator, LandmarkMap, NearestNeighbourAssociator
+from slam.backend.base import Backend, BackendResult
+from slam.backend.batch import BatchBackend
+from slam.backend.factors import BackendSettings
+from slam.backend.isam2 import ISAM2Backend
+from slam.core.progress import SILENT, Progress
+from slam.core.types import Association, FrontEnd, Landmark, Solution
+
+
+def confident(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
+    """The front-end with the observations of detections below `min_confidence` left out."""
+    if min_confidence <= 0:
+        return frontend
+    records = []
+    for r in frontend.records:
+        kept = [o for o in r.observations if r.detections[o.detection].score >= min_confidence]
+        records.append(r if len(kept) == len(r.observations) else replace(r, observations=kept))
+    return FrontEnd(records, frontend.settings, frontend.key)
+
+
+def associate_and_solve(frontend: FrontEnd, associator: Associator, backend: Backend,
+                        progress: Progress = SILENT) -> Solution:
+    """Associate every record's observations and solve: the one loop behind `solve` and `resolve`.
+
+    Frame by frame: the back-end says where the frame is (`predict`); the associator matches its
+    observations there against the back-end's landmarks (with their covariances when it gates by
+    them); the frame goes into the back-end with its associations, less those a repair took out of
+    the graph. Here, and only here, are landmark ids handed out (never one twice), each landmark's
+    record (slam.types.Landmark: label, observation count, first frame) made and kept. The records'
+    positions, and the associator's view of them (LandmarkMap.of), are refreshed from the back-end
+    after a frame that associated something or a repair that removed a landmark of it.
+    At the end (`finish`): the trajectory and the landmarks still in the graph; each record keeps
+    the associations of those landmarks, and its estimate and landmark positions are the back-end's
+    right after the frame where it gives them (iSAM2), else the final ones (the batch). Every
+    observation in the records is used (`solve` and `resolve` first leave out the unconfident)."""
+    made: dict[int, Landmark] = {}  # every landmark made here, by id in the order made
+    landmarks = LandmarkMap()  # the associator's view of those in the back-end's map
+    steps: list[tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]] = []  # per record
+    next_id = 0
+    with progress.step("back-end", len(frontend.records)) as advance:
+        for r in frontend.records:
+            pose = backend.predict(r)
+            if associator.needs_covariances and landmarks.ids:
+                landmarks.covariances = backend.landmark_covariances()
+            assocs = associator.associate(r.observations, pose, landmarks, next_id)
+            next_id = max((a.landmark + 1 for a in assocs if a.new), default=next_id)
+            added = backend.add(r, pose, assocs)
+            kept = [a for a in assocs if a.landmark not in added.dropped]
+            for a in kept:
+                if a.new:
+                    made[a.landmark] = Landmark(a.landmark, r.observations[a.observation].label, np.full(2, np.nan),
+                                                np.full((2, 2), np.nan), 0, r.index)
+                made[a.landmark].observations += 1
+            if kept or added.removed & set(landmarks.ids):
+                ids, positions = backend.landmarks()
+                for k, position in zip(ids, positions, strict=True):
+                    made[k].position = position
+                landmarks = LandmarkMap.of([made[k] for k in ids])
+            seen = {}
+            if added.estimate is not None:
+                seen = {a.landmark: made[a.landmark].position.copy() for a in kept}
+            steps.append((kept, added.estimate, seen))
+            advance()
+    return _assembled(frontend, steps, made, backend.finish(), associator, backend)
+
+
+def _assembled(frontend: FrontEnd, steps: list[tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]],
+               made: dict[int, Landmark], result: BackendResult, associator: Associator, backend: Backend) -> Solution:
+    """The solution from the loop's books and the back-end's final estimate: each record keeps the
+    associations of the landmarks still in the graph, its estimate and landmark positions the
+    back-end's right after the frame where it gives them, else the final ones."""
+    final = result.landmarks
+    out = []
+    for i, (r, (assocs, estimate, seen)) in enumerate(zip(frontend.records, steps, strict=True)):
+        assocs = [a for a in assocs if a.landmark in final]  # a repair may have removed one since
+        if estimate is None:
+            estimate, seen = result.trajectory[i], {a.landmark: final[a.landmark] for a in assocs}
+        out.append(replace(r, associations=assocs, estimate=estimate,
+                           landmarks={k: v for k, v in seen.items() if k in final}))
+    kept_landmarks = [lm for k, lm in made.items() if k in final]
+    for lm in kept_landmarks:
+        lm.position = final[lm.id]
+        lm.covariance = result.covariances.get(lm.id, lm.covariance)  # else nan: the back-end gave none
+    settings = {"associator": associator.settings_dict(), "backend": backend.settings_dict()}
+    return Solution(out, result.trajectory, kept_landmarks, settings, result.pose_covariances, result.repairs)
+
+
+def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
+          backend: BackendSettings | None = None, progress: Progress = SILENT) -> Solution:
+    """Associate and solve frame by frame with iSAM2 (nearest-neighbour association at the odometry's
+    prediction from the last estimate, against iSAM2's landmark estimates and, for Mahalanobis
+    gating, their marginal covariances). Each record's estimate is iSAM2's right after the frame."""
+    association = association or AssociationSettings()
+    return associate_and_solve(confident(frontend, association.min_confidence), NearestNeighbourAssociator(association),
+                               ISAM2Backend(backend), progress)
+
+
+def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
+            backend: BackendSettings | None = None, covariances: bool = False) -> Solution:
+    """Fast re-solve for live tuning: re-associate every frame seen from `poses` (a previous
+    solution's trajectory), then solve the whole graph in one batch (`BatchBackend`).
+
+    Landmark positions during association are running means of their observed points. This is an
+    approximation of `solve` (which re-associates against iSAM2's estimate as it goes); the tests
+    check that both give close ATEs. Each record's `estimate` is the batch pose; `covariances`:
+    the landmarks' marginal covariances (else NaN).
+    """
+    association = association or AssociationSettings()
+    frontend = confident(frontend, association.min_confidence)
+    if len(poses) != len(frontend.records):
+        raise ValueError(f"{len(poses)} poses for {len(frontend.records)} frames")
+    return associate_and_solve(frontend, NearestNeighbourAssociator(association),
+                               BatchBackend(poses, backend, covariances))
