@@ -7,7 +7,7 @@ import signal
 import sys
 
 from app.commands import COMMANDS
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"slamscope: error: {where}{e.strerror or e}\n")
         return 2
     except KeyboardInterrupt as e:
-        from slam.fileio import completed_outputs
+        from slam.io.outputs import completed_outputs
 
         if completed_outputs:  # the interrupt landed after the output was moved into place
             done = ", ".join(str(p) for p in completed_outputs)

@@ -6,9 +6,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from slam.geometry import base_to_camera_matrix, planar_to_matrix
+from slam.core.camera import Camera
+from slam.core.geometry import base_to_camera_matrix, planar_to_matrix
+from slam.core.types import Association, FrameRecord
 from slam.mapping import depth_points
-from slam.types import Association, Camera, FrameRecord
 
 PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
                     [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40]],

@@ -28,13 +28,15 @@ import rerun as rr
 import rerun.blueprint as rrb
 from tqdm import tqdm
 
-from slam.errors import InputError
-from slam.fileio import RERUN_APPLICATION_ID, atomic_output_file, check_output
-from slam.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, yaw_quat
-from slam.mapping import STAMP_MATCH, RunFolder, label_colour, open_run
-from slam.metrics import associate, ate
-from slam.sources import frames_ahead
-from slam.types import Camera
+from slam.core.camera import Camera
+from slam.core.errors import InputError
+from slam.core.geometry import MOUNT_FORWARD, MOUNT_HEIGHT, R_BASE_CAM, yaw_quat
+from slam.eval.metrics import ate
+from slam.io.formats import RERUN_APPLICATION_ID, match_stamps
+from slam.io.outputs import atomic_output_file, check_output
+from slam.io.prefetch import frames_ahead
+from slam.io.runfolder import STAMP_MATCH, RunFolder, open_run
+from slam.mapping import label_colour
 
 TRAJECTORY_COLOURS = {"odometry": (230, 80, 60), "estimate": (40, 120, 230), "online": (140, 180, 250),
                       "groundtruth": (40, 180, 80), "corrected": (200, 60, 200)}
@@ -163,7 +165,7 @@ def _position_errors(run: RunFolder) -> dict[str, np.ndarray]:
         except ValueError:  # no stamps in common, or too few to align: no plot of this one
             continue
         series = np.full(len(run.records), np.nan)
-        i_frame, i_err = associate(run.stamps, err.stamps, STAMP_MATCH)
+        i_frame, i_err = match_stamps(run.stamps, err.stamps, STAMP_MATCH)
         series[i_frame] = err.errors[i_err]
         out[name] = series
     return out

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from slam.types import FrameRecord
+from slam.core.types import FrameRecord
 
 
 def _next(hits: list[int], current: int) -> int | None:

@@ -13,13 +13,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from app.state import AppState, Bookmark, Tuning, load_model
-from slam.checks import is_int, is_number, quoted
-from slam.errors import InputError
-from slam.fileio import atomic_write_text
+from slam.core.checks import is_int, is_number, quoted
+from slam.core.errors import InputError
+from slam.eval.metrics import ALIGNMENTS
+from slam.io.outputs import atomic_write_text
 from slam.live import Progress
-from slam.metrics import ALIGNMENTS
+from slam.pipeline import RunSettings
 from slam.presets import PRESETS
-from slam.run import RunSettings
 
 # 2: the live parameters live in "settings" only; 1 also had a "tuning" object (still read). A schema-2
 # session may hold a "pin" (B of the A/B view); one without it, or read by a slamscope that predates
@@ -246,7 +246,7 @@ def checked_session(path: str | Path) -> Session:
 def open_session(path: str | Path, cache_dir: Path | None = None,
                  report: Progress | None = None) -> tuple[AppState, Session]:
     """A session's state; `report` hears its preparation (a demo's simulation, the front-end)."""
-    from slam.run import run_settings_from_dict
+    from slam.pipeline import run_settings_from_dict
 
     path = Path(path)
     session = checked_session(path)  # before the front-end runs: a bad session is refused at once
@@ -262,7 +262,7 @@ def open_session(path: str | Path, cache_dir: Path | None = None,
 
 def _open_pin(state: AppState, pin: dict, session_file: Path) -> None:
     """A saved pin as B: a compare run read again, or the pinned parameters re-solved."""
-    from slam.run import run_settings_from_dict
+    from slam.pipeline import run_settings_from_dict
 
     if "run" in pin:
         run = Path(pin["run"]).expanduser()
@@ -278,7 +278,7 @@ def _open_pin(state: AppState, pin: dict, session_file: Path) -> None:
 
 def pin_of(state: AppState) -> dict | None:
     """What a session keeps of B: a compare run's folder, else the parameters it was solved with."""
-    from slam.fileio import to_json
+    from slam.io.formats import to_json
 
     p = state.pinned
     if p is None:
@@ -290,7 +290,7 @@ def pin_of(state: AppState) -> dict | None:
 
 def session_of(state: AppState, sequence: str | dict, layers: dict | None = None, title: str = "",
                description: str = "") -> Session:
-    from slam.fileio import to_json
+    from slam.io.formats import to_json
 
     return Session(sequence=sequence, settings=json.loads(to_json(asdict(state.settings))), model=state.model_name,
                    frame=state.frame, bookmarks=[{"frame": b.frame, "note": b.note} for b in state.bookmarks],

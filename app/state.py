@@ -14,15 +14,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.navigator import association_differences
-from slam.checks import is_number, quoted
-from slam.errors import InputError
+from slam.backend.solve import resolve, solve
+from slam.core.checks import is_number, quoted
+from slam.core.errors import InputError
+from slam.core.sequence import Sequence
+from slam.core.types import FrontEnd, Landmark, Solution
+from slam.eval.metrics import aligned_poses, landmark_object_distances, mean_error, planar_alignment, position_errors
+from slam.io.cache import default_cache_dir
 from slam.live import LiveFrontEnd, Progress
 from slam.mapping import reproject_landmarks
-from slam.metrics import aligned_poses, landmark_object_distances, mean_error, planar_alignment, position_errors
-from slam.pipeline import FrontEnd, Solution, default_cache_dir, resolve, solve
-from slam.run import RunSettings, frontend_for, open_run_sequence, run_settings_from_dict
-from slam.sources import Sequence
-from slam.types import Landmark
+from slam.pipeline import RunSettings, frontend_for, open_run_sequence, run_settings_from_dict
 
 if TYPE_CHECKING:  # torch is imported only when a model is used
     from model.train import Trained
@@ -203,8 +204,8 @@ class AppState:
              report: Progress | None = None) -> AppState:
         """A sequence (folder, archive or bag) or a run folder (its settings and sequence); `report` hears
         the front-end's progress."""
-        from slam.fileio import read_json
-        from slam.run import run_settings_from_dict
+        from slam.io.formats import read_json
+        from slam.pipeline import run_settings_from_dict
 
         path = Path(path)
         if (path / "settings.json").exists() and (path / "estimate.txt").exists():
@@ -363,7 +364,7 @@ class AppState:
         """A finished run folder as B, as it was written (records, estimate, landmarks). Refused, one
         InputError, unless it is a run over this very sequence (slam.mapping's check by stamps, odometry
         and ground truth, as export-map's --sequence) and all of it."""
-        from slam.mapping import open_run
+        from slam.io.runfolder import open_run
 
         run = open_run(path)
         run.check_sequence(self.sequence, Path(getattr(self.sequence, "path", self.sequence.name)))

@@ -24,7 +24,7 @@ from app.viewer_gui import NAVIGATION, ViewerGui
 from app.viewer_panels import correction_line
 from app.viewer_scene import COLOURS, LAYERS, OFF_BY_DEFAULT, FrameView, Scene
 from app.viewer_workers import LatestWorker, Player
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 __all__ = ["COLOURS", "LAYERS", "NAVIGATION", "Viewer", "export_state_rerun", "serve"]
 

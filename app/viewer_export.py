@@ -12,8 +12,10 @@ def export_state_rerun(state: AppState, out: Path, every: int = 1) -> dict:
     """The app's current run (as re-solved, with its correction) as a rerun recording: written as a
     run folder to a temporary place, then through the same exporter as `slamscope export-rerun`."""
     from app.export_rerun import export_rerun
-    from slam.fileio import CORRECTED_HEADER, atomic_write_text, format_tum_trajectory
-    from slam.run import planar_tum, write_run
+    from slam.core.trajectory import planar_tum
+    from slam.io.formats import CORRECTED_HEADER, format_tum_trajectory
+    from slam.io.outputs import atomic_write_text
+    from slam.pipeline import write_run
 
     with tempfile.TemporaryDirectory(prefix="slamscope-export-") as tmp:
         rundir = Path(tmp) / "run"

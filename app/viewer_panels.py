@@ -10,7 +10,7 @@ import numpy as np
 import viser.uplot as uplot
 
 from app.state import Tuning
-from slam.metrics import mean_error
+from slam.eval.metrics import mean_error
 
 if TYPE_CHECKING:
     from app.state import AppState, Bookmark, Change

@@ -15,14 +15,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app import drawing
-from slam.geometry import matrix_to_quat
+from slam.core.geometry import matrix_to_quat
 from slam.mapping import label_colour
 
 if TYPE_CHECKING:
     import viser
 
     from app.state import AppState
-    from slam.types import FrameRecord, Landmark
+    from slam.core.types import FrameRecord, Landmark
 
 COLOURS = {"odometry": (200, 60, 60), "estimate": (30, 110, 230), "corrected": (20, 170, 60), "ground_truth": (20, 20, 20),
            "pinned": (235, 80, 170)}  # pinned: B's ghost, a pink no other layer uses

@@ -30,8 +30,8 @@ from bench_pipeline import sequence  # noqa: E402
 from app.navigator import association_differences  # noqa: E402
 from app.state import AppState  # noqa: E402
 from app.viewer import serve  # noqa: E402
-from slam.pipeline import default_cache_dir  # noqa: E402
-from slam.run import RunSettings  # noqa: E402
+from slam.io.cache import default_cache_dir
+from slam.pipeline import RunSettings
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.fileio import TumTrajectory, format_tum_trajectory
-from slam.geometry import wrap_angle, yaw_quat
+from slam.core.geometry import wrap_angle, yaw_quat
+from slam.core.trajectory import TumTrajectory
+from slam.io.formats import format_tum_trajectory
 
 POSES = 4600
 

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pipeline import sequence  # noqa: E402
 
 from app.state import AppState  # noqa: E402
-from slam.run import RunSettings  # noqa: E402
+from slam.pipeline import RunSettings
 
 CHANGES = [("cluster tolerance", "cluster_tolerance", 0.1), ("cluster tolerance", "cluster_tolerance", 0.06),
            ("miss rate", "miss_rate", 0.1), ("miss rate", "miss_rate", 0.12),

@@ -14,11 +14,13 @@ import time
 
 import numpy as np
 
-from slam.associate import AssociationSettings
-from slam.pipeline import default_cache_dir, resolve, solve
-from slam.run import RunSettings, frontend_for, trajectory_errors
+from slam.backend.associate import AssociationSettings
+from slam.backend.solve import resolve, solve
+from slam.eval.report import trajectory_errors
+from slam.io.cache import default_cache_dir
+from slam.io.sources import open_sequence
+from slam.pipeline import RunSettings, frontend_for
 from slam.sim.simulate import SimulationSettings, simulate
-from slam.sources import open_sequence
 
 
 def sequence(frames: int, seed: int):

@@ -13,10 +13,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from slam.pipeline import default_cache_dir
-from slam.rosbag import write_bag
+from slam.io.bag_writer import write_bag
+from slam.io.cache import default_cache_dir
+from slam.io.sources import open_sequence
 from slam.sim.simulate import SimulationSettings, simulate
-from slam.sources import open_sequence
 
 
 def read_all(path: Path) -> tuple[int, float]:

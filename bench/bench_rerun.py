@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from slam.pipeline import default_cache_dir
+from slam.io.cache import default_cache_dir
 
 SLAMSCOPE = Path(sys.executable).with_name("slamscope")
 

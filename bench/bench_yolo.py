@@ -13,12 +13,12 @@ import time
 import cv2
 import numpy as np
 
-from slam.pipeline import default_cache_dir
+from slam.core.camera import SIMULATED
+from slam.frontend.weights import fetch_weights
+from slam.frontend.yolo import YoloDetector, YoloSettings
+from slam.io.cache import default_cache_dir
 from slam.sim.render import Renderer
 from slam.sim.world import load_world
-from slam.types import SIMULATED
-from slam.weights import fetch_weights
-from slam.yolo import YoloDetector, YoloSettings
 
 
 def main() -> None:

@@ -24,7 +24,7 @@ from model.windows import (
     motions,
     window_indices,
 )
-from slam.geometry import wrap_angle
+from slam.core.geometry import wrap_angle
 
 
 @dataclass

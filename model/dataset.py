@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.errors import InputError
-from slam.fileio import atomic_directory, read_json, to_json
-from slam.metrics import position_errors
+from slam.core.errors import InputError
+from slam.eval.metrics import position_errors
+from slam.io.formats import read_json, to_json
+from slam.io.outputs import atomic_directory
 
 # What a SLAM run knows at each frame besides its poses, kept where the dataset recorded it (the
 # corrector's optional context inputs, model.windows.CONTEXT_WIDTHS): the wheel odometry's poses
@@ -54,9 +55,9 @@ class TrajectoryPair:
 
 def simulate_pair(job: dict) -> TrajectoryPair:
     """Simulate in memory (no images written), run the front-end and iSAM2, return the pair."""
-    from slam.pipeline import solve
-    from slam.presets import apply_run_preset, apply_simulation_preset
-    from slam.run import RunSettings, frontend_for
+    from slam.backend.solve import solve
+    from slam.pipeline import RunSettings, apply_run_preset, frontend_for
+    from slam.presets import apply_simulation_preset
     from slam.sim.simulate import SimulatedSequence, SimulationSettings
 
     settings = SimulationSettings(world=job["world"], trajectory=job["trajectory"], frames=job["frames"], seed=job["seed"],
@@ -114,7 +115,7 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
     `render_step`: a ray per k x k pixels (default slam.sim.render.FAST_RENDER_STEP; 1: the full render)."""
     from tqdm import tqdm
 
-    from slam.fileio import check_output
+    from slam.io.outputs import check_output
     from slam.sim.render import FAST_RENDER_STEP
 
     render_step = FAST_RENDER_STEP if render_step is None else render_step

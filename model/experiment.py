@@ -18,7 +18,7 @@ from model.baselines import correct_calibration, correct_nearest, correct_svr, t
 from model.dataset import TrajectoryPair
 from model.train import TrainSettings, correct, mean_ate, save_checkpoint, train
 from model.windows import check_context, window_indices
-from slam.fileio import atomic_directory
+from slam.io.outputs import atomic_directory
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
            "shallow": "SNN", "deep": "DNN", "svr": "SVM",

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from model.dataset import TrajectoryPair, write_dataset
-from slam.errors import InputError
-from slam.fileio import read_tum_trajectory
-from slam.geometry import base_poses_from_camera, matrix_to_quat
-from slam.metrics import associate, se3_matrices
-from slam.reading import MAX_STAMP_DIFF, planar_at
+from slam.core.errors import InputError
+from slam.core.geometry import base_poses_from_camera, matrix_to_quat
+from slam.eval.metrics import se3_matrices
+from slam.io.formats import match_stamps, read_tum_trajectory
+from slam.io.reading import MAX_STAMP_DIFF, planar_at
 
 
 def pair_from_tum(estimate: str | Path, ground_truth: str | Path, name: str | None = None) -> TrajectoryPair:
@@ -27,7 +27,7 @@ def pair_from_tum(estimate: str | Path, ground_truth: str | Path, name: str | No
     estimate's stamps; poses with no ground truth within 0.02 s (gaps) are left out."""
     estimate, ground_truth = Path(estimate), Path(ground_truth)
     est, gt = read_tum_trajectory(estimate), read_tum_trajectory(ground_truth)
-    i_gt, i_est = associate(gt.stamps, est.stamps, MAX_STAMP_DIFF)
+    i_gt, i_est = match_stamps(gt.stamps, est.stamps, MAX_STAMP_DIFF)
     if len(i_est) == 0:
         raise InputError(f"{estimate}: no pose within {MAX_STAMP_DIFF} s of a pose of {ground_truth}")
     k = int(np.argmin(i_est))

@@ -23,8 +23,8 @@ import numpy as np
 
 from model.dataset import TrajectoryPair
 from model.windows import ENCODINGS
-from slam.errors import InputError
-from slam.fileio import atomic_directory
+from slam.core.errors import InputError
+from slam.io.outputs import atomic_directory
 
 # kind -> (architecture in model.networks.build, LSTM layers)
 KINDS = {"vanilla": ("vanilla", 1), "stacked2": ("stacked", 2), "stacked3": ("stacked", 3), "bidirectional": ("bidirectional", 1)}
@@ -254,7 +254,8 @@ def _cpus() -> int:
 
 
 def write_outputs(out: Path, results: dict) -> None:
-    from slam.fileio import atomic_write_text, to_json
+    from slam.io.formats import to_json
+    from slam.io.outputs import atomic_write_text
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, COLUMNS, lineterminator="\n")

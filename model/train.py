@@ -35,9 +35,9 @@ from model.windows import (
     motions,
     window_indices,
 )
-from slam.checks import is_int, is_number, quoted
-from slam.errors import InputError
-from slam.geometry import wrap_angle
+from slam.core.checks import is_int, is_number, quoted
+from slam.core.errors import InputError
+from slam.core.geometry import wrap_angle
 
 
 @dataclass
@@ -271,7 +271,7 @@ def blend(slam: np.ndarray, fixed: np.ndarray, gain: float) -> np.ndarray:
 
 def mean_ate(est: np.ndarray, gt: np.ndarray, start: int) -> float:
     """Mean ATE (no alignment: SLAM and ground truth share the world frame) from pose `start` on."""
-    from slam.metrics import position_errors
+    from slam.eval.metrics import position_errors
 
     return float(position_errors(est[start:, :2], gt[start:, :2]).mean())
 
@@ -328,7 +328,7 @@ def correct(model: nn.Module, settings: TrainSettings, norm: Normaliser, slam: n
 
 def save_checkpoint(trained: Trained, path: Path, extra: dict | None = None) -> None:
     """A state dict (loaded with weights_only=True) and a JSON of everything needed to use it."""
-    from slam.fileio import atomic_write_text
+    from slam.io.outputs import atomic_write_text
 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial")
@@ -342,7 +342,7 @@ def save_checkpoint(trained: Trained, path: Path, extra: dict | None = None) -> 
 def load_checkpoint(path: str | Path) -> Trained:
     """A checkpoint (`path`, a state dict) and its metadata (the .json beside it); anything wrong with
     either is one InputError naming the file."""
-    from slam.fileio import read_json
+    from slam.io.formats import read_json
 
     path = Path(path)
     meta_path = path.with_suffix(".json")

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slam.errors import InputError
-from slam.geometry import between, compose, wrap_angle
+from slam.core.errors import InputError
+from slam.core.geometry import between, compose, wrap_angle
 
 LOW, HIGH = 0.05, 0.95
 ENCODINGS = ("absolute", "relative", "residual", "increments")

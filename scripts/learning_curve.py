@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from slam.fileio import atomic_directory
+from slam.io.outputs import atomic_directory
 
 
 def rows_of(folders: list[Path]) -> list[dict]:

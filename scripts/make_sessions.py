@@ -87,8 +87,7 @@ CORRECTION_DEMO = {"frames": 900, "seed": 7007, "trajectory": "random", "preset"
 
 def lstm_correction() -> Session:
     """The shipped paper-room model on a drive in the paper's error regime that no model saw."""
-    from slam.presets import apply_run_preset
-    from slam.run import RunSettings
+    from slam.pipeline import RunSettings, apply_run_preset
 
     state = AppState.open(demo_sequence(**CORRECTION_DEMO), apply_run_preset(RunSettings(), "paper"))
     state.set_model("paper-room")

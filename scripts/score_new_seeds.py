@@ -23,7 +23,7 @@ def main(dataset: Path, out: Path) -> None:
     from model.experiment import CALIBRATION, _write_table
     from model.shipped import shipped_model
     from model.train import load_checkpoint, mean_ate
-    from slam.fileio import atomic_directory
+    from slam.io.outputs import atomic_directory
 
     shipped = load_checkpoint(shipped_model("paper-room"))
     meta = shipped.metadata

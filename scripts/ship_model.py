@@ -15,7 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from slam.fileio import atomic_write_text
+from slam.io.outputs import atomic_write_text
 
 SHIPPED = Path(__file__).resolve().parent.parent / "model" / "shipped"
 

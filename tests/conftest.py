@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from model.dataset import TrajectoryPair
-from slam.geometry import wrap_angle
-from slam.run import RunSettings, run
+from slam.core.geometry import wrap_angle
+from slam.pipeline import RunSettings, run
 from slam.sim.simulate import SimulationSettings, simulate
 
 REPO = Path(__file__).resolve().parent.parent

@@ -17,7 +17,7 @@ from conftest import assert_clean_error, free_port, refused, slamscope, wait_unt
 from app.navigator import changed_association_frames, next_frame, unclustered_frames
 from app.session import open_session, read_session, session_of, write_session
 from app.state import AppState, Bookmark, Tuning
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_retune_re_solves_and_keeps_the_previous_solution(state: AppState) -> No
 def test_the_before_and_after_of_a_change_come_from_one_solver(opened_state: AppState, drift_sequence: Path) -> None:
     """The app opens on the iSAM2 seed, and a change re-solves in batch: the table's "before" is then the
     batch re-solve at the seed settings, not iSAM2's solution; likewise the "after" of a change back to them."""
-    from slam.pipeline import resolve
+    from slam.backend.solve import resolve
 
     fresh = AppState.open(drift_sequence, cache_dir=opened_state.cache_dir)
     assert fresh.solution is fresh.initial
@@ -244,7 +244,7 @@ def test_the_shipped_lstm_session_shows_a_correction_closer_to_the_truth(tmp_pat
 @pytest.fixture(scope="module")
 def short_run(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """A run folder of another sequence than the drift one (and the cache its front-end is in)."""
-    from slam.run import RunSettings, run
+    from slam.pipeline import RunSettings, run
 
     out, cache = tmp_path_factory.mktemp("run") / "short", tmp_path_factory.mktemp("shortcache")
     run(short_sequence, out, RunSettings(), cache_dir=cache, progress=False)
@@ -331,7 +331,7 @@ def test_a_session_keeps_the_pin_and_reopens_the_same_b(state: AppState, drift_s
 def test_a_compare_run_is_b_as_written_and_a_session_reopens_it(opened_state: AppState, drift_run: tuple[Path, dict],
                                                                drift_sequence: Path, short_run: tuple[Path, Path],
                                                                tmp_path: Path) -> None:
-    from slam.mapping import open_run
+    from slam.io.runfolder import open_run
 
     rundir, metrics = drift_run
     state = AppState.open(drift_sequence, cache_dir=opened_state.cache_dir)  # opened as the run was made
@@ -400,7 +400,7 @@ def test_the_map_along_the_truth_beats_the_map_along_a_bent_trajectory(state: Ap
     """The corrected map's logic (what the app's corrected-map layer draws): landmarks re-estimated along
     the ground truth sit closer to their true objects than the SLAM map's, and closer than along the
     truth bent by a random walk; the SLAM map's side is the run's own landmark error."""
-    from slam.metrics import landmark_position_errors
+    from slam.eval.metrics import landmark_position_errors
 
     truth = state.ground_truth
     assert state.alignment == "none"  # simulated wheel odometry: the solution is in the world's frame

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from slam.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator
-from slam.backend import BackendSettings, ISAM2Backend
-from slam.geometry import between, compose
-from slam.types import Association, Observation
+from slam.backend.associate import AssociationSettings, LandmarkMap, NearestNeighbourAssociator
+from slam.backend.factors import BackendSettings
+from slam.backend.isam2 import ISAM2Backend
+from slam.core.geometry import between, compose
+from slam.core.types import Association, Observation
 
 
 def _obs(label: str, rng: float, bearing: float, k: int = 0) -> Observation:
@@ -79,9 +80,9 @@ def test_isam2_corrects_drifting_odometry_with_landmarks() -> None:
 
 
 def test_batch_back_end_maps_running_means_and_solves_at_the_end() -> None:
-    from slam.associate import observation_covariance
-    from slam.backend import BatchBackend
-    from slam.types import FrameRecord
+    from slam.backend.associate import observation_covariance
+    from slam.backend.batch import BatchBackend
+    from slam.core.types import FrameRecord
 
     poses = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.02], [0.2, 0.01, 0.04]])
     frames = [[_obs("bottle", 2.0, 0.30)], [_obs("bottle", 1.92, 0.31)], [_obs("bottle", 1.83, 0.30)]]
@@ -102,7 +103,7 @@ def test_batch_back_end_maps_running_means_and_solves_at_the_end() -> None:
 
 
 def test_isam2_back_end_predicts_from_its_last_estimate() -> None:
-    from slam.types import FrameRecord
+    from slam.core.types import FrameRecord
 
     backend = ISAM2Backend()
     odometry = [np.array([1.0, 2.0, 0.5]), np.array([1.1, 2.05, 0.55])]

@@ -14,11 +14,12 @@ import open3d as o3d
 import pytest
 from conftest import assert_clean_error, slamscope
 
-from slam.mapping import open_run, poses_at_frames, reproject_landmarks
-from slam.metrics import ate, landmark_position_errors
-from slam.run import RunSettings, run
-from slam.sources import open_sequence
-from slam.types import Association, FrameRecord, Observation
+from slam.core.types import Association, FrameRecord, Observation
+from slam.eval.metrics import ate, landmark_position_errors
+from slam.io.runfolder import open_run, poses_at_frames
+from slam.io.sources import open_sequence
+from slam.mapping import reproject_landmarks
+from slam.pipeline import RunSettings, run
 
 PER_FRAME = ["/world/robot", "/world/robot/camera/rgb", "/world/robot/camera/depth", "/world/robot/camera/detections",
              "/world/robot/clusters", "/world/robot/centroids", "/world/robot/observations", "/world/landmarks",
@@ -212,8 +213,8 @@ def test_landmarks_along_ground_truth_beat_those_along_drifting_odometry(drift_r
 def test_a_run_folder_reads_back_the_landmarks_it_wrote(drift_run: tuple[Path, dict], tmp_path: Path) -> None:
     """landmarks.json holds the solution's landmark records, and reads back as the same records: written
     again they are the same bytes; a damaged file is one InputError naming it."""
-    from slam.errors import InputError
-    from slam.fileio import to_json
+    from slam.core.errors import InputError
+    from slam.io.formats import to_json
 
     run = open_run(drift_run[0])
     written = (drift_run[0] / "landmarks.json").read_text()
@@ -232,7 +233,7 @@ def test_poses_at_frames_leave_frames_without_a_pose_nan(drift_run: tuple[Path, 
     gt = run.trajectory("groundtruth")
     keep = np.ones(len(gt), bool)
     keep[5:9] = False
-    from slam.fileio import TumTrajectory
+    from slam.core.trajectory import TumTrajectory
 
     poses = poses_at_frames(TumTrajectory(gt.stamps[keep], gt.xyz[keep], gt.quat[keep]), run.stamps)
     assert np.isnan(poses[5:9]).all() and np.isfinite(poses[:5]).all() and np.isfinite(poses[9:]).all()

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from conftest import slamscope
 
-from slam.run import RunSettings, frontend_for
+from slam.core.camera import SIMULATED
+from slam.pipeline import RunSettings, frontend_for
 from slam.sim.render import FAST_RENDER_STEP, DepthNoise, Renderer
 from slam.sim.simulate import SimulatedSequence, SimulationSettings
 from slam.sim.world import load_world
-from slam.types import SIMULATED
 
 NO_NOISE = DepthNoise(axial_a=0.0, axial_b=0.0, lateral_px=0.0, min_range=0.0, max_range=np.inf)
 

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slam.detect import SimulatedDetector, SimulatedDetectorSettings
-from slam.errors import InputError
-from slam.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings, observe
-from slam.sources import open_sequence
-from slam.types import Detection
+from slam.core.errors import InputError
+from slam.core.types import Detection
+from slam.frontend.detect import SimulatedDetector, SimulatedDetectorSettings
+from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings, observe
+from slam.io.sources import open_sequence
 
 
 def _objects(seq) -> dict[int, dict]:
@@ -73,7 +73,7 @@ def test_cluster_centroid_lies_on_the_object(short_sequence: Path) -> None:
 
 
 def test_no_observation_where_the_box_has_no_depth() -> None:
-    from slam.types import SIMULATED
+    from slam.core.camera import SIMULATED
 
     segmenter = EuclideanClusterSegmenter(SIMULATED, SegmentationSettings())
     depth = np.zeros((480, 640), np.float32)
@@ -86,7 +86,7 @@ def test_no_observation_where_the_box_has_no_depth() -> None:
 
 
 def test_nearest_cluster_that_spans_the_box_wins() -> None:
-    from slam.types import SIMULATED
+    from slam.core.camera import SIMULATED
 
     segmenter = EuclideanClusterSegmenter(SIMULATED)
     depth = np.full((480, 640), 4.0, np.float32)  # a wall behind

@@ -23,11 +23,12 @@ from hypothesis import strategies as st
 
 from app.session import read_session
 from model.train import load_checkpoint
-from slam.errors import InputError
-from slam.fileio import TumTrajectory, format_file_list, format_tum_trajectory, read_file_list, read_tum_trajectory
-from slam.geometry import camera_poses_from_base, yaw_quat
+from slam.core.errors import InputError
+from slam.core.geometry import camera_poses_from_base, yaw_quat
+from slam.core.trajectory import TumTrajectory
+from slam.io.formats import format_file_list, format_tum_trajectory, read_file_list, read_tum_trajectory
+from slam.io.sources import open_sequence
 from slam.sim.world import load_world
-from slam.sources import open_sequence
 
 REPO = Path(__file__).resolve().parent.parent
 FUZZ = settings(max_examples=200, deadline=None, database=None, derandomize=True,

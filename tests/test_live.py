@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from app.state import AppState
+from slam.core.types import FrontEnd
+from slam.io.records import load_records
+from slam.io.sources import open_sequence
 from slam.live import HELPER_ENV, DepthWindows
-from slam.pipeline import FrontEnd, load_records
-from slam.run import RunSettings, frontend_for
-from slam.sources import open_sequence
+from slam.pipeline import RunSettings, frontend_for
 
 
 def assert_same_frontend(a: FrontEnd, b: FrontEnd, exact: bool = True) -> None:

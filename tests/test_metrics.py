@@ -13,8 +13,8 @@ from evo.core import metrics as evo_metrics
 from evo.core import sync
 from evo.tools import file_interface
 
-from slam.fileio import read_tum_trajectory
-from slam.metrics import aligned_poses, associate, ate, mean_error, planar_alignment, position_errors, rpe, umeyama
+from slam.eval.metrics import aligned_poses, ate, mean_error, planar_alignment, position_errors, rpe, umeyama
+from slam.io.formats import match_stamps, read_tum_trajectory
 
 SEQUENCES = ["360", "slam", "slam2"]
 
@@ -70,7 +70,7 @@ def test_known_mean_ate_of_rgbdslam_on_pioneer_360() -> None:
 def test_associate_keeps_pairs_within_max_diff() -> None:
     ref = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
     est = np.array([0.005, 0.13, 0.31, 0.9])
-    i_ref, i_est = associate(ref, est, 0.02)
+    i_ref, i_est = match_stamps(ref, est, 0.02)
     assert list(i_ref) == [0, 3] and list(i_est) == [0, 2]
 
 

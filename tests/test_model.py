@@ -12,8 +12,8 @@ from conftest import circle, circle_pairs, miscalibrated_pairs
 from model.networks import build, parameter_count
 from model.train import TrainSettings, correct, load_checkpoint, save_checkpoint, train
 from model.windows import Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
-from slam.errors import InputError
-from slam.geometry import wrap_angle
+from slam.core.errors import InputError
+from slam.core.geometry import wrap_angle
 
 
 def test_the_papers_network_has_about_850k_parameters() -> None:
@@ -140,8 +140,9 @@ def test_random_window_split_deals_single_windows_and_rewards_memorising() -> No
 def test_correct_command(tmp_path: Path) -> None:
     from conftest import assert_clean_error, slamscope
 
-    from slam.fileio import TumTrajectory, format_tum_trajectory, read_tum_trajectory
-    from slam.geometry import yaw_quat
+    from slam.core.geometry import yaw_quat
+    from slam.core.trajectory import TumTrajectory
+    from slam.io.formats import format_tum_trajectory, read_tum_trajectory
 
     settings = TrainSettings(architecture="shallow", window=10, epochs=2, patience=2)
     trained = train(circle_pairs(0, 2), circle_pairs(1, 1), settings, progress=False)
@@ -201,8 +202,9 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
     from conftest import slamscope
 
     from model.shipped import shipped_model, shipped_models
-    from slam.fileio import TumTrajectory, format_tum_trajectory, read_tum_trajectory
-    from slam.geometry import yaw_quat
+    from slam.core.geometry import yaw_quat
+    from slam.core.trajectory import TumTrajectory
+    from slam.io.formats import format_tum_trajectory, read_tum_trajectory
 
     assert "paper-room" in shipped_models()
     for name in shipped_models():
@@ -457,8 +459,8 @@ def test_a_context_model_corrects_a_run_folder_and_a_tum_estimate_with_its_odome
     from conftest import assert_clean_error, slamscope
 
     from app.state import AppState
-    from slam.fileio import read_tum_trajectory
-    from slam.run import RunSettings, run
+    from slam.io.formats import read_tum_trajectory
+    from slam.pipeline import RunSettings, run
 
     settings = TrainSettings(form="stream", base="calibration", context=["odometry", "observed"], epochs=1, patience=1,
                              seed=0, overrides={"units": 16, "head": (16,)})

@@ -10,11 +10,11 @@ import shutil
 from pathlib import Path
 
 import pytest
+import slam.run
 from conftest import refused
 
-import slam.run
 from app.cli import main
-from slam.fileio import OUTPUT_MARKER, check_output
+from slam.io.outputs import OUTPUT_MARKER, check_output
 
 
 def tree_digest(folder: Path) -> dict[str, str]:
@@ -189,7 +189,7 @@ def test_an_interrupt_before_the_output_is_in_place_writes_nothing(seq: Path, tm
 
 
 def test_check_output_follows_links(tmp_path: Path) -> None:
-    from slam.errors import InputError
+    from slam.core.errors import InputError
 
     data = tmp_path / "data"
     data.mkdir()
@@ -206,7 +206,7 @@ def test_the_apps_export_and_session_save_refuse_a_foreign_file(short_sequence: 
     from app.session import session_of, write_session
     from app.state import AppState
     from app.viewer import export_state_rerun
-    from slam.errors import InputError
+    from slam.core.errors import InputError
 
     state = AppState.open(short_sequence, cache_dir=tmp_path / "cache")
     foreign = tmp_path / "talk.rrd"

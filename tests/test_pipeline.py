@@ -8,15 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slam.associate import AssociationSettings
-from slam.detect import SimulatedDetector
-from slam.fileio import read_tum_trajectory
-from slam.metrics import ate
-from slam.pipeline import FrontEnd, associate_and_solve, load_records, run_frontend, solve
-from slam.run import RunSettings, frontend_for
-from slam.segment import EuclideanClusterSegmenter, ObservationSettings
-from slam.sources import open_sequence
-from slam.types import FrameRecord, Observation
+from slam.backend.associate import AssociationSettings
+from slam.backend.solve import associate_and_solve, solve
+from slam.core.types import FrameRecord, FrontEnd, Observation
+from slam.eval.metrics import ate
+from slam.frontend.detect import SimulatedDetector
+from slam.frontend.frontend import run_frontend
+from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings
+from slam.io.formats import read_tum_trajectory
+from slam.io.records import load_records
+from slam.io.sources import open_sequence
+from slam.pipeline import RunSettings, frontend_for
 
 
 def test_run_folder_holds_every_output(drift_run: tuple[Path, dict]) -> None:
@@ -88,8 +90,8 @@ def test_cache_skips_the_front_end_and_resolve_changes_associations(drift_sequen
 
 
 def test_fast_resolve_tracks_the_incremental_solution(drift_sequence: Path, tmp_path: Path) -> None:
-    from slam.pipeline import resolve
-    from slam.run import trajectory_errors
+    from slam.backend.solve import resolve
+    from slam.eval.report import trajectory_errors
 
     seq = open_sequence(drift_sequence)
     frontend = frontend_for(seq, RunSettings(), tmp_path, progress=False)
@@ -129,8 +131,8 @@ def test_mahalanobis_gating_works_in_the_re_solve_as_in_the_incremental_solve(dr
     from dataclasses import replace
 
     from app.state import AppState
-    from slam.associate import AssociationSettings
-    from slam.run import RunSettings
+    from slam.backend.associate import AssociationSettings
+    from slam.pipeline import RunSettings
 
     settings = RunSettings(association=AssociationSettings(mahalanobis=True))
     state = AppState.open(drift_sequence, settings, cache_dir=tmp_path)
@@ -162,8 +164,8 @@ def _line_of_frames(n: int = 12) -> FrontEnd:
 
 
 def test_the_loop_takes_any_associator_and_back_end() -> None:
-    from slam.associate import LandmarkMap, NearestNeighbourAssociator
-    from slam.backend import AddedFrame, BackendResult
+    from slam.backend.associate import LandmarkMap, NearestNeighbourAssociator
+    from slam.backend.base import AddedFrame, BackendResult
 
     class Gated:  # an Associator that asks for covariances and checks that it gets them
         needs_covariances = True
@@ -218,7 +220,7 @@ def test_the_loop_takes_any_associator_and_back_end() -> None:
 
 
 def test_both_back_ends_through_the_one_loop_see_the_same_landmarks() -> None:
-    from slam.pipeline import resolve
+    from slam.backend.solve import resolve
 
     frontend = _line_of_frames()
     for gating in (False, True):
@@ -234,7 +236,7 @@ def test_both_back_ends_through_the_one_loop_see_the_same_landmarks() -> None:
 
 
 def test_an_id_a_repair_dropped_is_not_handed_out_again() -> None:
-    from slam.pipeline import resolve
+    from slam.backend.solve import resolve
 
     def obs(rng: float, bearing: float, label: str, k: int = 0) -> Observation:
         return Observation(k, label, rng, bearing, 0.05, 0.02)

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slam.errors import InputError
-from slam.run import RunSettings, run
-from slam.sources import PREFETCH_ENV, frames_ahead, open_sequence
+from slam.core.errors import InputError
+from slam.io.prefetch import PREFETCH_ENV, frames_ahead
+from slam.io.sources import open_sequence
+from slam.pipeline import RunSettings, run
 
 
 def _listed(seq: Path, listing: str, frame: int) -> Path:

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from app.cli import main
-from slam.pipeline import solve
-from slam.presets import apply_run_preset, apply_simulation_preset
-from slam.run import RunSettings, frontend_for
+from slam.backend.solve import solve
+from slam.pipeline import RunSettings, apply_run_preset, frontend_for
+from slam.presets import apply_simulation_preset
 from slam.sim.simulate import SimulatedSequence, SimulationSettings
 
 PAPER_BAND = (0.17, 0.71)  # SLAM input mean ATE, m (Table III)

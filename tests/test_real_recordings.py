@@ -18,17 +18,21 @@ import numpy as np
 import pytest
 from conftest import assert_clean_error, slamscope
 
-from slam.backend import BackendSettings, ISAM2Backend, batch_solve, odometry_noise
-from slam.detect import SimulatedDetectorSettings
-from slam.errors import InputError
-from slam.fileio import TumTrajectory, format_tum_trajectory, read_tum_trajectory
-from slam.geometry import camera_poses_from_base, matrix_to_quat, quat_to_matrix
-from slam.pipeline import FrontEnd, resolve, solve
-from slam.run import RunSettings, run
+from slam.backend.batch import batch_solve
+from slam.backend.factors import BackendSettings, odometry_noise
+from slam.backend.isam2 import ISAM2Backend
+from slam.backend.solve import resolve, solve
+from slam.core.errors import InputError
+from slam.core.geometry import camera_poses_from_base, matrix_to_quat, quat_to_matrix
+from slam.core.trajectory import TumTrajectory
+from slam.core.types import Association, FrameRecord, FrontEnd, Observation
+from slam.frontend.detect import SimulatedDetectorSettings
+from slam.frontend.visual_odometry import RgbdOdometry, VisualOdometrySettings
+from slam.io.camera_file import load_camera_file
+from slam.io.formats import format_tum_trajectory, read_tum_trajectory
+from slam.io.sources import depth_scale_hint, open_sequence
+from slam.pipeline import RunSettings, run
 from slam.sim.simulate import SimulationSettings, simulate
-from slam.sources import depth_scale_hint, load_camera_file, open_sequence
-from slam.types import Association, FrameRecord, Observation
-from slam.visual_odometry import RgbdOdometry, VisualOdometrySettings
 
 FRAMES = 20
 
@@ -337,7 +341,7 @@ def test_solve_and_resolve_carry_on_past_an_indeterminate_frame() -> None:
 
 
 def test_indeterminate_errors_are_told_apart_from_others() -> None:
-    from slam.backend import indeterminate_variable
+    from slam.backend.factors import indeterminate_variable
 
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     graph.add(gtsam.BetweenFactorPose2(gtsam.symbol("x", 0), gtsam.symbol("x", 7), gtsam.Pose2(),

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from conftest import tum_file
 
-from slam.fileio import read_json, read_tum_trajectory
-from slam.geometry import base_poses_from_camera, camera_poses_from_base, wrap_angle
+from slam.core.camera import SIMULATED
+from slam.core.geometry import base_poses_from_camera, camera_poses_from_base, wrap_angle
+from slam.io.formats import read_json, read_tum_trajectory
+from slam.io.sources import open_sequence
 from slam.sim.odometry import OdometryNoise, noisy_odometry
 from slam.sim.render import Renderer
 from slam.sim.simulate import SimulationSettings, simulate
 from slam.sim.trajectory import follow_waypoints, loop_trajectory, trajectory_from_tum
 from slam.sim.world import generate_world_around, load_world
-from slam.sources import open_sequence
-from slam.types import SIMULATED
 
 
 def _digest(folder: Path) -> str:
@@ -67,7 +67,7 @@ def test_ground_truth_is_the_camera_optical_frame(short_sequence: Path) -> None:
     seq = open_sequence(short_sequence)
     assert np.allclose(gt.xyz[:, 2], 0.59)  # the mount's height
     # The optical axis (camera z) is horizontal and points where the base heads.
-    from slam.geometry import quat_to_matrix
+    from slam.core.geometry import quat_to_matrix
 
     z_axis = quat_to_matrix(gt.quat)[:, :, 2]
     assert np.allclose(z_axis[:, 2], 0.0, atol=1e-6)

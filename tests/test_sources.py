@@ -12,11 +12,11 @@ import pytest
 from bagfixture import write_bag
 from conftest import assert_clean_error, slamscope, tum_file
 
-from slam.errors import InputError
-from slam.run import RunSettings, run
+from slam.core.camera import FREIBURG1, FREIBURG2, FREIBURG3
+from slam.core.errors import InputError
+from slam.io.sources import open_sequence
+from slam.pipeline import RunSettings, run
 from slam.sim.simulate import SimulationSettings, simulate
-from slam.sources import open_sequence
-from slam.types import FREIBURG1, FREIBURG2, FREIBURG3
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +72,7 @@ def test_tum_folder_associates_rgb_and_depth_itself(tum_folder: Path, real_path_
 
 
 def test_intrinsics_from_the_name_or_a_file(tum_folder: Path, tmp_path: Path) -> None:
-    from slam.sources import camera_for
+    from slam.io.camera_file import camera_for
 
     assert camera_for("rgbd_dataset_freiburg1_xyz") == FREIBURG1
     assert camera_for("rgbd_dataset_freiburg3_long_office") == FREIBURG3

@@ -21,10 +21,11 @@ import pytest
 from conftest import assert_clean_error, refused, slamscope
 
 from app.cli import main
-from slam.errors import InputError
-from slam.fileio import TumTrajectory, format_tum_trajectory
-from slam.geometry import yaw_quat
-from slam.pngcheck import check_png_bytes, check_png_file
+from slam.core.errors import InputError
+from slam.core.geometry import yaw_quat
+from slam.core.trajectory import TumTrajectory
+from slam.io.formats import format_tum_trajectory
+from slam.io.png import check_png_bytes, check_png_file
 from slam.sim.simulate import SimulationSettings, simulate
 
 REPO = Path(__file__).resolve().parent.parent
@@ -325,7 +326,7 @@ def test_records_get_the_run_folders_permissions(sims: dict[str, Path]) -> None:
 @pytest.mark.parametrize("how", ["missing", "truncated"])
 def test_decoding_a_broken_png_prints_nothing_of_opencvs(sims: dict[str, Path], tmp_path: Path, how: str,
                                                          capfd: pytest.CaptureFixture) -> None:
-    from slam.sources import decode_rgb
+    from slam.io.reading import decode_rgb
 
     image = tmp_path / "frame.png"
     shutil.copy(sorted((sims["a"] / "rgb").iterdir())[10], image)

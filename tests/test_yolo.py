@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 from conftest import SHARED_DATA
 
-from slam.errors import InputError
-from slam.geometry import MOUNT_FORWARD
-from slam.pipeline import default_cache_dir
-from slam.segment import EuclideanClusterSegmenter
-from slam.sources import read_depth_png
-from slam.types import FREIBURG2
-from slam.weights import fetch_weights, weights_dir
+from slam.core.camera import FREIBURG2
+from slam.core.errors import InputError
+from slam.core.geometry import MOUNT_FORWARD
+from slam.frontend.segment import EuclideanClusterSegmenter
+from slam.frontend.weights import fetch_weights, weights_dir
+from slam.io.cache import default_cache_dir
+from slam.io.sources import read_depth_png
 
 
 @pytest.fixture(scope="module")
 def detector():
-    from slam.yolo import YoloDetector
+    from slam.frontend.yolo import YoloDetector
 
     cache = Path(os.environ.get("SLAMSCOPE_CACHE", default_cache_dir()))
     if not (weights_dir(cache) / "yolov3-tiny.weights").exists():
@@ -55,7 +55,7 @@ def test_monitor_found_and_its_cluster_lies_on_it_at_the_measured_depth(detector
 
 
 def test_wrong_checksum_is_refused(tmp_path: Path) -> None:
-    from slam.weights import FILES
+    from slam.frontend.weights import FILES
 
     folder = weights_dir(tmp_path)
     folder.mkdir(parents=True)
@@ -76,8 +76,8 @@ def test_real_frames_through_the_whole_pipeline(detector, tmp_path: Path) -> Non
     """A two-frame TUM folder of the real desk frames: YOLO, clustering, visual odometry, iSAM2."""
     import shutil
 
-    from slam.pipeline import load_records
-    from slam.run import RunSettings, run
+    from slam.io.records import load_records
+    from slam.pipeline import RunSettings, run
 
     frames = SHARED_DATA / "frames"
     if not (frames / "fr2_desk_1_rgb.png").exists():
@@ -119,7 +119,7 @@ def _fake_yolo_onnx(path: Path, table: np.ndarray) -> Path:
 
 @pytest.mark.parametrize("layout", ["v8", "v5"])
 def test_onnx_exports_of_either_layout(tmp_path: Path, layout: str) -> None:
-    from slam.yolo import YoloDetector, YoloSettings
+    from slam.frontend.yolo import YoloDetector, YoloSettings
 
     classes = tmp_path / "classes.txt"
     classes.write_text("cup\ntvmonitor\nbottle\n")
@@ -138,7 +138,7 @@ def test_onnx_exports_of_either_layout(tmp_path: Path, layout: str) -> None:
 
 
 def test_onnx_detector_needs_its_classes(tmp_path: Path) -> None:
-    from slam.yolo import YoloDetector
+    from slam.frontend.yolo import YoloDetector
 
     with pytest.raises(InputError, match="class list"):
         YoloDetector.from_onnx(tmp_path / "model.onnx", None)

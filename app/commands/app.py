@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from app.argtypes import PORT, ZERO_OR_MORE, integer
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     if args.model:
         load_model(args.model)  # a bad --model is refused before the front-end runs and the server starts
     if args.compare is not None:
-        from slam.mapping import open_run
+        from slam.io.runfolder import open_run
 
         _compare(lambda: open_run(args.compare))  # not a run folder: refused before A's front-end runs
     session_file, layers = None, None
@@ -114,7 +114,7 @@ def _compare(check: Callable[[], object]) -> None:
 
 def _simulation_preset(sequence) -> str | None:
     """The preset (slam.presets) a simulated sequence was made at, from its simulation.json."""
-    from slam.fileio import read_json
+    from slam.io.formats import read_json
 
     path = getattr(sequence, "path", None)
     if path is None or not (Path(path) / "simulation.json").is_file():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,15 +28,10 @@ def run(args: argparse.Namespace) -> int:
 
     from model.shipped import model_path
     from model.train import load_checkpoint
-    from slam.fileio import (
-        CORRECTED_HEADER,
-        TumTrajectory,
-        check_output,
-        format_tum_trajectory,
-        read_tum_trajectory,
-        write_output_text,
-    )
-    from slam.geometry import yaw_poses, yaw_quat
+    from slam.core.geometry import yaw_poses, yaw_quat
+    from slam.core.trajectory import TumTrajectory
+    from slam.io.formats import CORRECTED_HEADER, format_tum_trajectory, read_tum_trajectory
+    from slam.io.outputs import check_output, write_output_text
 
     args.model = model_path(args.model or args.world)
     run_folder = args.estimate.is_dir()
@@ -48,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     trained = load_checkpoint(args.model)
     settings = trained.settings
     if run_folder:
-        from slam.mapping import open_run
+        from slam.io.runfolder import open_run
 
         run = open_run(args.estimate)
         est = run.trajectory("estimate")
@@ -80,8 +75,8 @@ def _context(args: argparse.Namespace, stamps, run) -> dict:
     the odometry of --odometry."""
     import numpy as np
 
-    from slam.fileio import read_tum_trajectory
-    from slam.mapping import poses_at_frames
+    from slam.io.formats import read_tum_trajectory
+    from slam.io.runfolder import poses_at_frames
 
     if run is not None:
         from model.dataset import run_folder_context

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.argtypes import COUNT, SYSTEMATIC_ERROR, ZERO_OR_MORE, integer
-from slam.errors import InputError
+from slam.core.errors import InputError
 from slam.presets import PRESETS
 
 

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from app.argtypes import COUNT, NON_NEGATIVE
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,8 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from slam.fileio import read_tum_trajectory
-    from slam.metrics import ate, rpe
+    from slam.eval.metrics import ate, rpe
+    from slam.io.formats import read_tum_trajectory
 
     gt, est = read_tum_trajectory(args.ground_truth), read_tum_trajectory(args.estimate)
     try:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from app.argtypes import COUNT, POSITIVE, ZERO_OR_MORE, integer
 from app.commands.common import add_encoding
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

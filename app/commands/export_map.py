@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.argtypes import COUNT, POSITIVE
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,9 +31,9 @@ def _corrected_poses(run, args: argparse.Namespace) -> tuple:
 
     from model.shipped import model_path
     from model.train import load_checkpoint
-    from slam.fileio import TumTrajectory
-    from slam.geometry import yaw_poses, yaw_quat
-    from slam.mapping import poses_at_frames
+    from slam.core.geometry import yaw_poses, yaw_quat
+    from slam.core.trajectory import TumTrajectory
+    from slam.io.runfolder import poses_at_frames
 
     try:
         args.model = model_path(args.model or args.world)
@@ -56,8 +56,9 @@ def _corrected_poses(run, args: argparse.Namespace) -> tuple:
 
 
 def run(args: argparse.Namespace) -> int:
-    from slam.fileio import check_output
-    from slam.mapping import export_map, open_run
+    from slam.io.outputs import check_output
+    from slam.io.runfolder import open_run
+    from slam.mapping import export_map
 
     check_output(args.out, "map", [args.run, args.sequence])
     run = open_run(args.run)

@@ -14,8 +14,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from slam.pipeline import default_cache_dir
-    from slam.weights import fetch_weights
+    from slam.frontend.weights import fetch_weights
+    from slam.io.cache import default_cache_dir
 
     folder = fetch_weights(args.cache_dir or default_cache_dir(), args.archive)
     print(f"YOLOv3-tiny weights (md5 checked) in {folder}")

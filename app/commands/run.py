@@ -7,7 +7,7 @@ from pathlib import Path
 
 from app.argtypes import NON_NEGATIVE, POSITIVE, PROBABILITY, ZERO_OR_MORE, integer
 from app.commands.common import override
-from slam.errors import InputError
+from slam.core.errors import InputError
 from slam.presets import PRESETS
 
 
@@ -49,8 +49,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from slam.fileio import check_output
-    from slam.run import RunSettings, run
+    from slam.io.outputs import check_output
+    from slam.pipeline import RunSettings, run
 
     check_output(args.out, "run", [args.sequence])  # before the run, not after it
     topics = {}
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     s = RunSettings(align=args.align, detector_name=args.detector, classes=args.classes, camera_file=args.camera,
                     topics=topics or None, depth_scale=args.depth_scale, restamp=args.restamp)
     if args.preset:
-        from slam.presets import apply_run_preset
+        from slam.pipeline import apply_run_preset
 
         apply_run_preset(s, args.preset)
     override(s, args, {"yolo_size": "yolo.input_size", "confidence": ("yolo.confidence", "detector.min_confidence"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -20,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from model.dataset import load_dataset
     from model.experiment import score_models
-    from slam.fileio import check_output
+    from slam.io.outputs import check_output
 
     checkpoints = {}
     for item in args.model:

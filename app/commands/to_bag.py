@@ -15,12 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from slam.fileio import atomic_output_file
-    from slam.rosbag import write_bag
+    from slam.io.bag_writer import to_bag
 
-    # A bag is never replaced (slamscope cannot tell its own bags from others'), never half-written.
-    with atomic_output_file(args.out, "bag", [args.sequence]) as partial:
-        partial.unlink()  # the writer refuses an existing file
-        write_bag(args.sequence, partial, depth_encoding=args.depth_encoding)
+    to_bag(args.sequence, args.out, args.depth_encoding)
     print(f"wrote {args.out}")
     return 0

@@ -7,7 +7,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from slam.errors import InputError
+from slam.core.errors import InputError
 
 
 def shipped_models() -> list[str]:
