@@ -12,12 +12,13 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from app.state import AppState, Bookmark, Tuning, load_model
+from app.state import AppState, Bookmark
+from app.tuning import Tuning
 from slam.core.checks import is_int, is_number, quoted
 from slam.core.errors import InputError
+from slam.core.progress import SILENT, Progress
 from slam.eval.metrics import ALIGNMENTS
 from slam.io.outputs import atomic_write_text
-from slam.live import Progress
 from slam.pipeline import RunSettings
 from slam.presets import PRESETS
 
@@ -216,14 +217,14 @@ def write_session(session: Session, path: str | Path) -> None:
     atomic_write_text(path, json.dumps(session.as_dict(), indent=1) + "\n")
 
 
-def sequence_path(session: Session, session_file: Path | None, report: Progress | None = None) -> Path:
+def sequence_path(session: Session, session_file: Path | None, progress: Progress = SILENT) -> Path:
     if isinstance(session.sequence, dict):
         from app.demo import demo_sequence
 
         demo = session.sequence.get("demo")
         if not isinstance(demo, dict):
             raise InputError(f"{session_file}: a \"sequence\" object must be {{\"demo\": {{...}}}}")
-        return demo_sequence(**{k: v for k, v in demo.items() if k in DEMO_KEYS}, report=report)
+        return demo_sequence(**{k: v for k, v in demo.items() if k in DEMO_KEYS}, progress=progress)
     path = Path(session.sequence).expanduser()
     if not path.is_absolute() and session_file is not None:
         path = session_file.parent / path
@@ -235,6 +236,8 @@ def sequence_path(session: Session, session_file: Path | None, report: Progress 
 def checked_session(path: str | Path) -> Session:
     """A session file read and its model loaded: what refuses a bad session before anything runs (and,
     in `slamscope app`, before the server starts)."""
+    from model.correction import load_model  # torch, only now
+
     session = read_session(path)
     try:
         load_model(session.model or "none")
@@ -244,14 +247,14 @@ def checked_session(path: str | Path) -> Session:
 
 
 def open_session(path: str | Path, cache_dir: Path | None = None,
-                 report: Progress | None = None) -> tuple[AppState, Session]:
-    """A session's state; `report` hears its preparation (a demo's simulation, the front-end)."""
+                 progress: Progress = SILENT) -> tuple[AppState, Session]:
+    """A session's state; `progress` hears its preparation (a demo's simulation, the front-end)."""
     from slam.pipeline import run_settings_from_dict
 
     path = Path(path)
     session = checked_session(path)  # before the front-end runs: a bad session is refused at once
     settings = run_settings_from_dict(session.settings)
-    state = AppState.open(sequence_path(session, path, report), settings, cache_dir, report)
+    state = AppState.open(sequence_path(session, path, progress), settings, cache_dir, progress)
     state.bookmarks = [Bookmark(b["frame"], b["note"]) for b in session.bookmarks]
     state.frame = state.clamp(session.frame)
     state.set_model(session.model or "none")

@@ -14,14 +14,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.navigator import association_differences
+from app.tuning import Change, Tuning
 from slam.backend.solve import resolve, solve
-from slam.core.checks import is_number, quoted
 from slam.core.errors import InputError
+from slam.core.progress import SILENT, Progress
 from slam.core.sequence import Sequence
 from slam.core.types import FrontEnd, Landmark, Solution
 from slam.eval.metrics import aligned_poses, landmark_object_distances, mean_error, planar_alignment, position_errors
+from slam.eval.report import alignment_for
 from slam.io.cache import default_cache_dir
-from slam.live import LiveFrontEnd, Progress
+from slam.io.runfolder import sequence_location
+from slam.live import LiveFrontEnd
 from slam.mapping import reproject_landmarks
 from slam.pipeline import RunSettings, frontend_for, open_run_sequence, run_settings_from_dict
 
@@ -29,93 +32,9 @@ if TYPE_CHECKING:  # torch is imported only when a model is used
     from model.train import Trained
 
 @dataclass
-class Tuning:
-    """Everything the user can change live: a view of the run settings, which are the one home of
-    each value (`SETTING` says where; a session stores the settings only). The first group re-solves
-    from the cached front-end; `FRONTEND` fields re-run segmentation (and the simulated detector),
-    never YOLO."""
-
-    threshold: float  # association distance, metres
-    odometry_noise: float  # multiplies every odometry sigma
-    measurement_noise: float  # multiplies every observation sigma
-    min_confidence: float  # observations of boxes below it are left out
-    cluster_tolerance: float  # metres
-    miss_rate: float  # simulated detector
-    box_jitter: float  # simulated detector, pixels
-    gate: float  # chi-square gate of Mahalanobis association (runs with --mahalanobis)
-
-    SETTING = {"threshold": ("association", "threshold"), "gate": ("association", "gate"),
-               "odometry_noise": ("backend", "odometry_scale"), "measurement_noise": ("backend", "measurement_scale"),
-               "min_confidence": ("association", "min_confidence"), "cluster_tolerance": ("segmentation", "cluster_tolerance"),
-               "miss_rate": ("detector", "miss_rate"), "box_jitter": ("detector", "box_jitter")}
-
-    FRONTEND = ("cluster_tolerance", "miss_rate", "box_jitter")
-    # Each parameter's range: what the viewer's sliders offer, and so what a session may hold.
-    RANGES = {"threshold": (0.05, 3.0), "gate": (1.0, 30.0), "odometry_noise": (0.1, 10.0), "measurement_noise": (0.1, 10.0),
-              "min_confidence": (0.0, 1.0), "cluster_tolerance": (0.02, 0.3), "miss_rate": (0.0, 0.9),
-              "box_jitter": (0.0, 20.0)}
-
-    @classmethod
-    def from_settings(cls, s: RunSettings) -> Tuning:
-        values = {k: float(getattr(getattr(s, stage), name)) for k, (stage, name) in cls.SETTING.items()}
-        # The confidence filter starts at the detector's own threshold (below it there is nothing to keep).
-        detected = s.detector.min_confidence if s.detector_name in ("auto", "simulated") else s.yolo.confidence
-        values["min_confidence"] = max(values["min_confidence"], detected)
-        return cls(**values)
-
-    def applied(self, base: RunSettings) -> RunSettings:
-        """`base` with this tuning's values in their homes."""
-        stages: dict[str, dict[str, float]] = {}
-        for k, (stage, name) in self.SETTING.items():
-            stages.setdefault(stage, {})[name] = getattr(self, k)
-        return replace(base, **{stage: replace(getattr(base, stage), **values) for stage, values in stages.items()})
-
-    @classmethod
-    def seed_settings(cls, s: RunSettings) -> RunSettings:
-        """`s` with the back-end's live values at their defaults (front-end ones as they are): what the
-        app's seed solve uses, whatever the sliders say."""
-        defaults = RunSettings()
-        stages: dict[str, dict[str, object]] = {}
-        for k, (stage, name) in cls.SETTING.items():
-            if k not in cls.FRONTEND:
-                stages.setdefault(stage, {})[name] = getattr(getattr(defaults, stage), name)
-        return replace(s, **{stage: replace(getattr(s, stage), **values) for stage, values in stages.items()})
-
-    @classmethod
-    def checked(cls, d: object, where: str) -> dict[str, float]:
-        """The known parameters of `d` (a session's "tuning"), each a number within RANGES, else one
-        InputError naming `where` and the key; keys of a newer slamscope are left out."""
-        if not isinstance(d, dict):
-            raise InputError(f"{where}: \"tuning\" must be an object of live parameters, found {quoted(d)}")
-        out = {}
-        for key, value in d.items():
-            if key not in cls.RANGES:
-                continue
-            lo, hi = cls.RANGES[key]
-            if not is_number(value) or not lo <= value <= hi:
-                raise InputError(f"{where}: \"tuning\" \"{key}\" must be a number {lo}-{hi}, found {quoted(value)}")
-            out[key] = float(value)
-        return out
-
-
-@dataclass
 class Bookmark:
     frame: int
     note: str = ""
-
-
-@dataclass
-class Change:
-    """What one live change did: the ATE and landmarks before and after, and how long the re-solve took.
-    Both sides come from one solver: a side that is the iSAM2 seed, compared with a batch re-solve, is
-    the batch re-solve at the seed settings (AppState.retune)."""
-
-    ate_before: float | None
-    ate_after: float | None
-    seconds: float
-    frontend_rerun: bool
-    landmarks_before: int
-    landmarks_after: int
 
 
 @dataclass
@@ -160,50 +79,49 @@ class MapAlong:
         return float(np.mean([errors[k] for k in self.scored])) if self.scored else None
 
 
-def load_model(name: str) -> Trained | None:
-    """A correction model by name: "none" (None), a shipped model's name, or a checkpoint path. Loaded
-    here, so that a missing or damaged one is one InputError before anything uses it."""
-    if name == "none":
-        return None
-    from model.shipped import model_path
-    from model.train import load_checkpoint
-
-    return load_checkpoint(model_path(name))
-
-
 @dataclass
 class AppState:
+    """What the page shows, in one place (no viser here): the sequence and its settings, the cached
+    front-end, the current solution and the one before the last change, the live values, the
+    correction model, the pin (B), bookmarks and the current frame. Every cache is a declared field,
+    keyed by the object it was made from (never an id, which a later object may reuse)."""
+
     sequence: Sequence
     settings: RunSettings
     cache_dir: Path | None = None
-    frontend: FrontEnd = field(init=False)
-    solution: Solution = field(init=False)
-    previous: Solution | None = field(init=False, default=None)
     frame: int = 0
     bookmarks: list[Bookmark] = field(default_factory=list)
     model_name: str = "none"  # "none", a shipped model's name, or a checkpoint path
+    progress: Progress = field(default=SILENT, repr=False)  # hears the opening's front-end (the page shows it)
+    frontend: FrontEnd = field(init=False)
+    initial: Solution = field(init=False)  # the iSAM2 seed of the current front-end (see _solution)
+    solution: Solution = field(init=False)
+    previous: Solution | None = field(init=False, default=None)
     corrected: np.ndarray | None = field(init=False, default=None)
     last_change: Change | None = field(init=False, default=None)
     model: Trained | None = field(init=False, default=None)
     live: LiveFrontEnd | None = field(init=False, default=None)  # what front-end changes re-run from
     pinned: Pinned | None = field(init=False, default=None)  # B, compared with the current solution (A)
-    report: Progress | None = field(default=None, repr=False)  # hears the opening's front-end (the page shows it)
+    ground_truth: np.ndarray | None = field(init=False, default=None)
+    alignment: str = field(init=False, default="none")  # the ATE's, as the run's metrics.json has it
+    _seeded: FrontEnd | None = field(init=False, default=None, repr=False)  # the front-end `initial` was solved on
+    _align_cache: tuple[Solution, tuple[np.ndarray, np.ndarray]] | None = field(init=False, default=None, repr=False)
+    _batch_seeded: tuple[FrontEnd, Solution] | None = field(init=False, default=None, repr=False)
+    _ab_cache: tuple[Solution, Pinned, dict[int, set[int]]] | None = field(init=False, default=None, repr=False)
+    _corrected_map: tuple[np.ndarray, MapAlong] | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
-        self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, progress=True, report=self.report)
-        if self.report is not None:
-            self.report("solving", 0.0)
+        self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, self.progress)
+        self.progress.report("solving", 0.0)
         self.solution = self._solution()
         self.ground_truth = self.sequence.ground_truth
-        known_start = self.sequence.world is not None and self.frontend.odometry_source == "wheel"
-        self.alignment = "none" if known_start else "se2"
-        self._align_cache: tuple | None = None
+        self.alignment = alignment_for(self.sequence, None, self.frontend.odometry_source)
 
     @classmethod
     def open(cls, path: str | Path, settings: RunSettings | None = None, cache_dir: Path | None = None,
-             report: Progress | None = None) -> AppState:
-        """A sequence (folder, archive or bag) or a run folder (its settings and sequence); `report` hears
-        the front-end's progress."""
+             progress: Progress = SILENT) -> AppState:
+        """A sequence (folder, archive or bag) or a run folder (its settings and sequence); `progress` hears
+        the front-end's."""
         from slam.io.formats import read_json
         from slam.pipeline import run_settings_from_dict
 
@@ -218,7 +136,7 @@ class AppState:
                 raise InputError(f"{path}: the run's sequence is not there any more")
         settings = settings or RunSettings()
         sequence = open_run_sequence(path, settings)
-        return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir(), report=report)
+        return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir(), progress=progress)
 
     def _solution(self) -> Solution:
         """The solution at the current settings, a function of them alone (so a reopened session shows
@@ -226,7 +144,7 @@ class AppState:
         values of the live parameters is the seed (`initial`), and any other values are a batch
         re-solve from it. The seed is solved again only when the front-end changes."""
         seed = Tuning.seed_settings(self.settings)
-        if getattr(self, "_seeded", None) is not self.frontend:
+        if self._seeded is not self.frontend:
             self.initial = solve(self.frontend, seed.association, seed.backend)
             self._seeded = self.frontend
         return self._solved(self.settings, self.frontend, self.initial)
@@ -288,7 +206,7 @@ class AppState:
         """The seed settings re-solved in batch from the seed's trajectory, as any other values of the live
         parameters are: what stands for the iSAM2 seed in a before/after comparison with a batch
         re-solve, so that the two sides differ in their parameters only (solved once per front-end)."""
-        cached = getattr(self, "_batch_seeded", None)
+        cached = self._batch_seeded
         if cached is None or cached[0] is not frontend:
             seed = Tuning.seed_settings(self.settings)
             cached = self._batch_seeded = (frontend, resolve(frontend, initial.trajectory, seed.association, seed.backend))
@@ -303,9 +221,9 @@ class AppState:
             self.live = LiveFrontEnd(self.sequence, self.settings, self.frontend, self.cache_dir)
         return self.live
 
-    def retune(self, tuning: Tuning, progress: Progress | None = None) -> Change:
+    def retune(self, tuning: Tuning, progress: Progress = SILENT) -> Change:
         """Re-solve with new parameters from the cached front-end (segmentation re-run only when
-        its own parameters changed, `progress(what, share)` hearing how far it is); the previous
+        its own parameters changed, `progress` hearing how far it is); the previous
         solution is kept for comparison. The Change compares like with like (see Change)."""
         t0 = time.perf_counter()
         before, frontend_before, seed_before = self.solution, self.frontend, self.initial
@@ -330,10 +248,10 @@ class AppState:
         self.last_change = change
         return change
 
-    def _frontend_at(self, settings: RunSettings, live: LiveFrontEnd, progress: Progress | None = None) -> FrontEnd:
+    def _frontend_at(self, settings: RunSettings, live: LiveFrontEnd, progress: Progress = SILENT) -> FrontEnd:
         """The front-end at `settings`: re-run from the live pass where it covers them, else computed (cached)."""
         return (live.rerun(settings, progress) if live.covers(settings)
-                else frontend_for(self.sequence, settings, self.cache_dir, progress=False))
+                else frontend_for(self.sequence, settings, self.cache_dir))
 
     # -- A/B: a pinned solution (B) beside the current one (A) ---------------------------------
     def _pin(self, solution: Solution, settings: RunSettings, run: Path | None = None) -> Pinned:
@@ -367,7 +285,7 @@ class AppState:
         from slam.io.runfolder import open_run
 
         run = open_run(path)
-        run.check_sequence(self.sequence, Path(getattr(self.sequence, "path", self.sequence.name)))
+        run.check_sequence(self.sequence, Path(sequence_location(self.sequence)))
         if len(run.records) != self.frames:
             raise InputError(f"{run.path}: the run has {len(run.records)} frames, this sequence {self.frames}; "
                              "expected a run over the whole sequence")
@@ -379,7 +297,7 @@ class AppState:
         landmarks matched by where they were made); empty with nothing pinned. Kept per (A, B)."""
         if self.pinned is None:
             return {}
-        cached = getattr(self, "_ab_cache", None)
+        cached = self._ab_cache
         if cached is None or cached[0] is not self.solution or cached[1] is not self.pinned:
             cached = self._ab_cache = (self.solution, self.pinned,
                                        association_differences(self.pinned.solution.records, self.solution.records))
@@ -392,6 +310,8 @@ class AppState:
 
     def set_model(self, name: str) -> None:
         """Use a correction model by name (see load_model); a bad one is refused here, with the model unchanged."""
+        from model.correction import load_model
+
         model = load_model(name)
         self.model_name, self.model = name, model
         self.corrected = None
@@ -401,12 +321,9 @@ class AppState:
         if self.model is None:
             return None
         if self.corrected is None:
-            context = None
-            if self.model.settings.context:  # what the model reads beside the poses: the run's own
-                from model.dataset import run_context
+            from model.correction import correct_solution
 
-                context = run_context(self.solution.records, self.solution.pose_covariances)
-            self.corrected = self.model.correct(self.solution.trajectory, context=context)
+            self.corrected = correct_solution(self.model, self.solution)
         return self.corrected
 
     def map_along(self, poses: np.ndarray) -> MapAlong:
@@ -428,7 +345,7 @@ class AppState:
         corrected = self.correct()
         if corrected is None:
             return None
-        cached = getattr(self, "_corrected_map", None)
+        cached = self._corrected_map
         if cached is None or cached[0] is not corrected:
             cached = self._corrected_map = (corrected, self.map_along(corrected))
         return cached[1]

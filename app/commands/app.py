@@ -8,6 +8,7 @@ from pathlib import Path
 
 from app.argtypes import PORT, ZERO_OR_MORE, integer
 from slam.core.errors import InputError
+from slam.core.progress import Progress
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,12 +32,16 @@ def run(args: argparse.Namespace) -> int:
     viewer takes the page over."""
     import time
 
-    from app.session import checked_session, open_session
-    from app.state import AppState, load_model
+    from model.correction import load_model
+
+    from app.session import checked_session
     from app.viewer import open_server, serve, server_url
-    from app.viewer_gui import PreparationGui
+    from app.viewer.gui import PreparationGui
+    from slam.core.progress import Progress
 
     if args.model:
+        from model.correction import load_model
+
         load_model(args.model)  # a bad --model is refused before the front-end runs and the server starts
     if args.compare is not None:
         from slam.io.runfolder import open_run
@@ -63,30 +68,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         preparing = PreparationGui(server, what, frames)
         t0 = time.perf_counter()
-        if kind == "demo":
-            from app.demo import demo_sequence
-
-            source: str | dict = {"demo": {"frames": args.demo_frames, "seed": args.demo_seed}}
-            state = AppState.open(demo_sequence(args.demo_frames, args.demo_seed, report=preparing.show),
-                                  report=preparing.show)
-        elif kind == "session":
-            state, session = open_session(args.target, report=preparing.show)
-            source, session_file, layers = session.sequence, args.target, session.layers
-        else:
-            source = str(args.target.resolve())
-            state = AppState.open(args.target, report=preparing.show)
-        if args.compare is not None:
-            _compare(lambda: state.compare_run(args.compare))
-        if args.model:
-            state.set_model(args.model)
-        elif session_file is None:
-            from model.shipped import model_for
-
-            # The shipped model made in the world and at the preset the sequence was simulated with, if any.
-            world = (state.sequence.world or {}).get("name")
-            shipped = model_for(world, _simulation_preset(state.sequence))
-            if shipped:
-                state.set_model(shipped)
+        state, source, session_file, layers = _prepared(args, kind, Progress(preparing.show, bar=True))
         preparing.show("opening the viewer", 0.0)
         viewer = serve(state, source, args.host, args.port, session_file, layers, server)
         took = preparing.timings()
@@ -104,6 +86,40 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
+    """What the app opens, prepared (the demo simulated on first use, the front-end, the first solve;
+    `progress` on the page and the terminal), with its model: the state, what to save in sessions as
+    its source, the session file and its layers."""
+    from app.session import open_session
+    from app.state import AppState
+
+    session_file, layers = None, None
+    if kind == "demo":
+        from app.demo import demo_sequence
+
+        source: str | dict = {"demo": {"frames": args.demo_frames, "seed": args.demo_seed}}
+        state = AppState.open(demo_sequence(args.demo_frames, args.demo_seed, progress=progress), progress=progress)
+    elif kind == "session":
+        state, session = open_session(args.target, progress=progress)
+        source, session_file, layers = session.sequence, args.target, session.layers
+    else:
+        source = str(args.target.resolve())
+        state = AppState.open(args.target, progress=progress)
+    if args.compare is not None:
+        _compare(lambda: state.compare_run(args.compare))
+    if args.model:
+        state.set_model(args.model)
+    elif session_file is None:
+        from model.shipped import model_for
+
+        # The shipped model made in the world and at the preset the sequence was simulated with, if any.
+        world = (state.sequence.world or {}).get("name")
+        shipped = model_for(world, _simulation_preset(state.sequence))
+        if shipped:
+            state.set_model(shipped)
+    return state, source, session_file, layers
+
+
 def _compare(check: Callable[[], object]) -> None:
     """`check()`, its InputError said as one line naming the flag (the message names the folder)."""
     try:
@@ -116,7 +132,7 @@ def _simulation_preset(sequence) -> str | None:
     """The preset (slam.presets) a simulated sequence was made at, from its simulation.json."""
     from slam.io.formats import read_json
 
-    path = getattr(sequence, "path", None)
-    if path is None or not (Path(path) / "simulation.json").is_file():
+    path = sequence.path
+    if path is None or not (path / "simulation.json").is_file():
         return None
-    return read_json(Path(path) / "simulation.json").get("preset")
+    return read_json(path / "simulation.json").get("preset")

@@ -6,7 +6,6 @@ import argparse
 from pathlib import Path
 
 from app.argtypes import COUNT, POSITIVE
-from slam.core.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,48 +24,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _corrected_poses(run, args: argparse.Namespace) -> tuple:
-    """The run's estimate corrected by a model, at its frames, and where they came from."""
-    import numpy as np
-
-    from model.shipped import model_path
-    from model.train import load_checkpoint
-    from slam.core.geometry import yaw_poses, yaw_quat
-    from slam.core.trajectory import TumTrajectory
-    from slam.io.runfolder import poses_at_frames
-
-    try:
-        args.model = model_path(args.model or args.world)
-    except InputError as e:
-        raise InputError(f"{run.path}: no corrected.txt to map along, and {e} (or write corrected.txt with "
-                         "'slamscope correct')") from None
-    trained = load_checkpoint(args.model)
-    est = run.trajectory("estimate")
-    context = None
-    if trained.settings.context:
-        from model.dataset import run_folder_context
-
-        context = run_folder_context(run, len(est.stamps))
-    try:
-        fixed = trained.correct(yaw_poses(est.xyz, est.quat), context=context)
-    except InputError as e:
-        raise InputError(f"{run.path / 'estimate.txt'}: {e}") from None
-    traj = TumTrajectory(est.stamps, np.column_stack([fixed[:, :2], np.zeros(len(fixed))]), yaw_quat(fixed[:, 2]))
-    return poses_at_frames(traj, run.stamps), f"estimate.txt corrected by {args.model}"
-
-
 def run(args: argparse.Namespace) -> int:
-    from slam.io.outputs import check_output
-    from slam.io.runfolder import open_run
-    from slam.mapping import export_map
+    from app.exports.map import export_run_map
+    from slam.core.progress import SILENT, TERMINAL
 
-    check_output(args.out, "map", [args.run, args.sequence])
-    run = open_run(args.run)
-    poses, source = None, None
-    if args.trajectory == "corrected" and not run.has("corrected"):
-        poses, source = _corrected_poses(run, args)
-    result = export_map(run, args.trajectory, args.out, args.voxel, args.every, poses, source, args.sequence,
-                        progress=not args.quiet)
+    result = export_run_map(args.run, args.trajectory, args.out, args.voxel, args.every, args.model, args.world,
+                            args.sequence, SILENT if args.quiet else TERMINAL)
     observations = sum(lm.observations for lm in result.landmarks)
     print(f"{len(result.landmarks)} landmarks re-estimated along {args.trajectory} from {observations} observations; "
           f"cloud of {result.cloud_points} points from {result.cloud_frames} depth frames (voxel {args.voxel} m)")

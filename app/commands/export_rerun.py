@@ -21,9 +21,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.export_rerun import export_rerun
+    from app.exports.rerun import export_run_recording
+    from slam.core.progress import SILENT, TERMINAL
 
-    result = export_rerun(args.run, args.out, args.every, args.sequence, progress=not args.quiet)
+    result = export_run_recording(args.run, args.out, args.every, args.sequence, SILENT if args.quiet else TERMINAL)
     print(f"logged {result['frames_logged']} of {result['frames']} frames ({result['bytes'] / 1e6:.1f} MB); "
           f"wrote {args.out} (open it with: rerun {args.out})")
     return 0

@@ -1,28 +1,28 @@
-"""The viewer's GUI: declared once (`ViewerGui.__init__`), wired to the viewer's actions (`wire`), filled
-from the state (`show_*`, texts from `app.viewer_panels`) and made to show a reopened session (`show_state`)."""
+"""The viewer's GUI: declared once (`ViewerGui`), each widget with its callback beside it calling one of
+the viewer's `Actions`, filled from the state (`show_*`, texts from `app.viewer.panels`) and made to
+show a reopened session (`show_state`)."""
 
 from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from app import drawing
-from app import viewer_panels as panels
-from app.state import AppState, Tuning
-from app.viewer_scene import LAYERS, FrameView
+import app.viewer.drawing as drawing
+import app.viewer.panels as panels
+from app.state import AppState
+from app.tuning import Tuning
+from app.viewer.scene import LAYERS, FrameView
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Callable, Iterator
 
     import viser
 
-    from app.state import Change
-    from app.viewer import Viewer
+    from app.tuning import Change
 
 NAVIGATION = {"largest-error": "Largest error", "new-landmark": "Next new landmark",
               "unclustered": "Next detection without cluster", "association-change": "Next changed association",
@@ -72,16 +72,65 @@ class PreparationGui:
                 client.camera.look_at, client.camera.position = camera.look_at, camera.position
 
 
+class Actions(Protocol):
+    """What the GUI's widgets do (the viewer implements it; the GUI never imports the viewer)."""
+
+    def show(self, frame: int, force: bool = False) -> None: ...
+    def step(self, delta: int) -> None: ...
+    def set_playing(self, on: bool) -> None: ...
+    def navigate(self, kind: str) -> int | None: ...
+    def add_bookmark(self, note: str) -> None: ...
+    def pin(self) -> None: ...
+    def unpin(self) -> None: ...
+    def compare_run(self, path: str | Path) -> bool: ...
+    def retune(self, values: dict[str, float]) -> None: ...
+    def choose_model(self, name: str) -> None: ...
+    def set_layer(self, layer: str, on: bool) -> None: ...
+    def save_session(self, path: Path) -> object: ...
+    def open_session(self, path: Path) -> object: ...
+    def export_rerun(self, path: Path) -> dict | None: ...
+
+
 class ViewerGui:
-    def __init__(self, server: viser.ViserServer, s: AppState, layers: dict[str, bool], session_file: Path | None) -> None:
-        self.gui = gui = server.gui
-        self.syncing = False  # set while the GUI is made to show a reopened session: its updates are not actions
+    """The page's widgets, each declared with what it does (its callback beside it, as in viser's
+    examples); `syncing` is set while the GUI is made to show a reopened session, so that those updates
+    are not taken for the user's."""
+
+    def __init__(self, server: viser.ViserServer, s: AppState, layers: dict[str, bool], session_file: Path | None,
+                 act: Actions) -> None:
+        self.gui = server.gui
+        self.syncing = False
+        self._frame_folder(s, act)
+        self._views_folders(s)
+        self._navigate_folder(act)
+        self._tuning_folder(s, act)
+        self._ab_folder(s, act)
+        self._model_folders(s, act)
+        self._layers_folder(layers, act)
+        self._files_folder(session_file, act)
+        self._commands(act)
+
+    def _unless_syncing(self, action: Callable[[], object]) -> Callable[[object], None]:
+        def handler(_: object) -> None:
+            if not self.syncing:
+                action()
+
+        return handler
+
+    def _frame_folder(self, s: AppState, act: Actions) -> None:
+        gui = self.gui
         with gui.add_folder("Frame"):
             self.frame_slider = gui.add_slider("frame", 0, max(1, s.frames - 1), 1, s.frame, hint="N / P step, space plays")
+            self.frame_slider.on_update(lambda _: act.show(int(self.frame_slider.value)))
             self.step_buttons = gui.add_button_group("step", ("◀ prev", "next ▶"))
+            self.step_buttons.on_click(lambda _: act.step(1 if self.step_buttons.value.startswith("next") else -1))
             self.play = gui.add_checkbox("play", False)
+            self.play.on_update(lambda _: act.set_playing(bool(self.play.value)))
             self.speed = gui.add_slider("speed (fps)", 1, 60, 1, 15)
             self.status = gui.add_markdown("")
+
+    def _views_folders(self, s: AppState) -> None:
+        gui = self.gui
         with gui.add_folder("Images"):
             self.rgb_image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="RGB + detections", format="jpeg")
             self.depth_image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="depth", format="jpeg")
@@ -91,39 +140,78 @@ class ViewerGui:
             self.ate_text = gui.add_markdown("")
         with gui.add_folder("This frame"):
             self.table = gui.add_markdown("")
+
+    def _navigate_folder(self, act: Actions) -> None:
+        gui = self.gui
         with gui.add_folder("Navigate"):
             self.nav_buttons = {k: gui.add_button(label) for k, label in NAVIGATION.items()}
+            for kind, button in self.nav_buttons.items():
+                button.on_click(lambda _, k=kind: act.navigate(k))
             self.note = gui.add_text("note", "")
             self.bookmark_button = gui.add_button("Bookmark this frame")
+            self.bookmark_button.on_click(lambda _: act.add_bookmark(self.note.value))
             self.bookmark_list = gui.add_markdown("")
             self.nav_status = gui.add_markdown("")
-        with gui.add_folder("Live tuning"):
+
+    def _tuning_folder(self, s: AppState, act: Actions) -> None:
+        with self.gui.add_folder("Live tuning"):
             self.sliders = self._tuning_sliders(s)
-            self.tuning_status = gui.add_markdown("")
+            for slider in self.sliders.values():
+                slider.on_update(self._unless_syncing(lambda: act.retune(self.slider_values())))
+            self.tuning_status = self.gui.add_markdown("")
+
+    def _ab_folder(self, s: AppState, act: Actions) -> None:
+        gui = self.gui
         with gui.add_folder("A/B: two solutions"):
             self.pin_buttons = gui.add_button_group("B", ("Pin this solution as B", "Unpin"))
+            self.pin_buttons.on_click(lambda _: act.pin() if self.pin_buttons.value.startswith("Pin") else act.unpin())
             self.compare_path = gui.add_text("compare run", "", hint="a run folder of this sequence ('slamscope run --out')")
             self.compare_button = gui.add_button("Open run folder as B")
+            self.compare_button.on_click(lambda _: act.compare_run(self.compare_path.value.strip()))
             self.ab_status = gui.add_markdown(panels.ab_summary(s))
-        with gui.add_folder("Correction model"):
-            from model.shipped import shipped_models
 
+    def _model_folders(self, s: AppState, act: Actions) -> None:
+        from model.shipped import shipped_models
+
+        gui = self.gui
+        with gui.add_folder("Correction model"):
             options = ["none", *shipped_models()]
             self.model_dropdown = gui.add_dropdown("model", options, initial_value=s.model_name if s.model_name in options
                                                    else "none")
+            self.model_dropdown.on_update(self._unless_syncing(lambda: act.choose_model(self.model_dropdown.value)))
             self.model_path = gui.add_text("or checkpoint", "" if s.model_name in options else s.model_name)
+            self.model_path.on_update(self._unless_syncing(
+                lambda: act.choose_model(self.model_path.value.strip() or self.model_dropdown.value)))
             self.model_status = gui.add_markdown("")
         with gui.add_folder("Corrected map", expand_by_default=False):
             self.map_text = gui.add_markdown("")
-        with gui.add_folder("Layers", expand_by_default=False):
-            self.layer_boxes = {k: gui.add_checkbox(k.replace("_", " "), layers[k]) for k in LAYERS}
+
+    def _layers_folder(self, layers: dict[str, bool], act: Actions) -> None:
+        with self.gui.add_folder("Layers", expand_by_default=False):
+            self.layer_boxes = {k: self.gui.add_checkbox(k.replace("_", " "), layers[k]) for k in LAYERS}
+            for k, box in self.layer_boxes.items():
+                box.on_update(self._unless_syncing(lambda k=k, box=box: act.set_layer(k, bool(box.value))))
+
+    def _files_folder(self, session_file: Path | None, act: Actions) -> None:
+        gui = self.gui
         with gui.add_folder("Session and exports", expand_by_default=False):
             self.session_path = gui.add_text("session file", str(session_file or Path("sessions") / "my-session.json"))
             self.save_button = gui.add_button("Save session")
+            self.save_button.on_click(lambda _: act.save_session(Path(self.session_path.value)))
             self.open_button = gui.add_button("Open session")
+            self.open_button.on_click(lambda _: act.open_session(Path(self.session_path.value)))
             self.export_path = gui.add_text("rerun file", "slamscope.rrd")
             self.export_button = gui.add_button("Export rerun recording")
+            self.export_button.on_click(lambda _: act.export_rerun(Path(self.export_path.value)))
             self.file_status = gui.add_markdown("")
+
+    def _commands(self, act: Actions) -> None:
+        # N / P rather than the arrows: a focused slider already steps on the arrows, and both would fire.
+        self.gui.add_command("Next frame", hotkey="N").on_trigger(lambda _: act.step(1))
+        self.gui.add_command("Previous frame", hotkey="P").on_trigger(lambda _: act.step(-1))
+        self.gui.add_command("Play / pause", hotkey="space").on_trigger(
+            lambda _: setattr(self.play, "value", not self.play.value))
+        self.gui.add_command("Bookmark this frame", hotkey="B").on_trigger(lambda _: act.add_bookmark(self.note.value))
 
     def _tuning_sliders(self, s: AppState) -> dict:
         t, gui = s.tuning, self.gui
@@ -149,39 +237,9 @@ class ViewerGui:
             sliders["box_jitter"] = slider("box_jitter", "sim. box jitter (px)", 0.5)
         return sliders
 
-    def wire(self, v: Viewer) -> None:
-        """Every widget and hotkey to its action on the viewer (updates made by `show_state` are not actions)."""
-        def unless_syncing(action):
-            return lambda _: None if self.syncing else action()
-
-        self.frame_slider.on_update(lambda _: v.show(int(self.frame_slider.value)))
-        self.step_buttons.on_click(lambda _: v.step(1 if self.step_buttons.value.startswith("next") else -1))
-        self.play.on_update(lambda _: setattr(v.player, "playing", bool(self.play.value)))
-        for kind, button in self.nav_buttons.items():
-            button.on_click(lambda _, k=kind: v.navigate(k))
-        self.bookmark_button.on_click(lambda _: v.add_bookmark(self.note.value))
-        self.pin_buttons.on_click(lambda _: v.pin() if self.pin_buttons.value.startswith("Pin") else v.unpin())
-        self.compare_button.on_click(lambda _: v.compare_run(self.compare_path.value.strip()))
-        for slider in self.sliders.values():
-            slider.on_update(unless_syncing(lambda: v.request_tuning(self.slider_tuning(v.state.tuning))))
-        self.model_dropdown.on_update(unless_syncing(lambda: v.choose_model(self.model_dropdown.value)))
-        self.model_path.on_update(unless_syncing(lambda: v.choose_model(self.model_path.value.strip()
-                                                                        or self.model_dropdown.value)))
-        for k, box in self.layer_boxes.items():
-            box.on_update(unless_syncing(lambda k=k, box=box: v.set_layer(k, bool(box.value))))
-        self.save_button.on_click(lambda _: v.save_session(Path(self.session_path.value)))
-        self.open_button.on_click(lambda _: v.open_session(Path(self.session_path.value)))
-        self.export_button.on_click(lambda _: v.export_rerun(Path(self.export_path.value)))
-        # N / P rather than the arrows: a focused slider already steps on the arrows, and both would fire.
-        self.gui.add_command("Next frame", hotkey="N").on_trigger(lambda _: v.step(1))
-        self.gui.add_command("Previous frame", hotkey="P").on_trigger(lambda _: v.step(-1))
-        self.gui.add_command("Play / pause", hotkey="space").on_trigger(
-            lambda _: setattr(self.play, "value", not self.play.value))
-        self.gui.add_command("Bookmark this frame", hotkey="B").on_trigger(lambda _: v.add_bookmark(self.note.value))
-
-    def slider_tuning(self, tuning: Tuning) -> Tuning:
-        """`tuning` with the sliders' values."""
-        return replace(tuning, **{k: float(h.value) for k, h in self.sliders.items()})
+    def slider_values(self) -> dict[str, float]:
+        """The live values the sliders show."""
+        return {k: float(h.value) for k, h in self.sliders.items()}
 
     @contextmanager
     def _syncing(self) -> Iterator[None]:

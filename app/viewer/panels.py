@@ -1,6 +1,6 @@
 """What the viewer's side panels say: the status line, the ATE plot's data and range, the ATE summary,
 the before/after table of a live change, the correction model's line and the bookmark list. Pure
-functions of the state; `app.viewer_gui` puts them in their widgets."""
+functions of the state; `app.viewer.gui` puts them in their widgets."""
 
 from __future__ import annotations
 
@@ -9,12 +9,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser.uplot as uplot
 
-from app.state import Tuning
+from app.style import TRAJECTORY_COLOURS
+from app.tuning import Tuning
 from slam.eval.metrics import mean_error
 
 if TYPE_CHECKING:
-    from app.state import AppState, Bookmark, Change
-    from app.viewer_scene import FrameView
+    from app.state import AppState, Bookmark
+    from app.tuning import Change
+    from app.viewer.scene import FrameView
 
 
 def metres(v: float | None) -> str:
@@ -34,11 +36,16 @@ def status_line(v: FrameView) -> str:
             f"{sum(a.new for a in record.associations)} new landmarks{e_now}")
 
 
+def _hex(rgb: tuple[int, int, int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
 def plot_series() -> tuple:
-    return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke="#1e6ee6", width=1.5),
-            uplot.Series(label="corrected", stroke="#14aa3c", width=1.5),
+    """The plot's curves in the trajectories' own colours (app.style)."""
+    return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke=_hex(TRAJECTORY_COLOURS["estimate"]), width=1.5),
+            uplot.Series(label="corrected", stroke=_hex(TRAJECTORY_COLOURS["corrected"]), width=1.5),
             uplot.Series(label="now", stroke="#ff7800", width=0, points={"show": True, "size": 9, "fill": "#ff7800"}),
-            uplot.Series(label="B (pinned)", stroke="#eb50aa", width=1.5, dash=(6.0, 4.0)))
+            uplot.Series(label="B (pinned)", stroke=_hex(TRAJECTORY_COLOURS["pinned"]), width=1.5, dash=(6.0, 4.0)))
 
 
 def plot_scales(s: AppState) -> dict:

@@ -1,10 +1,11 @@
 """`slamscope app`: the viser debugger. Every change goes through `AppState`, and then `show()` draws
 the frame inside one `server.atomic()` block, so a browser never sees half a frame.
 
-Its parts: the GUI, declared once (`app.viewer_gui`, texts from `app.viewer_panels`); the scene, one
-draw function per layer, a layer toggled through its nodes' `.visible` (`app.viewer_scene`); the live
-re-solve and the player, each on a thread of its own (`app.viewer_workers`); the rerun export
-(`app.viewer_export`). A client that goes away mid-update is simply not sent to.
+Its parts: the GUI, declared once with each widget's callback beside it (`app.viewer.gui`, texts from
+`app.viewer.panels`), calling this viewer's actions; the scene, one draw function per layer, a layer
+toggled through its nodes' `.visible` (`app.viewer.scene`); the live re-solve and the player, each on a
+thread of its own (`app.viewer.workers`); the rerun export (`app.exports.rerun`). A client that goes
+away mid-update is simply not sent to.
 """
 
 from __future__ import annotations
@@ -12,21 +13,23 @@ from __future__ import annotations
 import threading
 import time
 import traceback
+from dataclasses import replace
 from pathlib import Path
 
 import viser
 
+from app.exports.rerun import export_rerun
 from app.navigator import next_frame
 from app.session import Session, session_of, write_session
-from app.state import AppState, Bookmark, Tuning
-from app.viewer_export import export_state_rerun
-from app.viewer_gui import NAVIGATION, ViewerGui
-from app.viewer_panels import correction_line
-from app.viewer_scene import COLOURS, LAYERS, OFF_BY_DEFAULT, FrameView, Scene
-from app.viewer_workers import LatestWorker, Player
+from app.state import AppState, Bookmark
+from app.tuning import Tuning
+from app.viewer.gui import NAVIGATION, ViewerGui
+from app.viewer.panels import correction_line
+from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
+from app.viewer.workers import LatestWorker, Player
 from slam.core.errors import InputError
-
-__all__ = ["COLOURS", "LAYERS", "NAVIGATION", "Viewer", "export_state_rerun", "serve"]
+from slam.core.progress import SILENT, Progress
+from slam.io.runfolder import Run
 
 
 class Viewer:
@@ -40,24 +43,16 @@ class Viewer:
         self.layers = {k: k not in OFF_BY_DEFAULT for k in LAYERS} | (layers or {})
         self.server = server or open_server(host, port)
         self.redraws = 0  # frames drawn (tests and the benchmark read it)
-        self.gui = ViewerGui(self.server, state, self.layers, session_file)
         self.scene = Scene(self.server, self.layers)
         self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed, stale=lambda t: t == self.state.tuning)
         self.player = Player(self._play_step, lambda: float(self.gui.speed.value))
-        self.gui.wire(self)
+        self.gui = ViewerGui(self.server, state, self.layers, session_file, self)
         with self.server.atomic():
             self.scene.draw_static(state)
         self.show(state.frame)
         self.tuner.start()
         self.player.start()
         self._prepare_live()
-
-    def __getattr__(self, name: str):
-        """The GUI's widgets as the viewer's own (`viewer.sliders`, `viewer.status`, `viewer.frame_slider`...)."""
-        gui = self.__dict__.get("gui")
-        if gui is None or name.startswith("__"):
-            raise AttributeError(name)
-        return getattr(gui, name)
 
     @property
     def url(self) -> str:
@@ -140,6 +135,13 @@ class Viewer:
             return False
         return True
 
+    def set_playing(self, on: bool) -> None:
+        self.player.playing = on
+
+    def retune(self, values: dict[str, float]) -> None:
+        """Re-solve with these live values (the sliders'), the others as they are."""
+        self.request_tuning(replace(self.state.tuning, **values))
+
     def request_tuning(self, tuning: Tuning) -> None:
         """Re-solve with `tuning` on the worker (which takes the latest one asked for)."""
         self.gui.tuning_status.content = "_re-solving…_"
@@ -148,7 +150,7 @@ class Viewer:
     def apply_tuning(self, tuning: Tuning) -> None:
         """Re-solve now and redraw (the worker calls this; tests and the benchmark may too)."""
         with self.lock:
-            change = self.state.retune(tuning, self.gui.show_progress)
+            change = self.state.retune(tuning, Progress(self.gui.show_progress))
             self.scene.clear_labels()  # the re-solved map has other landmarks, at other places
             self.gui.show_tuning(change, self.state)
             self.show(self.state.frame, force=True)
@@ -253,7 +255,7 @@ class Viewer:
         that the first change of cluster tolerance, miss rate or jitter takes as long as the next. Only
         where frames may be read beside the drawing (a TUM folder: a file each); an archive's or a bag's
         one reader makes it on the first change, under the lock, as the drawing's reads are."""
-        if getattr(self.state.sequence, "concurrent_reads", False):
+        if self.state.sequence.concurrent_reads:
             threading.Thread(target=self.state.live_frontend().prepare, daemon=True, name="live-front-end").start()
 
 
@@ -278,3 +280,10 @@ def serve(state: AppState, source: str | dict, host: str, port: int, session_fil
     viewer.gui.show_bookmarks(state)
     viewer._update_correction()
     return viewer
+
+
+def export_state_rerun(state: AppState, out: Path, every: int = 1, progress: Progress = SILENT) -> dict:
+    """The app's current run (as re-solved, with its correction) as a rerun recording, through the same
+    exporter as `slamscope export-rerun`, from memory (the page's "Export rerun recording")."""
+    run = Run.of_solution(state.solution, {}, {"alignment": state.alignment}, state.correct())
+    return export_rerun(run, state.sequence, out, every, progress)

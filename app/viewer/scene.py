@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from app import drawing
+import app.viewer.drawing as drawing
+from app.style import TRAJECTORY_COLOURS, label_colour
 from slam.core.geometry import matrix_to_quat
-from slam.mapping import label_colour
 
 if TYPE_CHECKING:
     import viser
@@ -24,8 +24,10 @@ if TYPE_CHECKING:
     from app.state import AppState
     from slam.core.types import FrameRecord, Landmark
 
-COLOURS = {"odometry": (200, 60, 60), "estimate": (30, 110, 230), "corrected": (20, 170, 60), "ground_truth": (20, 20, 20),
-           "pinned": (235, 80, 170)}  # pinned: B's ghost, a pink no other layer uses
+# Each trajectory layer's colour (app.style's, under the layer's name).
+COLOURS = {"odometry": TRAJECTORY_COLOURS["odometry"], "estimate": TRAJECTORY_COLOURS["estimate"],
+           "corrected": TRAJECTORY_COLOURS["corrected"], "ground_truth": TRAJECTORY_COLOURS["groundtruth"],
+           "pinned": TRAJECTORY_COLOURS["pinned"]}
 LAYERS = ("odometry", "estimate", "corrected", "corrections", "ground_truth", "point_cloud", "clusters", "landmarks", "ellipses",
           "rays", "true_objects", "camera", "pinned",
           "corrected_map")
@@ -225,9 +227,9 @@ class Scene:
                                              visible=len(segs) > 0)]
 
     def pinned(self, v: FrameView) -> list:
-        """B's ghost beside A: its trajectory up to the frame (thinner, pink) and the landmarks it had made
-        by then (pink squares, larger than A's circles and just below them, so that a landmark both have
-        shows a pink rim and one only B has a pink square), each by B's own alignment; hidden, empty,
+        """B's ghost beside A: its trajectory up to the frame (thinner, teal) and the landmarks it had made
+        by then (teal squares, larger than A's circles and just below them, so that a landmark both have
+        shows a teal rim and one only B has a teal square), each by B's own alignment; hidden, empty,
         with nothing pinned."""
         p = v.state.pinned
         if p is None:

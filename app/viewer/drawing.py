@@ -6,15 +6,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from app.style import MATCHED, NEW, PALETTE_ARRAY, UNCLUSTERED
 from slam.core.camera import Camera
 from slam.core.geometry import base_to_camera_matrix, planar_to_matrix
 from slam.core.types import Association, FrameRecord
 from slam.mapping import depth_points
-
-PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
-                    [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40]],
-                   dtype=np.uint8)
-MATCHED, NEW, UNCLUSTERED = (40, 200, 80), (255, 150, 0), (230, 30, 30)
 
 
 def detection_colours(record: FrameRecord) -> list[tuple[int, int, int]]:
@@ -73,7 +69,7 @@ def cluster_points(record: FrameRecord, pose: np.ndarray) -> tuple[np.ndarray, n
             continue
         p = np.column_stack([c.points, np.ones(len(c.points))]) @ t.T
         pts.append(p[:, :3])
-        cols.append(np.repeat(PALETTE[k % len(PALETTE)][None], len(p), axis=0))
+        cols.append(np.repeat(PALETTE_ARRAY[k % len(PALETTE_ARRAY)][None], len(p), axis=0))
         cents.append((t @ np.append(c.centroid, 1.0))[:3])
     if not pts:
         return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), np.zeros((0, 3))

@@ -1,0 +1,140 @@
+"""`slamscope export-map`: a run's map along one of its trajectories, fed the run and its sequence in
+memory: DIR/map.ply (the depth cloud, slam.mapping.depth_cloud), DIR/landmarks.ply (the landmarks
+re-estimated along it, slam.mapping.reproject_landmarks, coloured by label) and DIR/map.json."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from app.style import label_colour
+from slam.core.errors import InputError
+from slam.core.progress import SILENT, Progress
+from slam.core.sequence import Sequence
+from slam.core.types import Landmark
+from slam.eval.metrics import MIN_OBSERVATIONS, landmark_position_errors
+from slam.io.formats import to_json
+from slam.io.outputs import OutputKind, atomic_directory, check_output, register_output
+from slam.io.runfolder import TRAJECTORIES, Run, open_run, poses_at_frames
+from slam.mapping import depth_cloud, reproject_landmarks
+from slam.pipeline import run_sequence
+
+MAP = register_output(OutputKind("map", "a map export", ("map.json",)))
+
+
+def export_run_map(rundir: Path, trajectory: str, out: Path, voxel: float = 0.05, every: int = 10,
+                   model: str | Path | None = None, world: str = "paper-room", sequence_path: Path | None = None,
+                   progress: Progress = SILENT) -> MapResult:
+    """`slamscope export-map`: a run folder's map along `trajectory`; "corrected" without the run's own
+    corrected.txt corrects its estimate with `model` (default: the shipped model for `world`)."""
+    check_output(out, MAP, [rundir, sequence_path])
+    run = open_run(rundir)
+    poses, source = None, None
+    if trajectory == "corrected" and not run.has("corrected"):
+        poses, source = _corrected_poses(run, model, world)
+    return export_map(run, run_sequence(run, sequence_path), trajectory, out, voxel, every, poses, source, progress)
+
+
+def _corrected_poses(run: Run, model: str | Path | None, world: str) -> tuple[np.ndarray, str]:
+    """The run's estimate corrected by a model (model.correction.correct_run), at its frames, and where
+    they came from."""
+    from model.checkpoint import load_checkpoint
+    from model.correction import correct_run
+
+    from model.shipped import model_path
+
+    try:
+        path = model_path(model or world)
+    except InputError as e:
+        raise InputError(f"{run.where}: no corrected.txt to map along, and {e} (or write corrected.txt with "
+                         "'slamscope correct')") from None
+    fixed = correct_run(load_checkpoint(path), run)
+    return poses_at_frames(fixed, run.stamps), f"estimate.txt corrected by {path}"
+
+
+def map_entry(lm: Landmark) -> dict:
+    """What map.json holds of a re-estimated landmark: its position with its height, x-y covariance and
+    observations (as many digits as map.json has always had)."""
+    return {"id": lm.id, "label": lm.label,
+            "position": [round(float(v), 5) for v in (*lm.position, lm.height or 0.0)],
+            "covariance": [[round(float(v), 8) for v in row] for row in lm.covariance],
+            "observations": lm.observations}
+
+
+
+
+@dataclass
+class MapResult:
+    trajectory: str
+    landmarks: list[Landmark]
+    cloud_points: int
+    cloud_frames: int
+    errors: dict  # "estimate" and "reprojected": landmark_position_errors, where the world is known
+    summary: dict  # what map.json holds
+
+
+def export_map(run: Run, sequence: Sequence, trajectory: str, out: Path, voxel: float = 0.05, every: int = 10,
+               poses: np.ndarray | None = None, source: str | None = None, progress: Progress = SILENT) -> MapResult:
+    """DIR/map.ply (the depth cloud), DIR/landmarks.ply and DIR/map.json along `trajectory`, atomically.
+
+    `sequence` is the run's (pipeline.run_sequence checks it); `poses` (one per record) replace the run's
+    own trajectory of that name (e.g. a correction made on the fly), with `source` saying where they
+    came from."""
+    if voxel <= 0:
+        raise InputError(f"--voxel must be positive, found {voxel}")
+    if every < 1:
+        raise InputError(f"--every must be at least 1, found {every}")
+    if poses is None:
+        poses = run.poses(trajectory)
+        source = TRAJECTORIES[trajectory]
+    with_pose = np.isfinite(poses).all(axis=1)
+    if not with_pose.any():
+        raise InputError(f"{run.where}: the {trajectory} trajectory has no pose at any of the run's frames")
+    landmarks = reproject_landmarks(run.records, poses)
+    picked = [k for k in range(0, len(run.records), every) if with_pose[k]]
+    cloud = depth_cloud(sequence, [run.records[k].index for k in picked], poses[picked], voxel, progress=progress)
+    errors = _landmark_errors(run, trajectory, landmarks, sequence.world)
+    summary = _summary(run, trajectory, source, landmarks, errors, with_pose, len(cloud.points), len(picked), every, voxel)
+    lm_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
+        np.array([[*lm.position, lm.height] for lm in landmarks]).reshape(-1, 3)))
+    lm_cloud.colors = o3d.utility.Vector3dVector(np.array([label_colour(lm.label) for lm in landmarks]).reshape(-1, 3) / 255.0)
+    with atomic_directory(out, MAP, [run.path, sequence.path]) as tmp:
+        for name, pc in (("map.ply", cloud), ("landmarks.ply", lm_cloud)):
+            if not o3d.io.write_point_cloud(str(tmp / name), pc):
+                raise InputError(f"{out / name}: open3d could not write the point cloud")
+        (tmp / "map.json").write_text(to_json(summary))
+    return MapResult(trajectory, landmarks, len(cloud.points), len(picked), errors, summary)
+
+
+def _landmark_errors(run: Run, trajectory: str, landmarks: list[Landmark], world: dict | None) -> dict:
+    """The run's own landmarks' and the re-estimated ones' errors against the true objects, only where the
+    positions are in the world frame: the ground truth always is; the run's own trajectories only when
+    it started from the true pose (simulated wheel odometry)."""
+    errors = {}
+    if world is not None and run.in_world_frame:
+        own = landmark_position_errors(run.landmarks, world)
+        if own:
+            errors["estimate"] = own
+    if world is not None and (trajectory == "groundtruth" or run.in_world_frame):
+        again = landmark_position_errors(landmarks, world)
+        if again:
+            errors["reprojected"] = again
+    return errors
+
+
+def _summary(run: Run, trajectory: str, source: str | None, landmarks: list[Landmark], errors: dict,
+             with_pose: np.ndarray, points: int, frames: int, every: int, voxel: float) -> dict:
+    """What map.json holds."""
+    own_positions = {lm.id: lm.position.tolist() for lm in run.landmarks}
+    summary = {"run": str(run.path), "trajectory": trajectory, "trajectory_source": source,
+               "frame": "world" if trajectory == "groundtruth" or run.in_world_frame else f"the {trajectory} trajectory's own",
+               "frames": len(run.records), "frames_with_pose": int(with_pose.sum()),
+               "cloud": {"file": "map.ply", "points": points, "frames": frames, "every": every, "voxel": voxel},
+               "landmarks_file": "landmarks.ply",
+               "landmarks": [{**map_entry(lm), "estimate_position": own_positions.get(lm.id)} for lm in landmarks]}
+    if errors:
+        summary["landmark_error"] = {**errors, "min_observations": MIN_OBSERVATIONS}
+    return summary

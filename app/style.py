@@ -1,0 +1,25 @@
+"""Colours, once for the page and the exports: a colour per object label, per trajectory, and per
+association decision."""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+# tab10: a label has the same colour in the page, a rerun recording and a map export; clusters of one
+# frame cycle through it too.
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+           (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+PALETTE_ARRAY = np.array(PALETTE, dtype=np.uint8)
+
+# Each trajectory's colour (the run folder's names); "pinned" is the A/B view's B, a teal nothing else uses.
+TRAJECTORY_COLOURS = {"odometry": (230, 80, 60), "estimate": (40, 120, 230), "online": (140, 180, 250),
+                      "groundtruth": (40, 180, 80), "corrected": (200, 60, 200), "pinned": (0, 160, 160)}
+
+# A detection's box and ray by what association did with it.
+MATCHED, NEW, UNCLUSTERED = (40, 200, 80), (255, 150, 0), (230, 30, 30)
+
+
+def label_colour(label: str) -> tuple[int, int, int]:
+    return PALETTE[zlib.crc32(label.encode()) % len(PALETTE)]
