@@ -13,9 +13,9 @@ PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 1
            (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 PALETTE_ARRAY = np.array(PALETTE, dtype=np.uint8)
 
-# Each trajectory's colour (the run folder's names); "pinned" is the A/B view's B, a teal nothing else uses.
+# Each trajectory's colour (the run folder's names); "pinned" is the A/B view's B, a violet nothing else uses.
 TRAJECTORY_COLOURS = {"odometry": (230, 80, 60), "estimate": (40, 120, 230), "online": (140, 180, 250),
-                      "groundtruth": (40, 180, 80), "corrected": (200, 60, 200), "pinned": (0, 160, 160)}
+                      "groundtruth": (40, 180, 80), "corrected": (200, 60, 200), "pinned": (120, 80, 255)}
 
 # A detection's box and ray by what association did with it.
 MATCHED, NEW, UNCLUSTERED = (40, 200, 80), (255, 150, 0), (230, 30, 30)

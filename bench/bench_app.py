@@ -1,7 +1,7 @@
 """Benchmark: the debugger on a 4,600-frame sequence (the length of TUM pioneer_slam).
 
 (i) live-tuning latency: the time from a change of the "association threshold" slider (set as a browser
-    would, `viewer.sliders["threshold"].value = x`) to the re-solved trajectory being redrawn (goal < 1 s);
+    would, `viewer.gui.sliders["threshold"].value = x`) to the re-solved trajectory being redrawn (goal < 1 s);
 (ii) stepping: frames drawn per second by `Viewer.show()`, and the RSS before and after 5,000 steps (goal:
     a sequence of 5,000 frames steps without memory growth);
 (iii) A/B: with the solution pinned as B, the same slider change to the redraw, the A/B diff's own time,
@@ -99,7 +99,7 @@ def main() -> None:
         for threshold in (0.5, 1.5, 0.8, 2.0, 1.0):
             before, redraws = state.last_change, viewer.redraws
             start = time.perf_counter()
-            viewer.sliders["threshold"].value = threshold
+            viewer.gui.sliders["threshold"].value = threshold
             solved = wait(lambda: state.last_change is not before)  # noqa: B023
             drawn = wait(lambda: viewer.redraws > redraws)  # noqa: B023
             change = state.last_change
@@ -135,7 +135,7 @@ def main() -> None:
         for threshold in (0.5, 2.0):
             before, redraws = state.last_change, viewer.redraws
             start = time.perf_counter()
-            viewer.sliders["threshold"].value = threshold
+            viewer.gui.sliders["threshold"].value = threshold
             wait(lambda: state.last_change is not before)  # noqa: B023
             drawn = wait(lambda: viewer.redraws > redraws)  # noqa: B023
             t0 = time.perf_counter()

@@ -16,6 +16,7 @@ import numpy as np
 
 from slam.backend.associate import AssociationSettings
 from slam.backend.solve import resolve, solve
+from slam.core.progress import SILENT, TERMINAL
 from slam.eval.report import trajectory_errors
 from slam.io.cache import default_cache_dir
 from slam.io.sources import open_sequence
@@ -39,7 +40,7 @@ def main() -> None:
 
     seq = sequence(args.frames, seed=7)
     t0 = time.perf_counter()
-    frontend = frontend_for(seq, RunSettings(), cache_dir=None, progress=False)
+    frontend = frontend_for(seq, RunSettings(), cache_dir=None, progress=SILENT)
     t1 = time.perf_counter()
     solution = solve(frontend)
     t2 = time.perf_counter()
@@ -50,7 +51,7 @@ def main() -> None:
     print(f"  ATE mean: odometry {err['odometry'].stats.mean:.3f} m, SLAM {err['slam'].stats.mean:.3f} m")
 
     long_seq = sequence(args.long_frames, seed=1)
-    long_frontend = frontend_for(long_seq, RunSettings(), cache_dir=default_cache_dir(), progress=True)
+    long_frontend = frontend_for(long_seq, RunSettings(), cache_dir=default_cache_dir(), progress=TERMINAL)
     t3 = time.perf_counter()
     exact = solve(long_frontend)
     t4 = time.perf_counter()

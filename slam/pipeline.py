@@ -22,7 +22,7 @@ from slam.frontend.frontend import run_frontend
 from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.frontend.yolo import YoloSettings
 from slam.io.cache import default_cache_dir
-from slam.io.runfolder import RunFolder, write_run_folder
+from slam.io.runfolder import Run, write_run_folder
 from slam.io.sources import open_sequence
 from slam.presets import PAPER_BACKEND, PAPER_DETECTOR, check_preset
 
@@ -126,9 +126,9 @@ def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out
     return metrics
 
 
-def run_sequence(run: RunFolder, override: Path | None = None) -> Sequence:
+def run_sequence(run: Run, override: Path | None = None) -> Sequence:
     """The sequence a run folder was made from (its settings.json), or `override` where it has moved,
-    read as the run's settings say and checked against the run's own data (RunFolder.check_sequence)."""
+    read as the run's settings say and checked against the run's own data (Run.check_sequence)."""
     if override is None:
         where = run.settings.get("sequence")
         if not where or not Path(where).exists():

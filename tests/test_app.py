@@ -16,8 +16,10 @@ from conftest import assert_clean_error, free_port, refused, slamscope, wait_unt
 
 from app.navigator import changed_association_frames, next_frame, unclustered_frames
 from app.session import open_session, read_session, session_of, write_session
-from app.state import AppState, Bookmark, Tuning
+from app.state import AppState, Bookmark
+from app.tuning import Tuning
 from slam.core.errors import InputError
+from slam.core.progress import SILENT
 
 
 @pytest.fixture(scope="module")
@@ -136,19 +138,19 @@ def test_viewer_steps_tunes_and_saves(state: AppState, drift_sequence: Path, tmp
     viewer = serve(state, str(drift_sequence), "127.0.0.1", free_port())
     try:
         assert viewer.url.startswith("http://127.0.0.1:")
-        first = viewer.rgb_image.image.copy()
-        viewer.frame_slider.value = 60  # as a browser would: the slider's update handler steps
+        first = viewer.gui.rgb_image.image.copy()
+        viewer.gui.frame_slider.value = 60  # as a browser would: the slider's update handler steps
         deadline = time.monotonic() + 5
         while state.frame != 60 and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert state.frame == 60 and "frame 60" in viewer.status.content
-        assert not np.array_equal(first, viewer.rgb_image.image)
+        assert state.frame == 60 and "frame 60" in viewer.gui.status.content
+        assert not np.array_equal(first, viewer.gui.rgb_image.image)
         before = state.solution.trajectory.copy()
-        viewer.sliders["threshold"].value = 0.05
+        viewer.gui.sliders["threshold"].value = 0.05
         # Done when the re-solved solution is drawn and its before/after summary shown.
-        assert wait_until(lambda: state.tuning.threshold == pytest.approx(0.05) and "after" in viewer.tuning_status.content
+        assert wait_until(lambda: state.tuning.threshold == pytest.approx(0.05) and "after" in viewer.gui.tuning_status.content
                           and not np.allclose(before, state.solution.trajectory), timeout=20)
-        assert "before" in viewer.tuning_status.content
+        assert "before" in viewer.gui.tuning_status.content
         target = viewer.navigate("largest-error")
         assert target == state.frame
         viewer.add_bookmark("look here")
@@ -160,10 +162,10 @@ def test_viewer_steps_tunes_and_saves(state: AppState, drift_sequence: Path, tmp
         assert viewer.open_session(tmp_path / "from-viewer.json") is not None  # reopened in the same server
         assert viewer.state is not state and viewer.state.frame == saved_frame
         assert viewer.state.tuning.threshold == pytest.approx(0.05)
-        assert float(viewer.sliders["threshold"].value) == pytest.approx(0.05)
+        assert float(viewer.gui.sliders["threshold"].value) == pytest.approx(0.05)
         assert any(b.note == "look here" for b in viewer.state.bookmarks)
-        assert f"frame {saved_frame}" in viewer.status.content
-        assert viewer.open_session(tmp_path / "missing.json") is None and "not opened" in viewer.file_status.content
+        assert f"frame {saved_frame}" in viewer.gui.status.content
+        assert viewer.open_session(tmp_path / "missing.json") is None and "not opened" in viewer.gui.file_status.content
         state = viewer.state
         # Drawing from several threads at once (several tabs, the player) neither deadlocks nor fails.
         threads = [threading.Thread(target=lambda k=k: [viewer.show(k * 10 + j) for j in range(5)]) for k in range(4)]
@@ -184,7 +186,7 @@ def test_app_command_errors_are_one_line(tmp_path: Path) -> None:
 
 
 def test_the_app_exports_its_current_run_to_rerun(state: AppState, tmp_path: Path) -> None:
-    from app.viewer import export_state_rerun
+    from app.viewer.server import export_state_rerun
 
     out = tmp_path / "app.rrd"
     info = export_state_rerun(state, out, every=40)
@@ -247,7 +249,7 @@ def short_run(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) ->
     from slam.pipeline import RunSettings, run
 
     out, cache = tmp_path_factory.mktemp("run") / "short", tmp_path_factory.mktemp("shortcache")
-    run(short_sequence, out, RunSettings(), cache_dir=cache, progress=False)
+    run(short_sequence, out, RunSettings(), cache_dir=cache, progress=SILENT)
     return out, cache
 
 
@@ -375,22 +377,22 @@ def test_the_viewer_pins_compares_and_unpins(state: AppState, drift_sequence: Pa
 
     viewer = serve(state, str(drift_sequence), "127.0.0.1", free_port())
     try:
-        assert not viewer.scene.nodes["pinned"][0].visible and "nothing pinned" in viewer.ab_status.content
-        assert not viewer.compare_run("") and "give a run folder" in viewer.ab_status.content
-        assert not viewer.compare_run(tmp_path) and "not a run folder" in viewer.ab_status.content
+        assert not viewer.scene.nodes["pinned"][0].visible and "nothing pinned" in viewer.gui.ab_status.content
+        assert not viewer.compare_run("") and "give a run folder" in viewer.gui.ab_status.content
+        assert not viewer.compare_run(tmp_path) and "not a run folder" in viewer.gui.ab_status.content
         assert state.pinned is None
-        viewer.compare_path.value = str(drift_run[0])  # as typed into the field; the button hands it on
-        assert viewer.compare_run(viewer.compare_path.value)
-        assert state.pinned.run == drift_run[0].resolve() and f"B: run {drift_run[0].name}" in viewer.ab_status.content
-        assert "B (run" in viewer.ate_text.content
+        viewer.gui.compare_path.value = str(drift_run[0])  # as typed into the field; the button hands it on
+        assert viewer.compare_run(viewer.gui.compare_path.value)
+        assert state.pinned.run == drift_run[0].resolve() and f"B: run {drift_run[0].name}" in viewer.gui.ab_status.content
+        assert "B (run" in viewer.gui.ate_text.content
         viewer.show(state.frames - 1)
         assert all(n.visible for n in viewer.scene.nodes["pinned"])
         assert len(viewer.scene.nodes["pinned"][0].points) == state.frames - 1  # B's path up to the frame
-        assert "| B |" in viewer.table.content
+        assert "| B |" in viewer.gui.table.content
         viewer.pin()  # the current solution replaces the run as B
         assert state.pinned.run is None and state.pinned.solution is state.solution
         viewer.unpin()
-        assert state.pinned is None and not viewer.scene.nodes["pinned"][0].visible and "| B |" not in viewer.table.content
+        assert state.pinned is None and not viewer.scene.nodes["pinned"][0].visible and "| B |" not in viewer.gui.table.content
     finally:
         state.unpin()
         viewer.close()

@@ -23,6 +23,7 @@ import pytest
 from conftest import REPO, free_port, slamscope
 
 from app.state import AppState
+from app.style import TRAJECTORY_COLOURS
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Debian chromium at {CHROMIUM} (apt-get install chromium)")
@@ -143,7 +144,7 @@ def wait_until(condition: Callable[[], bool], what: str, timeout: float = 60.0) 
 def tuning_done(viewer, state: AppState, redraws: int, **values: float) -> bool:
     """The server has re-solved with these values, drawn the before/after table and redrawn the frame."""
     ok = all(getattr(state.tuning, k) == pytest.approx(v) for k, v in values.items())
-    return ok and "after" in viewer.tuning_status.content and viewer.redraws > redraws
+    return ok and "after" in viewer.gui.tuning_status.content and viewer.redraws > redraws
 
 
 # -- tests ----------------------------------------------------------------------------------
@@ -262,11 +263,11 @@ def test_two_tabs_and_a_tab_closed_mid_update(browser, viewer, app_state: AppSta
         # A change that re-runs segmentation (seconds), and the tab that asked goes away at once.
         redraws = viewer.redraws
         type_number(one, "cluster tolerance (m)", 0.12)
-        wait_until(lambda: viewer.sliders["cluster_tolerance"].value == pytest.approx(0.12), "the server to get 0.12 m")
+        wait_until(lambda: viewer.gui.sliders["cluster_tolerance"].value == pytest.approx(0.12), "the server to get 0.12 m")
         busy = app_state.tuning.cluster_tolerance != pytest.approx(0.12)
         one.close()
         wait_until(lambda: tuning_done(viewer, app_state, redraws, cluster_tolerance=0.12), "the re-solve at 0.12 m", 120)
-        assert "failed" not in viewer.tuning_status.content
+        assert "failed" not in viewer.gui.tuning_status.content
         print(f"tab closed {'while' if busy else 'after'} the re-solve ran")
         # The other tab still follows, and a fresh one still loads.
         type_number(two, "frame", 70)
@@ -288,7 +289,7 @@ def test_two_tabs_and_a_tab_closed_mid_update(browser, viewer, app_state: AppSta
 
 
 # -- A/B: two solutions at once ----------------------------------------------------------------
-PINK = np.array([235, 80, 170])  # app.viewer_scene.COLOURS["pinned"], B's ghost
+GHOST = np.array(TRAJECTORY_COLOURS["pinned"])  # B's ghost
 
 
 @pytest.fixture(scope="module")
@@ -296,16 +297,17 @@ def ab_sequence(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """100 frames of the office world, whose close objects make the association threshold matter (at
     0.05 m about half of the frames associate differently from 1 m); the short paper-room sequence
     associates the same at every threshold."""
+    from slam.core.progress import SILENT
     from slam.sim.simulate import SimulationSettings, simulate
 
     settings = SimulationSettings(world="office", trajectory="loop", frames=100, seed=3)
     settings.odometry_noise.wheelbase_error = 0.08
-    return simulate(settings, tmp_path_factory.mktemp("seq") / "office-ab", progress=False)
+    return simulate(settings, tmp_path_factory.mktemp("seq") / "office-ab", progress=SILENT)
 
 
-def pink_pixels(page) -> int:
+def ghost_pixels(page) -> int:
     """Pixels of B's ghost colour in the 3-D view (the page left of the GUI panel, whose plot draws B's
-    curve in the same pink)."""
+    curve in the same colour)."""
     import cv2
 
     canvas = page.locator("canvas").first.bounding_box()
@@ -313,7 +315,7 @@ def pink_pixels(page) -> int:
     png = np.frombuffer(page.screenshot(clip={"x": canvas["x"], "y": canvas["y"], "height": canvas["height"],
                                               "width": min(canvas["width"], panel["x"] - canvas["x"] - 20)}), np.uint8)
     rgb = cv2.imdecode(png, cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
-    return int((np.abs(rgb - PINK).max(axis=2) < 40).sum())
+    return int((np.abs(rgb - GHOST).max(axis=2) < 40).sum())
 
 
 def frame_table(page):
@@ -341,10 +343,10 @@ def test_pin_move_the_threshold_see_the_ghost_and_a_marked_difference(browser, a
         wait_frame(page, last)
         page.get_by_text("nothing pinned").wait_for()
         time.sleep(1.0)  # the scene settles
-        before = pink_pixels(page)
+        before = ghost_pixels(page)
         assert not viewer.scene.nodes["pinned"][0].visible
         page.get_by_role("button", name="Pin this solution as B").click()
-        wait_until(lambda: viewer.state.pinned is not None and "B: pinned" in viewer.ab_status.content, "the pin")
+        wait_until(lambda: viewer.state.pinned is not None and "B: pinned" in viewer.gui.ab_status.content, "the pin")
         pinned = viewer.state.pinned.solution
         page.get_by_text("B: pinned").wait_for()
         # Move A's threshold: B stays, and the associations now differ.
@@ -355,10 +357,10 @@ def test_pin_move_the_threshold_see_the_ghost_and_a_marked_difference(browser, a
         diffs = state.ab_differences()
         assert diffs, "a 0.05 m threshold associates the office sequence differently from 1 m"
         expect(page.get_by_text(re.compile(rf"associations differ in {len(diffs)} of {state.frames} frames"))).to_be_visible()
-        # The ghost: B's trajectory and landmarks drawn, in its pink, in the page's 3-D view.
+        # The ghost: B's trajectory and landmarks drawn, in its colour, in the page's 3-D view.
         ghost, landmarks = viewer.scene.nodes["pinned"]
         assert ghost.visible and len(ghost.points) == last and landmarks.visible and len(landmarks.points) > 0
-        wait_until(lambda: pink_pixels(page) > before + 200, "B's ghost in the 3-D view", timeout=30)
+        wait_until(lambda: ghost_pixels(page) > before + 200, "B's ghost in the 3-D view", timeout=30)
         # The ATE plot has B's curve beside A's.
         labels = page.evaluate("() => Object.values(window.__viserTestpoints.uplots)[0].chart.series.map(s => s.label)")
         assert "SLAM" in labels and "B (pinned)" in labels, labels
@@ -427,7 +429,7 @@ def test_app_compare_opens_two_run_folders_as_a_and_b(browser, ab_sequence: Path
         expect(frame_table(page).locator("tr").filter(has_text="≠").first).to_be_visible()
         type_number(page, "frame", 99)
         wait_frame(page, 99)
-        wait_until(lambda: pink_pixels(page) > 200, "B's ghost in the 3-D view", timeout=30)
+        wait_until(lambda: ghost_pixels(page) > 200, "B's ghost in the 3-D view", timeout=30)
         shots(page, "ab-compare")
         assert errors == []
     finally:

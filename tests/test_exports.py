@@ -14,6 +14,7 @@ import open3d as o3d
 import pytest
 from conftest import assert_clean_error, slamscope
 
+from slam.core.progress import SILENT
 from slam.core.types import Association, FrameRecord, Observation
 from slam.eval.metrics import ate, landmark_position_errors
 from slam.io.runfolder import open_run, poses_at_frames
@@ -55,7 +56,7 @@ def _by_frame(path: Path, entity: str, column: str) -> dict[int, list]:
 @pytest.fixture(scope="module")
 def short_run(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("run") / "short"
-    metrics, _ = run(short_sequence, out, RunSettings(), cache_dir=tmp_path_factory.mktemp("cache"), progress=False)
+    metrics, _ = run(short_sequence, out, RunSettings(), cache_dir=tmp_path_factory.mktemp("cache"), progress=SILENT)
     return out, metrics
 
 
@@ -104,10 +105,9 @@ def test_export_rerun_holds_every_entity_at_the_logged_frames(drift_run: tuple[P
 
 def test_export_rerun_is_small_passes_rerun_verify_and_opens_on_its_blueprint(short_run: tuple[Path, dict],
                                                                                tmp_path: Path) -> None:
+    from app.exports.rerun import DEPTH_BLOCK
     from PIL import Image
     from rerun.chunk import RrdReader
-
-    from app.export_rerun import DEPTH_BLOCK
 
     run_dir, metrics = short_run
     frames = metrics["frames"]
@@ -274,7 +274,7 @@ def _tiny_model(folder: Path) -> Path:
     gt = np.column_stack([np.cos(t), np.sin(t), t + np.pi / 2])
     pairs = [TrajectoryPair(f"t{k}", t, gt + [0.1 * k, 0.0, 0.0], gt, {}) for k in range(2)]
     trained = train(pairs[:1], pairs[1:], TrainSettings(architecture="shallow", window=10, epochs=2, patience=2),
-                    progress=False)
+                    progress=SILENT)
     save_checkpoint(trained, folder / "m.pt")
     return folder / "m.pt"
 

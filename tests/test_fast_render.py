@@ -69,7 +69,7 @@ def _errors(frames: int, seed: int) -> dict[int, dict[str, np.ndarray]]:
             sequence = truth if step == 1 else SimulatedSequence(settings, step)
             run_settings = RunSettings()
             run_settings.detector.seed = seed
-            frontend = frontend_for(sequence, run_settings, cache_dir=None, progress=False)
+            frontend = frontend_for(sequence, run_settings, cache_dir=None)
             out[step].append(truth.observation_errors(frontend.records))
     return {step: {key: np.concatenate([e[key] for e in errs]) for key in errs[0]} for step, errs in out.items()}
 

@@ -51,7 +51,7 @@ def state(short_sequence: Path) -> AppState:
 def test_a_front_end_change_gives_a_fresh_front_ends_records(state: AppState, change: dict) -> None:
     heard: list[tuple[str, float]] = []
     state.retune(replace(state.tuning, **change), lambda what, share: heard.append((what, share)))
-    assert_same_frontend(state.frontend, frontend_for(state.sequence, state.settings, None, progress=False))
+    assert_same_frontend(state.frontend, frontend_for(state.sequence, state.settings, None))
     segmenting = [share for what, share in heard if what == "re-segmenting"]  # (the first also reads the frames)
     assert segmenting[-1] == 1.0 and 3 <= len(segmenting) <= 22  # every 5 % or so, for the page
     assert state.solution.records[0].detections == state.frontend.records[0].detections
@@ -60,7 +60,7 @@ def test_a_front_end_change_gives_a_fresh_front_ends_records(state: AppState, ch
 def test_the_same_without_the_helper_process(state: AppState, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(HELPER_ENV, "0")
     state.retune(replace(state.tuning, cluster_tolerance=0.07, box_jitter=4.0))
-    assert_same_frontend(state.frontend, frontend_for(state.sequence, state.settings, None, progress=False))
+    assert_same_frontend(state.frontend, frontend_for(state.sequence, state.settings, None))
 
 
 def test_changes_go_to_the_cache_and_wait_for_a_pass_on_another_thread(short_sequence: Path, tmp_path: Path) -> None:
@@ -69,12 +69,12 @@ def test_changes_go_to_the_cache_and_wait_for_a_pass_on_another_thread(short_seq
     threading.Thread(target=live.prepare).start()  # as the viewer does; the change below waits for it
     state.retune(replace(state.tuning, miss_rate=0.15, cluster_tolerance=0.06))
     made = state.frontend
-    fresh = frontend_for(state.sequence, state.settings, None, progress=False)
+    fresh = frontend_for(state.sequence, state.settings, None)
     assert_same_frontend(made, fresh)
     live.saved()
     assert_same_frontend(FrontEnd(load_records(tmp_path / f"frontend-{made.key}"), made.settings, made.key), fresh, exact=False)
     # What a later start at these settings reads (detections included): the same, from the cache.
-    assert_same_frontend(frontend_for(state.sequence, state.settings, tmp_path, progress=False), fresh, exact=False)
+    assert_same_frontend(frontend_for(state.sequence, state.settings, tmp_path), fresh, exact=False)
     assert len(list(tmp_path.glob("detections-*.jsonl"))) == 2  # the opening detector's and this one's
 
 

@@ -10,11 +10,13 @@ import shutil
 from pathlib import Path
 
 import pytest
-import slam.run
 from conftest import refused
 
+import slam.io.outputs
+import slam.pipeline
 from app.cli import main
 from slam.io.outputs import OUTPUT_MARKER, check_output
+from slam.io.runfolder import RUN
 
 
 def tree_digest(folder: Path) -> dict[str, str]:
@@ -161,14 +163,14 @@ def test_model_commands_check_before_they_work(tmp_path: Path, capsys) -> None:
 
 def test_an_interrupt_after_the_output_is_in_place_exits_0(seq: Path, tmp_path: Path, capsys,
                                                            monkeypatch: pytest.MonkeyPatch) -> None:
-    real_write_run = slam.run.write_run
+    real_write_run = slam.pipeline.write_run
 
     def then_interrupted(*args, **kwargs):  # the user's Ctrl-C lands just after the folder was moved into place
         real_write_run(*args, **kwargs)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(slam.run, "write_run", then_interrupted)
-    monkeypatch.setattr("slam.fileio.completed_outputs", [])
+    monkeypatch.setattr(slam.pipeline, "write_run", then_interrupted)
+    monkeypatch.setattr(slam.io.outputs, "completed_outputs", [])
     out = tmp_path / "run"
     capsys.readouterr()
     assert main(run_argv(seq, out, tmp_path / "cache")) == 0
@@ -181,8 +183,8 @@ def test_an_interrupt_before_the_output_is_in_place_writes_nothing(seq: Path, tm
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(slam.run, "solve", interrupted)
-    monkeypatch.setattr("slam.fileio.completed_outputs", [])
+    monkeypatch.setattr(slam.pipeline, "solve", interrupted)
+    monkeypatch.setattr(slam.io.outputs, "completed_outputs", [])
     out = tmp_path / "run"
     assert main(run_argv(seq, out, tmp_path / "cache")) == 130
     assert "nothing was written" in capsys.readouterr().err and not out.exists()
@@ -197,15 +199,15 @@ def test_check_output_follows_links(tmp_path: Path) -> None:
     link = tmp_path / "link"
     link.symlink_to(data)
     with pytest.raises(InputError, match="is the input"):
-        check_output(link, "run", [data])
+        check_output(link, RUN, [data])
     with pytest.raises(InputError, match="not slamscope's output"):
-        check_output(link, "run")
+        check_output(link, RUN)
 
 
 def test_the_apps_export_and_session_save_refuse_a_foreign_file(short_sequence: Path, tmp_path: Path) -> None:
     from app.session import session_of, write_session
     from app.state import AppState
-    from app.viewer import export_state_rerun
+    from app.viewer.server import export_state_rerun
     from slam.core.errors import InputError
 
     state = AppState.open(short_sequence, cache_dir=tmp_path / "cache")

@@ -10,6 +10,7 @@ import pytest
 
 from slam.backend.associate import AssociationSettings
 from slam.backend.solve import associate_and_solve, solve
+from slam.core.progress import SILENT
 from slam.core.types import FrameRecord, FrontEnd, Observation
 from slam.eval.metrics import ate
 from slam.frontend.detect import SimulatedDetector
@@ -69,7 +70,7 @@ def test_records_replay_what_happened(drift_run: tuple[Path, dict]) -> None:
 def test_cache_skips_the_front_end_and_resolve_changes_associations(drift_sequence: Path, tmp_path: Path) -> None:
     seq = open_sequence(drift_sequence)
     settings = RunSettings()
-    first = frontend_for(seq, settings, tmp_path, progress=False)
+    first = frontend_for(seq, settings, tmp_path)
 
     class Exploding(SimulatedDetector):
         def detect(self, frame):  # the cache must answer, not this
@@ -77,7 +78,7 @@ def test_cache_skips_the_front_end_and_resolve_changes_associations(drift_sequen
 
     labels = {int(o["id"]): o["label"] for o in seq.world["objects"]}
     again = run_frontend(seq, Exploding(labels, settings.detector), EuclideanClusterSegmenter(seq.camera, settings.segmentation),
-                         ObservationSettings(), tmp_path, progress=False)
+                         ObservationSettings(), tmp_path)
     assert again.key == first.key and len(again.records) == len(first.records)
     assert [len(r.observations) for r in again.records] == [len(r.observations) for r in first.records]
     loose = solve(again, AssociationSettings(threshold=3.0))
@@ -85,7 +86,7 @@ def test_cache_skips_the_front_end_and_resolve_changes_associations(drift_sequen
     assert len(tight.landmarks) > len(loose.landmarks)
     # Another detector setting is another cache entry.
     settings.detector.miss_rate = 0.3
-    other = frontend_for(seq, settings, tmp_path, progress=False)
+    other = frontend_for(seq, settings, tmp_path)
     assert other.key != first.key
 
 
@@ -94,7 +95,7 @@ def test_fast_resolve_tracks_the_incremental_solution(drift_sequence: Path, tmp_
     from slam.eval.report import trajectory_errors
 
     seq = open_sequence(drift_sequence)
-    frontend = frontend_for(seq, RunSettings(), tmp_path, progress=False)
+    frontend = frontend_for(seq, RunSettings(), tmp_path, progress=SILENT)
     exact = solve(frontend)
     online = np.array([r.estimate for r in exact.records])
     for threshold in (0.5, 1.0, 2.0):
@@ -111,7 +112,7 @@ def test_fast_resolve_tracks_the_incremental_solution(drift_sequence: Path, tmp_
 def test_detections_are_cached_apart_from_segmentation(drift_sequence: Path, tmp_path: Path) -> None:
     seq = open_sequence(drift_sequence)
     settings = RunSettings()
-    first = frontend_for(seq, settings, tmp_path, progress=False)
+    first = frontend_for(seq, settings, tmp_path)
     assert len(list(tmp_path.glob("detections-*.jsonl"))) == 1
     labels = {int(o["id"]): o["label"] for o in seq.world["objects"]}
 
@@ -121,7 +122,7 @@ def test_detections_are_cached_apart_from_segmentation(drift_sequence: Path, tmp
 
     settings.segmentation.cluster_tolerance = 0.05  # a new front-end key, the same detections
     other = run_frontend(seq, Exploding(labels, settings.detector), EuclideanClusterSegmenter(seq.camera, settings.segmentation),
-                         ObservationSettings(), tmp_path, progress=False)
+                         ObservationSettings(), tmp_path)
     assert other.key != first.key
     assert [[d.as_dict() for d in r.detections] for r in other.records] == [[d.as_dict() for d in r.detections]
                                                                             for r in first.records]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from slam.core.errors import InputError
+from slam.core.progress import SILENT
 from slam.io.prefetch import PREFETCH_ENV, frames_ahead
 from slam.io.sources import open_sequence
 from slam.pipeline import RunSettings, run
@@ -59,9 +60,9 @@ def test_run_outputs_are_the_same_without_prefetching(short_sequence: Path, tmp_
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     settings = RunSettings()
     settings.detector.box_jitter, settings.segmentation.cluster_tolerance = 5.0, 0.06  # not the cached defaults
-    run(short_sequence, tmp_path / "ahead", settings, use_cache=False, progress=False)
+    run(short_sequence, tmp_path / "ahead", settings, use_cache=False, progress=SILENT)
     monkeypatch.setenv(PREFETCH_ENV, "0")
-    run(short_sequence, tmp_path / "plain", settings, use_cache=False, progress=False)
+    run(short_sequence, tmp_path / "plain", settings, use_cache=False, progress=SILENT)
     names = sorted(p.relative_to(tmp_path / "ahead") for p in (tmp_path / "ahead").rglob("*") if p.is_file())
     assert names == sorted(p.relative_to(tmp_path / "plain") for p in (tmp_path / "plain").rglob("*") if p.is_file())
     assert any(str(n).startswith("records") for n in names)

@@ -11,8 +11,7 @@ import numpy as np
 from app.cli import main
 from slam.backend.solve import solve
 from slam.pipeline import RunSettings, apply_run_preset, frontend_for
-from slam.presets import apply_simulation_preset
-from slam.sim.simulate import SimulatedSequence, SimulationSettings
+from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
 PAPER_BAND = (0.17, 0.71)  # SLAM input mean ATE, m (Table III)
 
@@ -23,7 +22,7 @@ def test_the_paper_preset_reaches_the_papers_band_where_ours_does_not() -> None:
     sequence = SimulatedSequence(settings)
     run_settings = apply_run_preset(RunSettings(), "paper")
     run_settings.detector.seed = 3
-    frontend = frontend_for(sequence, run_settings, cache_dir=None, progress=False)
+    frontend = frontend_for(sequence, run_settings, cache_dir=None)
     paper = solve(frontend, run_settings.association, run_settings.backend)
     ours = solve(frontend, run_settings.association, RunSettings().backend)  # the same frames, our back-end
 

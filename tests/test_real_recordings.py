@@ -24,6 +24,7 @@ from slam.backend.isam2 import ISAM2Backend
 from slam.backend.solve import resolve, solve
 from slam.core.errors import InputError
 from slam.core.geometry import camera_poses_from_base, matrix_to_quat, quat_to_matrix
+from slam.core.progress import SILENT
 from slam.core.trajectory import TumTrajectory
 from slam.core.types import Association, FrameRecord, FrontEnd, Observation
 from slam.frontend.detect import SimulatedDetectorSettings
@@ -41,7 +42,7 @@ FRAMES = 20
 def base(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """20 frames of paper-room (objects in view from the first frame)."""
     out = tmp_path_factory.mktemp("seq") / "paper"
-    return simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=FRAMES, seed=3), out, progress=False)
+    return simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=FRAMES, seed=3), out, progress=SILENT)
 
 
 def _frames(folder: Path, listing: str) -> list[str]:
@@ -59,7 +60,7 @@ def handheld(base: Path, out: Path, wheel_odometry: bool = False) -> Path:
 
 def _run(sequence: Path, tmp: Path, settings: RunSettings | None = None) -> tuple[dict, Path]:
     out = tmp / f"run-{sequence.name}"
-    metrics, _ = run(sequence, out, settings or RunSettings(), use_cache=False, progress=False)
+    metrics, _ = run(sequence, out, settings or RunSettings(), use_cache=False, progress=SILENT)
     return metrics, out
 
 
@@ -265,7 +266,7 @@ def jump(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     xyz, quat = camera_poses_from_base(np.column_stack([x, np.zeros(n), np.zeros(n)]))
     (tmp / "path.txt").write_text(format_tum_trajectory(TumTrajectory(np.arange(n) / 30.0, xyz, quat)))
     seq = simulate(SimulationSettings(world="around", trajectory_from=str(tmp / "path.txt"), frames=n, seed=4),
-                   tmp / "jump", progress=False)
+                   tmp / "jump", progress=SILENT)
     (seq / "odometry.txt").unlink()
     # Only the odometry matters here; with nothing detected the objects 0.5 m away are not clustered (slow).
     return _run(seq, tmp, RunSettings(detector=SimulatedDetectorSettings(miss_rate=1.0, false_positive_rate=0.0)))

@@ -12,6 +12,7 @@ from conftest import tum_file
 
 from slam.core.camera import SIMULATED
 from slam.core.geometry import base_poses_from_camera, camera_poses_from_base, wrap_angle
+from slam.core.progress import SILENT
 from slam.io.formats import read_json, read_tum_trajectory
 from slam.io.sources import open_sequence
 from slam.sim.odometry import OdometryNoise, noisy_odometry
@@ -41,9 +42,9 @@ def test_paper_room_has_the_papers_objects() -> None:
 
 
 def test_same_seed_same_files_other_seed_other_files(tmp_path: Path) -> None:
-    a = simulate(SimulationSettings(frames=6, seed=5), tmp_path / "a", progress=False)
-    b = simulate(SimulationSettings(frames=6, seed=5), tmp_path / "b", progress=False)
-    c = simulate(SimulationSettings(frames=6, seed=6), tmp_path / "c", progress=False)
+    a = simulate(SimulationSettings(frames=6, seed=5), tmp_path / "a", progress=SILENT)
+    b = simulate(SimulationSettings(frames=6, seed=5), tmp_path / "b", progress=SILENT)
+    c = simulate(SimulationSettings(frames=6, seed=6), tmp_path / "c", progress=SILENT)
     assert _digest(a) == _digest(b)
     assert _digest(a) != _digest(c)
 

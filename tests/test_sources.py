@@ -14,6 +14,7 @@ from conftest import assert_clean_error, slamscope, tum_file
 
 from slam.core.camera import FREIBURG1, FREIBURG2, FREIBURG3
 from slam.core.errors import InputError
+from slam.core.progress import SILENT
 from slam.io.sources import open_sequence
 from slam.pipeline import RunSettings, run
 from slam.sim.simulate import SimulationSettings, simulate
@@ -24,7 +25,7 @@ def real_path_sequence(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Simulated frames along the real pioneer_360 ground truth, objects generated around it."""
     gt = tum_file("rgbd_dataset_freiburg2_pioneer_360-groundtruth.txt")
     out = tmp_path_factory.mktemp("seq") / "pioneer360-sim"
-    return simulate(SimulationSettings(world="around", trajectory_from=str(gt), frames=60, seed=5), out, progress=False)
+    return simulate(SimulationSettings(world="around", trajectory_from=str(gt), frames=60, seed=5), out, progress=SILENT)
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +126,7 @@ def test_pipeline_runs_through_folder_archive_and_bag(tum_folder: Path, tgz: Pat
     results = {}
     for name, path in (("folder", tum_folder), ("tgz", tgz), ("bag", bag)):
         settings = RunSettings(detector_name="simulated") if name == "bag" else RunSettings(detector_name="yolo")
-        metrics, _ = run(path, tmp_path / name, settings, cache_dir=tmp_path / "cache", progress=False)
+        metrics, _ = run(path, tmp_path / name, settings, cache_dir=tmp_path / "cache", progress=SILENT)
         results[name] = metrics
         assert metrics["frames"] == 60 and (tmp_path / name / "estimate.txt").exists()
     # TUM folders carry no wheel odometry: the run says it used visual odometry and aligns in the plane.

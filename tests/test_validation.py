@@ -23,6 +23,7 @@ from conftest import assert_clean_error, refused, slamscope
 from app.cli import main
 from slam.core.errors import InputError
 from slam.core.geometry import yaw_quat
+from slam.core.progress import SILENT
 from slam.core.trajectory import TumTrajectory
 from slam.io.formats import format_tum_trajectory
 from slam.io.png import check_png_bytes, check_png_file
@@ -46,8 +47,8 @@ def sims(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Two 40-frame simulations whose frame times are the same (every simulation starts at t = 0,
     30 Hz) but whose trajectories and odometry are not, and a run made from the first."""
     root = tmp_path_factory.mktemp("sims")
-    a = simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=40, seed=1), root / "seqA", progress=False)
-    b = simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=40, seed=2), root / "seqB", progress=False)
+    a = simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=40, seed=1), root / "seqA", progress=SILENT)
+    b = simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=40, seed=2), root / "seqB", progress=SILENT)
     assert main(["run", str(a), "--out", str(root / "runA"), "--quiet", "--cache-dir", str(root / "cache")]) == 0
     return {"a": a, "b": b, "run": root / "runA", "cache": root / "cache"}
 

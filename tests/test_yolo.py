@@ -13,10 +13,11 @@ from conftest import SHARED_DATA
 from slam.core.camera import FREIBURG2
 from slam.core.errors import InputError
 from slam.core.geometry import MOUNT_FORWARD
+from slam.core.progress import SILENT
 from slam.frontend.segment import EuclideanClusterSegmenter
 from slam.frontend.weights import fetch_weights, weights_dir
 from slam.io.cache import default_cache_dir
-from slam.io.sources import read_depth_png
+from slam.io.reading import decode_depth_png
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def test_monitor_found_and_its_cluster_lies_on_it_at_the_measured_depth(detector
     if not rgb_path.exists():
         pytest.skip("real frames not found")
     rgb = cv2.imread(str(rgb_path))[:, :, ::-1].copy()
-    depth = read_depth_png(depth_path)
+    depth = decode_depth_png(depth_path, str(depth_path))
     monitors = [d for d in detector.detect_image(rgb) if d.label == "tvmonitor"]
     assert monitors, "no monitor found"
     best = max(monitors, key=lambda d: d.score)
@@ -90,7 +91,7 @@ def test_real_frames_through_the_whole_pipeline(detector, tmp_path: Path) -> Non
         shutil.copy(frames / f"fr2_desk_{k}_depth.png", seq / "depth" / f"{t:.6f}.png")
     (seq / "rgb.txt").write_text("100.000000 rgb/100.000000.png\n100.500000 rgb/100.500000.png\n")
     (seq / "depth.txt").write_text("100.000000 depth/100.000000.png\n100.500000 depth/100.500000.png\n")
-    metrics, _ = run(seq, tmp_path / "run", RunSettings(), cache_dir=tmp_path / "cache", progress=False)
+    metrics, _ = run(seq, tmp_path / "run", RunSettings(), cache_dir=tmp_path / "cache", progress=SILENT)
     assert metrics["odometry_source"].startswith("visual") and "slam" not in metrics  # no ground truth here
     records = load_records(tmp_path / "run" / "records")
     monitors = [(r, k) for r in records for k, d in enumerate(r.detections) if d.label == "tvmonitor"]

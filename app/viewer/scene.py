@@ -227,9 +227,9 @@ class Scene:
                                              visible=len(segs) > 0)]
 
     def pinned(self, v: FrameView) -> list:
-        """B's ghost beside A: its trajectory up to the frame (thinner, teal) and the landmarks it had made
-        by then (teal squares, larger than A's circles and just below them, so that a landmark both have
-        shows a teal rim and one only B has a teal square), each by B's own alignment; hidden, empty,
+        """B's ghost beside A: its trajectory up to the frame (thinner, violet) and the landmarks it had made
+        by then (violet squares, larger than A's circles and just below them, so that a landmark both have
+        shows a violet rim and one only B has a violet square), each by B's own alignment; hidden, empty,
         with nothing pinned."""
         p = v.state.pinned
         if p is None:

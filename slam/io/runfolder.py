@@ -4,7 +4,7 @@ pose_covariances.npy, settings.json and metrics.json."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,31 +27,53 @@ STAMP_MATCH = 1e-3  # seconds: the run's files write stamps to the microsecond
 POSE_MATCH = 1e-4
 
 
-@dataclass
-class RunFolder:
-    """A run folder read back: its records (one per frame), settings, metrics and final landmarks."""
+# The trajectory files' headers (what each holds).
+HEADERS = {"estimate": "slamscope iSAM2 estimate: robot base in the world", "odometry": "odometry used by the run: robot base",
+           "groundtruth": "ground truth at the frames: robot base in the world"}
 
-    path: Path
+
+@dataclass
+class Run:
+    """A finished run: its records (one per frame), settings, metrics, final landmarks and trajectories
+    (robot base, TUM format). Read back from its folder (`open_run`: the trajectories from their files,
+    on first use), or made in memory from a solution (`Run.of_solution`) as its folder would hold it."""
+
+    path: Path | None  # its folder (None: in memory)
     records: list[FrameRecord]
     settings: dict
     metrics: dict
     landmarks: list[Landmark]  # landmarks.json (the solution's), as written
+    trajectories: dict[str, TumTrajectory] = field(default_factory=dict)  # by TRAJECTORIES' names, as read or made
+
+    @classmethod
+    def of_solution(cls, solution: Solution, settings: dict, metrics: dict, corrected: np.ndarray | None = None) -> Run:
+        """The run `write_run_folder` would write of `solution` (and `corrected`, planar poses a model made)."""
+        trajectories = solution_trajectories(solution)
+        if corrected is not None:
+            trajectories["corrected"] = planar_tum(solution.stamps, corrected)
+        return cls(None, solution.records, settings, metrics, solution.landmarks, trajectories)
+
+    @property
+    def where(self) -> str:
+        return str(self.path) if self.path is not None else "the run"
 
     @property
     def stamps(self) -> np.ndarray:
         return np.array([r.stamp for r in self.records])
 
     def has(self, trajectory: str) -> bool:
-        return (self.path / TRAJECTORIES[trajectory]).is_file()
+        return trajectory in self.trajectories or (self.path is not None and (self.path / TRAJECTORIES[trajectory]).is_file())
 
     def trajectory(self, name: str) -> TumTrajectory:
-        """One of the run's TUM files (base frame) as written."""
+        """One of the run's trajectories (base frame) as written."""
         if name not in TRAJECTORIES:
             raise InputError(f"unknown trajectory {name!r}; expected one of {', '.join(TRAJECTORIES)}")
-        path = self.path / TRAJECTORIES[name]
-        if not path.is_file():
-            raise InputError(f"{self.path}: no {path.name}; the run has no {name} trajectory")
-        return read_tum_trajectory(path)
+        if name not in self.trajectories:
+            if not self.has(name):
+                raise InputError(f"{self.where}: no {TRAJECTORIES[name]}; the run has no {name} trajectory")
+            assert self.path is not None
+            self.trajectories[name] = read_tum_trajectory(self.path / TRAJECTORIES[name])
+        return self.trajectories[name]
 
     def poses(self, name: str) -> np.ndarray:
         """(N,3) planar base poses of a trajectory at the run's frames, nan where it has none."""
@@ -70,7 +92,7 @@ class RunFolder:
         index = np.array([r.index for r in self.records])
 
         def refuse(frame: int, what: str) -> InputError:
-            return InputError(f"{where}: does not match the run {self.path} (at its frame {frame} {what}); "
+            return InputError(f"{where}: does not match the run {self.where} (at its frame {frame} {what}); "
                               "expected the sequence the run was made from")
 
         if len(sequence) <= index.max():
@@ -103,7 +125,7 @@ def _pose(p: np.ndarray) -> str:
     return f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})"
 
 
-def open_run(path: str | Path) -> RunFolder:
+def open_run(path: str | Path) -> Run:
     path = Path(path)
     if not path.is_dir():
         raise InputError(f"{path}: run folder not found")
@@ -119,7 +141,7 @@ def open_run(path: str | Path) -> RunFolder:
         raise InputError(f"{path / 'records'}: the run has no frames")
     metrics = read_json(path / "metrics.json") if (path / "metrics.json").is_file() else {}
     landmarks = read_landmarks(path / "landmarks.json") if (path / "landmarks.json").is_file() else []
-    return RunFolder(path, records, read_json(path / "settings.json"), metrics, landmarks)
+    return Run(path, records, read_json(path / "settings.json"), metrics, landmarks)
 
 
 def read_landmarks(path: Path) -> list[Landmark]:
@@ -144,18 +166,23 @@ def sequence_location(sequence: Sequence) -> str:
     return str(sequence.path if sequence.path is not None else sequence.name)
 
 
+def solution_trajectories(solution: Solution) -> dict[str, TumTrajectory]:
+    """The trajectories a run folder holds of a solution: estimate, odometry and, where the records
+    have one, the ground truth at the frames."""
+    stamps = solution.stamps
+    out = {"estimate": planar_tum(stamps, solution.trajectory), "odometry": planar_tum(stamps, solution.odometry)}
+    gt = ground_truth_tum(solution.records)
+    if gt is not None:
+        out["groundtruth"] = gt
+    return out
+
+
 def write_run_folder(out: Path, solution: Solution, sequence: Sequence, settings: dict, metrics: dict) -> None:
     """A run folder of `solution`, atomically (slam.io.outputs): `settings` as settings.json holds them
     (the run settings and the solution's own) beside the sequence's location, `metrics` as metrics.json."""
     with atomic_directory(out, RUN, [sequence.path]) as tmp:
-        stamps = solution.stamps
-        (tmp / "estimate.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.trajectory),
-                                                                "slamscope iSAM2 estimate: robot base in the world"))
-        (tmp / "odometry.txt").write_text(format_tum_trajectory(planar_tum(stamps, solution.odometry),
-                                                                "odometry used by the run: robot base"))
-        gt = ground_truth_tum(solution.records)
-        if gt is not None:
-            (tmp / "groundtruth.txt").write_text(format_tum_trajectory(gt, "ground truth at the frames: robot base in the world"))
+        for name, trajectory in solution_trajectories(solution).items():
+            (tmp / TRAJECTORIES[name]).write_text(format_tum_trajectory(trajectory, HEADERS[name]))
         (tmp / "landmarks.json").write_text(to_json({"landmarks": [lm.as_dict() for lm in solution.landmarks]}))
         save_records(solution.records, tmp / "records")
         if solution.pose_covariances is not None:
