@@ -65,7 +65,9 @@ class Renderer:
         self.floor_colour = np.array(FLOOR_COLOUR, np.float32)
         if step == 1:
             u, v = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
-            self.row_index, self.col_index = v.astype(np.intp), u.astype(np.intp)
+            # Each pixel's row and column, broadcast over the image.
+            self._rows = np.arange(camera.height, dtype=np.intp)[:, None]
+            self._cols = np.arange(camera.width, dtype=np.intp)[None, :]
         else:
             # Each block's ray goes through the centre of the block's pixels that lie in the image
             # (the last column and row of blocks may be cut by the image's edge).
@@ -73,7 +75,16 @@ class Renderer:
         # Float64 pixel positions: the directions are computed in float64 and rounded once.
         self.pixel_u, self.pixel_v = u.astype(np.float64), v.astype(np.float64)
         self.directions = self._directions(self.pixel_u, self.pixel_v).reshape(-1, 3)
+        # The directions are a grid: x depends on the column only, y on the row only, z is 1; _grid_rays
+        # rotates the column's and the row's parts once each instead of every ray's.
+        grid = self.directions.reshape(*self.pixel_u.shape, 3)
+        self._grid = (grid[0, :, 0].copy(), grid[:, 0, 1].copy(), grid[0, 0, 2])
         self._pixel_directions: np.ndarray | None = None  # a ray per pixel, for visible_centroids
+        # _shade's colours a channel at a time: each geometry's, then the floor's two tiles (parity 0
+        # and 1), those as the uint8 values the per-pixel float32 product truncated to before.
+        tiles = np.array([[0.0], [1.0]], np.float32)
+        floor_tiles = (self.floor_colour * (0.85 + 0.15 * tiles)).astype(np.uint8)
+        self._palette = [np.concatenate([self.colour_of[:, c], floor_tiles[:, c].astype(np.float32)]) for c in range(3)]
 
     def _directions(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         # Unnormalised ray directions with z = 1 in the camera: t_hit is then the z-depth.
@@ -82,10 +93,43 @@ class Renderer:
                         axis=-1).astype(np.float32)
 
     def _rays(self, t_world_cam: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(N,6) float32 rays: the camera's origin and the directions rotated into the world.
+
+        Each component is (d0 r0 + d1 r1) + d2 r2 in float32, the order and roundings of the float32
+        matrix product this replaced (`directions @ R.T`, checked bit for bit on this repository's
+        worlds and trajectories), without BLAS: its threads cost more than the product on a busy machine."""
+        rot = t_world_cam[:3, :3]
         rays = np.empty((len(directions), 6), np.float32)
         rays[:, :3] = t_world_cam[:3, 3]
-        rays[:, 3:] = directions @ t_world_cam[:3, :3].T
+        for j in range(3):
+            out = rays[:, 3 + j]
+            np.multiply(directions[:, 0], rot[j, 0], out=out)
+            out += directions[:, 1] * rot[j, 1]
+            out += directions[:, 2] * rot[j, 2]
         return rays
+
+    def _grid_rays(self, t_world_cam: np.ndarray) -> np.ndarray:
+        """_rays(t_world_cam, self.directions), the same bits, from the grid's column and row parts: a
+        whole image's rays in a few passes over memory."""
+        (gu, gv, gz), rot, origin = self._grid, t_world_cam[:3, :3], t_world_cam[:3, 3]
+        h, w = len(gv), len(gu)
+        rays = np.empty((h, w * 6), np.float32)
+        row = np.zeros((w, 6), np.float32)
+        row[:, :3] = origin
+        rays[:] = row.reshape(-1)  # the origins, copied a whole image row at a time
+        rays = rays.reshape(-1, 6)
+        plane = np.empty((h, w), np.float32)
+        for j in range(3):
+            np.add((gv * rot[j, 1])[:, None], (gu * rot[j, 0])[None, :], out=plane)  # d0 r0 + d1 r1
+            plane += gz * rot[j, 2]
+            rays[:, 3 + j] = plane.reshape(-1)
+        return rays
+
+    def _cast(self, rays: np.ndarray) -> dict[str, np.ndarray]:
+        """open3d's hits of (N,6) float32 rays, as numpy arrays (t_hit, geometry_ids, primitive_normals, ...)."""
+        # from_numpy shares the rays' memory (they stay alive through the call): no copy of 7 MB.
+        hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(np.ascontiguousarray(rays)), nthreads=self.threads)
+        return {k: v.numpy() for k, v in hit.items()}
 
     def render(self, pose: np.ndarray, rng: np.random.Generator, colour: bool = True,
                depth_scale: float | None = None) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
@@ -93,12 +137,13 @@ class Renderer:
         instance ids (H,W uint16). The depth noise does not depend on `colour`. `depth_scale`:
         depth rounded to 1/depth_scale m, as a 16-bit depth image holds it."""
         t_world_cam = (planar_to_matrix(pose)[0] @ base_to_camera_matrix()).astype(np.float32)
-        rays = self._rays(t_world_cam, self.directions)
-        hit = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
-        depth = hit["t_hit"].numpy()
-        gid = np.minimum(hit["geometry_ids"].numpy(), len(self.instance_of) - 1).astype(np.intp)
+        rays = self._grid_rays(t_world_cam)
+        hit = self._cast(rays)
+        depth = hit["t_hit"]
+        # open3d's INVALID_ID (no hit) to the last index, in place: the array is this call's own.
+        gid = np.minimum(hit["geometry_ids"], len(self.instance_of) - 1, out=hit["geometry_ids"])
         shape = self.pixel_u.shape
-        instances = self.instance_of[gid].reshape(shape)
+        instances = np.take(self.instance_of, gid).reshape(shape)
         if self.step == 1:
             noisy = self._noisy(depth.reshape(shape), rng)
         else:
@@ -107,7 +152,7 @@ class Renderer:
             noisy = (np.rint(noisy * depth_scale) / depth_scale).astype(np.float32)
         rgb = None
         if colour:
-            rgb = self._shade(rays, depth, gid, hit["primitive_normals"].numpy()).reshape(*shape, 3)
+            rgb = self._shade(rays, depth, gid, hit["primitive_normals"]).reshape(*shape, 3)
         if self.step > 1:
             noisy, instances = self._upsample(noisy), self._upsample(instances)
             rgb = None if rgb is None else self._upsample(rgb)
@@ -124,38 +169,63 @@ class Renderer:
             self._pixel_directions = self._directions(u, v).reshape(-1, 3)
         t_world_cam = (planar_to_matrix(pose)[0] @ base_to_camera_matrix()).astype(np.float32)
         rays = self._rays(t_world_cam, self._pixel_directions)
-        hit = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
-        ids = self.instance_of[np.minimum(hit["geometry_ids"].numpy(), len(self.instance_of) - 1)]
+        hit = self._cast(rays)
+        ids = self.instance_of[np.minimum(hit["geometry_ids"], len(self.instance_of) - 1)]
         on = np.flatnonzero(ids > 0)
-        points = rays[on, :3] + rays[on, 3:] * hit["t_hit"].numpy()[on, None]
+        points = rays[on, :3] + rays[on, 3:] * hit["t_hit"][on, None]
         counts = np.bincount(ids[on], minlength=len(self.instance_of))
         sums = np.stack([np.bincount(ids[on], points[:, j], minlength=len(counts)) for j in range(3)], axis=1)
         return {int(k): sums[k] / counts[k] for k in np.flatnonzero(counts)}
 
     def _shade(self, rays: np.ndarray, depth: np.ndarray, gid: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """(N,3) uint8 colours of the rays' hits."""
-        colour = self.colour_of[gid] * (0.45 + 0.55 * np.abs(normals @ self.light))[:, None]
+        """(N,3) uint8 colours of the rays' hits: the object's colour times 0.45 + 0.55 |n . light|,
+        truncated; the floor tiled in two shades of its own colour."""
+        # n . light as (n0 l0 + n1 l1) + n2 l2 in float32: the matrix-vector product this replaced
+        # rounded so (checked bit for bit), elementwise it needs no BLAS threads.
+        light = self.light
+        lit = normals[:, 0] * light[0]
+        lit += normals[:, 1] * light[1]
+        lit += normals[:, 2] * light[2]
+        np.abs(lit, out=lit)
+        lit *= np.float32(0.55)
+        lit += np.float32(0.45)
         # The floor is the room mesh's upward faces: give it its own colour and a tile pattern.
-        floor = np.nonzero((gid == 0) & (normals[:, 2] > 0.9))[0]
-        fx = rays[floor, 0] + rays[floor, 3] * depth[floor]
-        fy = rays[floor, 1] + rays[floor, 4] * depth[floor]
-        tiles = (np.floor(fx / 0.5) + np.floor(fy / 0.5)) % 2
-        colour[floor] = self.floor_colour * (0.85 + 0.15 * tiles[:, None])
-        return colour.astype(np.uint8)
+        floor = np.flatnonzero((gid == 0) & (normals[:, 2] > 0.9))
+        t = depth[floor]
+        fx = rays[floor, 0] + rays[floor, 3] * t
+        fy = rays[floor, 1] + rays[floor, 4] * t
+        tiles = ((np.floor(fx / 0.5) + np.floor(fy / 0.5)) % 2).astype(np.intp)
+        # A floor pixel takes its tile's colour from the palette's last two rows, at full light (the
+        # uint8 colours times 1.0 truncate to themselves): one pass over the image for every pixel.
+        index = gid.astype(np.intp)
+        index[floor] = tiles + len(self.colour_of)
+        lit[floor] = 1.0
+        # The float32 products cast to uint8 (truncation, as astype did), a channel at a time: numpy
+        # runs long loops over a channel where it would run one short loop per pixel over (N,3).
+        colour = np.empty((len(gid), 3), np.uint8)
+        for c in range(3):
+            np.multiply(np.take(self._palette[c], index), lit, out=colour[:, c], casting="unsafe")
+        return colour
 
     def _noisy(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         n = self.noise
         h, w = depth.shape
-        depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
         if n.lateral_px > 0:
-            # Lateral noise: each pixel reads a neighbour's depth (edges fray as on a Kinect).
+            # Lateral noise: each pixel reads a neighbour's depth (edges fray as on a Kinect), the
+            # neighbour clipped to the image. Gathered by flat index from the raw hits, and the misses
+            # (inf) zeroed after: the same values as zeroing first, one pass over the image fewer.
             dv = np.rint(rng.standard_normal((h, w), dtype=np.float32) * n.lateral_px).astype(np.intp)
             du = np.rint(rng.standard_normal((h, w), dtype=np.float32) * n.lateral_px).astype(np.intp)
-            dv += self.row_index
-            du += self.col_index
+            dv += self._rows
             np.clip(dv, 0, h - 1, out=dv)
+            dv *= w
+            du += self._cols
             np.clip(du, 0, w - 1, out=du)
-            depth = depth[dv, du]
+            dv += du
+            depth = np.take(depth.reshape(-1), dv)
+        else:
+            depth = depth.copy()  # the hits stay as they are: _shade reads them
+        depth[~np.isfinite(depth)] = 0.0
         return self._axial(depth, rng)
 
     def _noisy_blocks(self, depth: np.ndarray, geometry: np.ndarray, t_world_cam: np.ndarray,
