@@ -89,8 +89,11 @@ def breakdown(renderer: Renderer, poses: list[np.ndarray], index: list[int], see
     the render's total."""
     spent: dict[str, float] = defaultdict(float)
     renderer.scene = _TimedScene(renderer.scene, spent)  # type: ignore[assignment]
-    for method, name in (("_rays", "ray generation"), ("_noisy", "depth noise"), ("_shade", "shading")):
-        setattr(renderer, method, _timed(getattr(renderer, method), name, spent))
+    # _grid_rays makes a whole image's rays where a render has it (older ones call _rays).
+    for method, name in (("_rays", "ray generation"), ("_grid_rays", "ray generation"), ("_noisy", "depth noise"),
+                         ("_shade", "shading")):
+        if hasattr(renderer, method):
+            setattr(renderer, method, _timed(getattr(renderer, method), name, spent))
     total = 0.0
     with tempfile.TemporaryDirectory(prefix="bench-render-") as tmp:
         for pose, i in zip(poses, index, strict=True):
@@ -129,6 +132,7 @@ def main() -> None:
     args = parser.parse_args()
 
     print(machine())
+    print(f"render: {sys.modules[Renderer.__module__].__file__}")  # which checkout's (PYTHONPATH picks it)
     poses, index = frames(args.frames, args.seed)
     world = load_world("paper-room")
     renderer = Renderer(world, SIMULATED, threads=args.threads)
