@@ -33,10 +33,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_dataset import machine  # noqa: E402
 
+from slam.core.camera import SIMULATED  # noqa: E402
+from slam.core.sequence import DEPTH_SCALE  # noqa: E402
 from slam.sim.render import Renderer  # noqa: E402
-from slam.sim.simulate import DEPTH_SCALE, SimulationSettings, _write_png, make_trajectory  # noqa: E402
+from slam.sim.simulate import SimulationSettings, _write_png, make_trajectory  # noqa: E402
 from slam.sim.world import load_world  # noqa: E402
-from slam.types import SIMULATED  # noqa: E402
 
 GOAL_FPS = 30.0
 
