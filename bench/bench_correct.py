@@ -69,7 +69,9 @@ def training_pass(model_name: str) -> None:
 
     from model.dataset import TrajectoryPair
     from model.networks import build
-    from model.train import TrainSettings, stream_arrays, windows_of
+    from model.settings import TrainSettings
+    from model.stream import stream_arrays
+    from model.windowed import windows_of
     from model.windows import Normaliser
 
     slam = drive(POSES)

@@ -12,9 +12,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from model.correction import correct_poses
 from model.dataset import TrajectoryPair
 from model.networks import build
-from model.train import TrainSettings, correct, windows_of
+from model.settings import Trained, TrainSettings
+from model.windowed import windows_of
 from model.windows import Normaliser
 
 
@@ -26,15 +28,16 @@ def main() -> None:
     x, y = windows_of([TrajectoryPair("bench", t, slam, slam, {})], settings)
     norm = Normaliser.fit(x, y, settings.encoding)
     model = build("stacked", settings.window)
-    correct(model, settings, norm, slam[:200])  # warm-up
+    untrained = Trained(model, settings, norm, [], {})
+    correct_poses(untrained, slam[:200])  # warm-up
     start = time.perf_counter()
-    correct(model, settings, norm, slam)
+    correct_poses(untrained, slam)
     dt = time.perf_counter() - start
     print(f"correct 4,600 poses: {dt:.2f} s ({4600 / dt:.0f} poses/s; goal < 1 s), threads {torch.get_num_threads()}")
-    exact = correct(model, settings, norm, slam)
-    correct(model, settings, norm, slam[:200], bf16=True)  # warm-up
+    exact = correct_poses(untrained, slam)
+    correct_poses(untrained, slam[:200], bf16=True)  # warm-up
     start = time.perf_counter()
-    fast = correct(model, settings, norm, slam, bf16=True)
+    fast = correct_poses(untrained, slam, bf16=True)
     dt16 = time.perf_counter() - start
     diff = np.abs(fast[:, :2] - exact[:, :2]).max()
     print(f"  in bfloat16 (--bf16): {dt16:.2f} s ({4600 / dt16:.0f} poses/s), {dt / dt16:.2f} x faster in this run; "

@@ -1,7 +1,9 @@
-"""The paper's epsilon-SVR baseline (degree-5 polynomial kernel, scikit-learn), one regressor per
-output, on the flattened normalised window. Kernel SVR scales with the square of the samples or
-worse, so it trains on at most `max_samples` windows drawn with the seed, with libsvm's iterations
-bounded."""
+"""The baselines beside the networks (the linear motion calibration is model.calibration's):
+
+- the paper's epsilon-SVR (degree-5 polynomial kernel, scikit-learn), one regressor per output, on
+  the flattened normalised window. Kernel SVR scales with the square of the samples or worse, so it
+  trains on at most `max_samples` windows drawn with the seed, with libsvm's iterations bounded;
+- the 1-NN lookup, the memorisation ceiling."""
 
 from __future__ import annotations
 
@@ -12,18 +14,9 @@ from sklearn.multioutput import MultiOutputRegressor
 from sklearn.neighbors import KDTree
 from sklearn.svm import SVR
 
-from model.train import TrainSettings, windows_of
-from model.windows import (
-    Normaliser,
-    calibrate,
-    context_track,
-    decode_outputs,
-    encode_inputs,
-    fit_calibration,
-    integrate,
-    motions,
-    window_indices,
-)
+from model.settings import TrainSettings
+from model.windowed import windows_of
+from model.windows import Normaliser, context_track, decode_outputs, encode_inputs, window_indices
 from slam.core.geometry import wrap_angle
 
 
@@ -90,23 +83,3 @@ def correct_nearest(model: NearestNeighbourModel, slam: np.ndarray) -> np.ndarra
         fixed[ends] = slam[ends] + model.corrections[nearest]
         fixed[ends, 2] = wrap_angle(fixed[ends, 2])
     return fixed
-
-
-@dataclass
-class MotionCalibration:
-    """The simplest model of a systematic odometry error: the true per-frame motion as one least-squares
-    affine function of SLAM's motion (dx, dy, dtheta in the frame the motion starts from), fitted on
-    the training trajectories, the corrected trajectory integrated from the first pose. It sits beside
-    the networks in every table: a learned corrector has to beat a calibration by linear regression."""
-
-    coefficients: np.ndarray  # (4 + C, 3): rows for dx, dy, dtheta, a constant, then the context channels
-    context: tuple[str, ...] = ()  # the run's context it reads too (model.windows.CONTEXT_WIDTHS)
-
-
-def train_calibration(train_pairs, context: tuple[str, ...] = ()) -> MotionCalibration:
-    return MotionCalibration(fit_calibration(train_pairs, context), tuple(context))
-
-
-def correct_calibration(model: MotionCalibration, slam: np.ndarray, context: dict | None = None) -> np.ndarray:
-    extra = context_track(len(slam), context, model.context)
-    return integrate(slam[0], calibrate(motions(slam), model.coefficients, extra))

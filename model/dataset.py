@@ -10,9 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from slam.core.errors import InputError
+from slam.core.progress import TERMINAL, Progress
 from slam.eval.metrics import position_errors
 from slam.io.formats import read_json, to_json
-from slam.io.outputs import atomic_directory
+from slam.io.outputs import OutputKind, atomic_directory, check_output, register_output
+
+DATASET = register_output(OutputKind("dataset", "a dataset", ("dataset.json",)))
 
 # What a SLAM run knows at each frame besides its poses, kept where the dataset recorded it (the
 # corrector's optional context inputs, model.windows.CONTEXT_WIDTHS): the wheel odometry's poses
@@ -57,8 +60,7 @@ def simulate_pair(job: dict) -> TrajectoryPair:
     """Simulate in memory (no images written), run the front-end and iSAM2, return the pair."""
     from slam.backend.solve import solve
     from slam.pipeline import RunSettings, apply_run_preset, frontend_for
-    from slam.presets import apply_simulation_preset
-    from slam.sim.simulate import SimulatedSequence, SimulationSettings
+    from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
     settings = SimulationSettings(world=job["world"], trajectory=job["trajectory"], frames=job["frames"], seed=job["seed"],
                                   trajectory_from=job.get("trajectory_from"))
@@ -72,7 +74,7 @@ def simulate_pair(job: dict) -> TrajectoryPair:
     # One ray-casting thread: each trajectory is one process's (or Ray task's) work, and they fill the cores.
     sequence = SimulatedSequence(settings, job.get("render_step", 1), threads=1)
     run_settings.detector.seed = job["seed"]
-    frontend = frontend_for(sequence, run_settings, cache_dir=None, progress=False)
+    frontend = frontend_for(sequence, run_settings, cache_dir=None)
     solution = solve(frontend, run_settings.association, run_settings.backend)
     params = {"simulation": settings.as_dict(), "detector": frontend.settings["detector"],
               "association": solution.settings["associator"], "landmarks": len(solution.landmarks),
@@ -92,7 +94,7 @@ def run_context(records, pose_covariances: np.ndarray | None = None) -> dict[str
 
 
 def run_folder_context(run, poses: int) -> dict[str, np.ndarray]:
-    """run_context of a run folder (slam.mapping.RunFolder): its records and pose_covariances.npy, for
+    """run_context of a run folder (slam.io.runfolder.RunFolder): its records and pose_covariances.npy, for
     its estimate of `poses` poses (refused unless it has one per frame: the context is frame by frame)."""
     if poses != len(run.records):
         raise InputError(f"{run.path / 'estimate.txt'}: {poses} poses for the run's {len(run.records)} frames; a model "
@@ -106,22 +108,19 @@ def run_folder_context(run, poses: int) -> dict[str, np.ndarray]:
 
 
 def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, trajectory: str = "loop",
-                  workers: int = 2, progress: bool = True, trajectory_from: list[str] | None = None,
+                  workers: int = 2, progress: Progress = TERMINAL, trajectory_from: list[str] | None = None,
                   odometry_errors: tuple[float | None, float | None] = (None, None),
                   preset: str | None = None, render_step: int | None = None,
                   address: str | None = None) -> list[TrajectoryPair]:
     """`count` trajectories with seeds seed, seed+1, ... ("mixed": loop and random in turn), run on
     `workers` processes, or as Ray tasks on the cluster at `address`; written atomically to `out`.
     `render_step`: a ray per k x k pixels (default slam.sim.render.FAST_RENDER_STEP; 1: the full render)."""
-    from tqdm import tqdm
-
-    from slam.io.outputs import check_output
     from slam.sim.render import FAST_RENDER_STEP
 
     render_step = FAST_RENDER_STEP if render_step is None else render_step
 
     inputs = [*(trajectory_from or []), world if world.endswith(".json") else None]
-    check_output(out, "dataset", inputs)  # before the minutes of simulation, not after
+    check_output(out, DATASET, inputs)  # before the minutes of simulation, not after
     kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
     jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
              "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
@@ -136,41 +135,40 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
     if address:
         pairs = ray_pairs(jobs, address, progress)
     else:
-        with get_context("spawn").Pool(max(1, workers)) as pool:
-            for pair in tqdm(pool.imap(simulate_pair, jobs), total=len(jobs), desc="dataset", unit="trajectory",
-                             disable=not progress):
+        with get_context("spawn").Pool(max(1, workers)) as pool, progress.step("dataset", len(jobs), "trajectory") as advance:
+            for pair in pool.imap(simulate_pair, jobs):
                 pairs.append(pair)
+                advance()
     write_dataset(out, pairs, {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames,
                                "seed": seed, "trajectory_from": trajectory_from, "preset": preset,
                                "render_step": render_step}, inputs)
     return pairs
 
 
-def ray_pairs(jobs: list[dict], address: str, progress: bool = True) -> list[TrajectoryPair]:
+def ray_pairs(jobs: list[dict], address: str, progress: Progress = TERMINAL) -> list[TrajectoryPair]:
     """simulate_pair of each job as a Ray task (one CPU each) on the cluster at `address` (e.g. auto,
     ray://host:10001, or local: a new Ray on this machine), in the jobs' order. The nodes need
     slamscope installed, and any world or trajectory file at the same path."""
     import ray
-    from tqdm import tqdm
 
     started = not ray.is_initialized()
     if started:
         # Only a new local Ray takes start-up options; an existing cluster refuses them.
-        ray.init(address=address, log_to_driver=progress, **({"include_dashboard": False} if address == "local" else {}))
+        ray.init(address=address, log_to_driver=progress.bar, **({"include_dashboard": False} if address == "local" else {}))
     try:
         task = ray.remote(num_cpus=1)(simulate_pair)
         refs = [task.remote(job) for job in jobs]
         order = {ref: k for k, ref in enumerate(refs)}
         done: dict[int, TrajectoryPair] = {}
         pending = list(refs)
-        with tqdm(total=len(jobs), desc="dataset", unit="trajectory", disable=not progress) as bar:
+        with progress.step("dataset", len(jobs), "trajectory") as advance:
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 try:
                     done[order[ready[0]]] = ray.get(ready[0])
                 except ray.exceptions.RayTaskError as e:  # bad input: its one line, not the remote traceback
                     raise (e.cause if isinstance(e.cause, InputError) else e) from None
-                bar.update()
+                advance()
         return [done[k] for k in range(len(jobs))]
     finally:
         if started:
@@ -179,7 +177,7 @@ def ray_pairs(jobs: list[dict], address: str, progress: bool = True) -> list[Tra
 
 def write_dataset(out: Path, pairs: list[TrajectoryPair], meta: dict, inputs: list[str | Path] | None = None) -> None:
     """The pairs and dataset.json (`meta` plus each trajectory's name and parameters), atomically."""
-    with atomic_directory(out, "dataset", inputs or []) as tmp:
+    with atomic_directory(out, DATASET, inputs or []) as tmp:
         for p in pairs:
             p.save(tmp)
         (tmp / "dataset.json").write_text(to_json({**meta, "trajectories": [{"name": p.name, "params": p.params}

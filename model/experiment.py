@@ -1,28 +1,38 @@
-"""`slamscope experiment`: the paper's Tables III and IV on our data, with honest splits.
-
-The headline split is by whole trajectories (train / validation / test never share a pose). The
-paper's random 70/15/15 split of windows lets test windows overlap training ones; it is offered as
-`split="random-windows"` and labelled so, never as the headline.
+"""`slamscope experiment`: the paper's Tables III and IV on our data, with honest splits (model.splits:
+by whole trajectories for the headline; the paper's leaky random windows only labelled so); and
+`slamscope score`: trained models on trajectories none of them saw.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
-from model.baselines import correct_calibration, correct_nearest, correct_svr, train_calibration, train_nearest, train_svr
-from model.dataset import TrajectoryPair
-from model.train import TrainSettings, correct, mean_ate, save_checkpoint, train
-from model.windows import check_context, window_indices
-from slam.io.outputs import atomic_directory
+from model.baselines import correct_nearest, correct_svr, train_nearest, train_svr
+from model.calibration import correct_calibration, train_calibration
+from model.checkpoint import load_checkpoint, save_checkpoint
+from model.correction import correct_poses
+from model.dataset import TrajectoryPair, load_dataset
+from model.gain import mean_ate
+from model.settings import Trained, TrainSettings
+from model.splits import RANDOM_WINDOWS, by_source, random_window_split, source_of, split_by_trajectory, split_named
+from model.training import train
+from model.windows import check_context
+from slam.core.errors import InputError
+from slam.core.progress import TERMINAL, Progress
+from slam.io.outputs import OutputKind, atomic_directory, check_output, register_output
+
+EXPERIMENT = register_output(OutputKind("experiment", "an experiment", ("results.json", "table3.md")))
+SCORES = register_output(OutputKind("scores", "a score table", ("scores.md", "scores.csv")))
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
            "shallow": "SNN", "deep": "DNN", "svr": "SVM",
-           # model.train's stream form of the recurrent networks (increments encoding), on SLAM's motions or
+           # model.stream's form of the recurrent networks (increments encoding), on SLAM's motions or
            # on the linear motion calibration's
            "stacked-stream": "Stacked LSTM (stream)", "vanilla-stream": "Vanilla LSTM (stream)",
            "stacked-calibrated": "Stacked LSTM (stream, on the calibration)"}
@@ -63,38 +73,8 @@ def method_settings(method: str, base: TrainSettings, minutes: float | None = No
                    context=context)
 
 
-def split_by_trajectory(pairs: list[TrajectoryPair], seed: int, val: float = 0.15, test: float = 0.15):
-    order = np.random.default_rng(seed).permutation(len(pairs))
-    n_test, n_val = max(1, round(test * len(pairs))), max(1, round(val * len(pairs)))
-    if len(pairs) < n_test + n_val + 1:
-        raise ValueError(f"need at least {n_test + n_val + 1} trajectories for a split by trajectory, found {len(pairs)}")
-    pick = lambda idx: [pairs[i] for i in idx]  # noqa: E731
-    return pick(order[n_test + n_val:]), pick(order[n_test:n_test + n_val]), pick(order[:n_test])
-
-
-def split_named(pairs: list[TrajectoryPair], test_names: list[str], window: int, tail: float = 0.2):
-    """Test on the named trajectories; train on the first 80% of each other one and validate on its
-    last 20% (the validation windows' first poses reach back into the training part as inputs only)."""
-    names = [p.name for p in pairs]
-    missing = [n for n in test_names if n not in names]
-    if missing:
-        raise ValueError(f"no trajectory named {', '.join(missing)}; the dataset has {', '.join(names)}")
-    test_p = [p for p in pairs if p.name in test_names]
-    train_p, val_p = [], []
-    for p in pairs:
-        if p.name in test_names:
-            continue
-        cut = int(len(p.slam) * (1 - tail))
-        lo = max(0, cut - window + 1)
-        train_p.append(p.part(0, cut, f"{p.name}-head"))
-        val_p.append(p.part(lo, len(p.slam), f"{p.name}-tail"))
-    if not train_p:
-        raise ValueError("every trajectory is a test one; nothing is left to train on")
-    return train_p, val_p, test_p
-
-
 def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
-                   split: str = "trajectory", progress: bool = True, test_names: list[str] | None = None,
+                   split: str = "trajectory", progress: Progress = TERMINAL, test_names: list[str] | None = None,
                    inputs: list[Path | str | None] | None = None, minutes: dict[str, float] | None = None,
                    train_count: int | None = None, paper: str | None = "III") -> dict:
     """Every method trained and scored; the tables, plots and the stacked LSTMs' checkpoints are
@@ -102,8 +82,48 @@ def run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], b
     `minutes`: a wall-clock budget per method, where it differs from `base.max_minutes`; `train_count`:
     train on only the first that many trajectories of the split's training set (a learning curve;
     validation and test unchanged); `paper`: which of the paper's tables (PAPER_ROWS) Table IV shows."""
-    with atomic_directory(out, "experiment", inputs or []) as tmp:
+    with atomic_directory(out, EXPERIMENT, inputs or []) as tmp:
         return _run_experiment(pairs, tmp, methods, base, split, progress, test_names, minutes or {}, train_count, paper)
+
+
+def parse_methods(text: str) -> tuple[list[str], dict[str, float]]:
+    """The methods of a --methods list ("stacked-stream,shallow:30,..."), and the minutes of those
+    given a budget of their own (METHOD:MINUTES)."""
+    methods, minutes = [], {}
+    for entry in (m.strip() for m in text.split(",") if m.strip()):
+        method, _, budget = entry.partition(":")
+        try:
+            parse_method(method)
+        except ValueError as e:
+            raise InputError(f"--methods: {e}; each optionally with :MINUTES") from None
+        if budget:
+            try:
+                minutes[method] = float(budget)
+            except ValueError:
+                raise InputError(f"--methods: {entry!r}: expected METHOD:MINUTES with MINUTES a number") from None
+            if not minutes[method] > 0:
+                raise InputError(f"--methods: {entry!r}: the minutes must be above 0")
+        methods.append(method)
+    return methods, minutes
+
+
+def experiment(dataset: Path, out: Path, methods: str, base: TrainSettings, split: str = "trajectory",
+               test: str | None = None, train_count: int | None = None, paper: str | None = "III",
+               progress: Progress = TERMINAL) -> dict:
+    """`slamscope experiment`: the dataset's experiment (run_experiment) for a --methods list
+    (parse_methods) and a --test list of names; with `base.init`, every network fine-tunes from that
+    checkpoint, in its encoding, window, form and sizes. A split the data cannot make is one InputError."""
+    method_list, minutes = parse_methods(methods)
+    if base.init:
+        init = load_checkpoint(base.init).settings
+        base = TrainSettings(**{**asdict(base), "encoding": init.encoding, "window": init.window, "form": init.form,
+                                "overrides": init.overrides})
+    test_names = [t.strip() for t in test.split(",")] if test else None
+    try:
+        return run_experiment(load_dataset(dataset), out, method_list, base, split, progress, test_names,
+                              [dataset, base.init], minutes, train_count, paper)
+    except ValueError as e:
+        raise InputError(f"{dataset}: {e}") from None
 
 
 # The paper's own figures (Azzam et al. 2021), as ranges over its test trajectories: mean ATE (m) of its
@@ -116,15 +136,57 @@ PAPER_ROWS = {
 }
 NEAREST = "1-NN (memorisation ceiling)"
 CALIBRATION = "linear motion calibration"
-SPLITS = ("trajectory", "random-windows")
-RANDOM_WINDOWS = ("random windows, 70/15/15 over single windows as the paper (LEAKY: test windows share poses with "
-                  "training windows, so this measures memorisation)")
 MAX_SCORED_TRAIN_WINDOWS = 3000  # Table IV's train row under the per-window split: a seeded sample
 
 
 def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], base: TrainSettings,
-                    split: str, progress: bool, test_names: list[str] | None, minutes: dict[str, float],
+                    split: str, progress: Progress, test_names: list[str] | None, minutes: dict[str, float],
                     train_count: int | None = None, paper: str | None = None) -> dict:
+    split, (train_p, val_p, test_p) = _split(pairs, base, split, test_names, train_count)
+    start = base.window - 1
+    per_window = split == RANDOM_WINDOWS
+    results = _results_head(pairs, split, base.window, (train_p, val_p, test_p), per_window)
+    scored_train = train_p
+    if per_window and len(train_p) > MAX_SCORED_TRAIN_WINDOWS:
+        pick = np.random.default_rng(base.seed).choice(len(train_p), MAX_SCORED_TRAIN_WINDOWS, replace=False)
+        scored_train = [train_p[i] for i in sorted(pick)]
+    scored = scored_train + val_p + test_p
+    corrected: dict[str, dict[str, np.ndarray]] = {}
+    # The memorisation ceiling sits beside every method, whatever --methods says.
+    nearest = train_nearest(train_p, base.window)
+    corrected["nearest"] = {p.name: correct_nearest(nearest, p.slam) for p in scored}
+    # So does the simplest model of a systematic error (model.calibration.MotionCalibration).
+    calibration = train_calibration(train_p)
+    corrected["calibration"] = {p.name: correct_calibration(calibration, p.slam) for p in scored}
+    names = {"nearest": NEAREST, "calibration": CALIBRATION, **{m: method_label(m) for m in methods}}
+    checkpoint_meta = {k: results[k] for k in ("split", "train", "validation", "test", "trajectories") if k in results}
+    for method in methods:
+        fix, meta, raw, trained = _method(method, base, minutes.get(method), train_p, val_p, progress)
+        if raw is not None:  # a network: its own output (gain 1) too, and the stacked LSTMs' checkpoints
+            corrected[f"{method} raw"] = {p.name: raw(p) for p in test_p}
+            if method.startswith("stacked"):
+                save_checkpoint(trained, out / f"{method}.pt", checkpoint_meta)
+        corrected[method] = {p.name: fix(p) for p in scored}
+        results["methods"][method] = {"meta": {k: v for k, v in meta.items() if k != "history"}}
+    results["table3"], results["table4"] = _tables(methods, names, corrected, (scored_train, val_p, test_p), start, paper)
+    gains = {names[m]: results["methods"][m]["meta"]["gain"] for m in methods if "gain" in results["methods"][m]["meta"]}
+    _write_table(out / "table3", results["table3"], f"Table III: mean ATE (m) per test trajectory (split: {split}; "
+                 f"networks apply the share of their correction fitted on validation: {gains}; '(gain 1)': all of it)")
+    _write_table(out / "table4", results["table4"], f"Table IV: mean ATE (m) per set (split: {split})")
+    plotted = next((m for m in ("stacked-calibrated", "stacked-stream", "stacked") if m in methods), None)
+    if plotted:
+        # The plots show the network's own output (gain 1), which the fitted gain may scale down to nothing.
+        fixed = corrected.get(f"{plotted} raw", corrected[plotted])
+        results["theta_pearson_r"] = _plots(out, [] if per_window else test_p, fixed, start, test_p, f"{names[plotted]} (gain 1)")
+        results["plotted"] = names[plotted]
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    return results
+
+
+def _split(pairs: list[TrajectoryPair], base: TrainSettings, split: str, test_names: list[str] | None,
+           train_count: int | None) -> tuple[str, tuple[list, list, list]]:
+    """The split's label and its (train, validation, test) pairs: by the named test trajectories, by
+    trajectory, or the paper's by window; the training set cut to its first `train_count`."""
     if test_names:
         split = "named test trajectories, validation on the last 20% of the others"
         train_p, val_p, test_p = split_named(pairs, test_names, base.window)
@@ -137,96 +199,63 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
         if train_count > len(train_p):
             raise ValueError(f"the split has {len(train_p)} training trajectories, fewer than the {train_count} asked for")
         train_p = train_p[:train_count]
-    start = base.window - 1
-    per_window = split == RANDOM_WINDOWS
-    results: dict = {"split": split, "window": base.window, "methods": {}}
-    if per_window:  # tens of thousands of single windows: the trajectories they came from, and counts
-        results.update({f"{name}_windows": len(group) for name, group in (("train", train_p), ("validation", val_p),
-                                                                           ("test", test_p))})
-        results["trajectories"] = sorted({_source(p) for p in pairs})
+    return split, (train_p, val_p, test_p)
+
+
+def _results_head(pairs: list[TrajectoryPair], split: str, window: int, sets: tuple[list, list, list],
+                  per_window: bool) -> dict:
+    """results.json's description of the split: the sets' trajectories (under the per-window split,
+    tens of thousands of single windows: the trajectories they came from, and counts)."""
+    results: dict = {"split": split, "window": window, "methods": {}}
+    if per_window:
+        results.update({f"{name}_windows": len(group) for name, group in zip(("train", "validation", "test"), sets,
+                                                                              strict=True)})
+        results["trajectories"] = sorted({source_of(p) for p in pairs})
     else:
-        results.update({"train": [p.name for p in train_p], "validation": [p.name for p in val_p],
-                        "test": [p.name for p in test_p]})
-    scored_train = train_p
-    if per_window and len(train_p) > MAX_SCORED_TRAIN_WINDOWS:
-        pick = np.random.default_rng(base.seed).choice(len(train_p), MAX_SCORED_TRAIN_WINDOWS, replace=False)
-        scored_train = [train_p[i] for i in sorted(pick)]
-    scored = scored_train + val_p + test_p
-    corrected: dict[str, dict[str, np.ndarray]] = {}
-    # The memorisation ceiling sits beside every method, whatever --methods says.
-    nearest = train_nearest(train_p, base.window)
-    corrected["nearest"] = {p.name: correct_nearest(nearest, p.slam) for p in scored}
-    # So does the simplest model of a systematic error (model.baselines.MotionCalibration).
-    calibration = train_calibration(train_p)
-    corrected["calibration"] = {p.name: correct_calibration(calibration, p.slam) for p in scored}
-    names = {"nearest": NEAREST, "calibration": CALIBRATION, **{m: method_label(m) for m in methods}}
-    for method in methods:
-        head, context = parse_method(method)
-        if head == "calibration":  # with context (the plain one is always there)
-            fitted = train_calibration(train_p, tuple(context))
-            fix = lambda p, m=fitted: correct_calibration(m, p.slam, p.context)  # noqa: E731
-            meta = {"context": context}
-        elif head == "svr":
-            model = train_svr(train_p, method_settings(method, base))
-            fix = lambda p, m=model: correct_svr(m, p.slam, p.context)  # noqa: E731
-            meta = {"max_samples": 1500, "max_iter": 200_000}
-        else:
-            trained = train(train_p, val_p, method_settings(method, base, minutes.get(method)), progress=progress)
-            fix = lambda p, t=trained: correct(t.model, t.settings, t.normaliser, p.slam, context=p.context)  # noqa: E731
-            meta = trained.metadata
-            raw = replace(trained.settings, gain=1.0)
-            corrected[f"{method} raw"] = {p.name: correct(trained.model, raw, trained.normaliser, p.slam, context=p.context)
-                                          for p in test_p}
-            if method.startswith("stacked"):
-                save_checkpoint(trained, out / f"{method}.pt", {k: results[k] for k in ("split", "train", "validation", "test",
-                                                                                      "trajectories") if k in results})
-        corrected[method] = {p.name: fix(p) for p in scored}
-        results["methods"][method] = {"meta": {k: v for k, v in meta.items() if k != "history"}}
-    columns = ["nearest", "calibration", *methods]
-    # Table III: mean ATE per test trajectory (under the per-window split: over its test windows).
-    table3 = []
-    for source, group in _by_source(test_p).items():
-        row = {"trajectory": source, "SLAM input": _mean(group, None, start)}
-        for m in columns:
-            row[names[m]] = _mean(group, corrected[m], start)
-        # The networks' own output, before the gain fitted on validation scales it.
-        for m in methods:
-            if f"{m} raw" in corrected:
-                row[f"{names[m]} (gain 1)"] = _mean(group, corrected[f"{m} raw"], start)
-        table3.append(row)
-    # Table IV: mean ATE over the train / validation / test sets.
-    table4 = []
-    for name, group in (("train", scored_train), ("validation", val_p), ("test", test_p)):
-        row = {"set": name, "SLAM input": _mean(group, None, start)}
-        for m in columns:
-            row[names[m]] = _mean(group, corrected[m], start)
-        table4.append(row)
-    if paper:
-        table4.append({k: PAPER_ROWS[paper].get(k, "not carried here") for k in table4[0]})
-    results["table3"], results["table4"] = table3, table4
-    gains = {names[m]: results["methods"][m]["meta"]["gain"] for m in methods if "gain" in results["methods"][m]["meta"]}
-    _write_table(out / "table3", table3, f"Table III: mean ATE (m) per test trajectory (split: {split}; networks "
-                 f"apply the share of their correction fitted on validation: {gains}; '(gain 1)': all of it)")
-    _write_table(out / "table4", table4, f"Table IV: mean ATE (m) per set (split: {split})")
-    plotted = next((m for m in ("stacked-calibrated", "stacked-stream", "stacked") if m in methods), None)
-    if plotted:
-        # The plots show the network's own output (gain 1), which the fitted gain may scale down to nothing.
-        fixed = corrected.get(f"{plotted} raw", corrected[plotted])
-        results["theta_pearson_r"] = _plots(out, [] if per_window else test_p, fixed, start, test_p, f"{names[plotted]} (gain 1)")
-        results["plotted"] = names[plotted]
-    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+        results.update({name: [p.name for p in group] for name, group in zip(("train", "validation", "test"), sets,
+                                                                             strict=True)})
     return results
 
 
-def _source(p: TrajectoryPair) -> str:
-    return str(p.params.get("window_of", p.name)) if isinstance(p.params, dict) else p.name
+# What a method's correction of a pair is: the pair's poses corrected.
+PairCorrection = Callable[[TrajectoryPair], np.ndarray]
 
 
-def _by_source(pairs: list[TrajectoryPair]) -> dict[str, list[TrajectoryPair]]:
-    groups: dict[str, list[TrajectoryPair]] = {}
-    for p in pairs:
-        groups.setdefault(_source(p), []).append(p)
-    return groups
+def _method(method: str, base: TrainSettings, minutes: float | None, train_p: list, val_p: list,
+            progress: Progress) -> tuple[PairCorrection, dict, PairCorrection | None, Trained | None]:
+    """One --methods entry trained: its correction of a pair, its metadata, and for a network its own
+    output (gain 1) and the Trained network."""
+    head, context = parse_method(method)
+    if head == "calibration":  # with context (the plain one is always there)
+        fitted = train_calibration(train_p, tuple(context))
+        return (lambda p: correct_calibration(fitted, p.slam, p.context)), {"context": context}, None, None
+    if head == "svr":
+        model = train_svr(train_p, method_settings(method, base))
+        return (lambda p: correct_svr(model, p.slam, p.context)), {"max_samples": 1500, "max_iter": 200_000}, None, None
+    trained = train(train_p, val_p, method_settings(method, base, minutes), progress=progress)
+    return (lambda p: correct_poses(trained, p.slam, p.context), trained.metadata,
+            lambda p: correct_poses(trained, p.slam, p.context, gain=1.0), trained)
+
+
+def _tables(methods: list[str], names: dict[str, str], corrected: dict[str, dict[str, np.ndarray]],
+            sets: tuple[list, list, list], start: int, paper: str | None) -> tuple[list[dict], list[dict]]:
+    """Table III (mean ATE per test trajectory; under the per-window split, over its test windows) and
+    Table IV (mean ATE over the train, validation and test sets, and the paper's figures)."""
+    columns = ["nearest", "calibration", *methods]
+
+    def row(first: dict, group: list[TrajectoryPair]) -> dict:
+        return {**first, "SLAM input": _mean(group, None, start), **{names[m]: _mean(group, corrected[m], start)
+                                                                      for m in columns}}
+
+    table3 = []
+    for source, group in by_source(sets[2]).items():
+        # The networks' own output, before the gain fitted on validation scales it.
+        table3.append({**row({"trajectory": source}, group), **{f"{names[m]} (gain 1)": _mean(group, corrected[f"{m} raw"], start)
+                                                                for m in methods if f"{m} raw" in corrected}})
+    table4 = [row({"set": name}, group) for name, group in zip(("train", "validation", "test"), sets, strict=True)]
+    if paper:
+        table4.append({k: PAPER_ROWS[paper].get(k, "not carried here") for k in table4[0]})
+    return table3, table4
 
 
 def _mean(group: list[TrajectoryPair], fixed: dict[str, np.ndarray] | None, start: int) -> float:
@@ -238,42 +267,27 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
                  inputs: list[Path | str | None] | None = None) -> list[dict]:
     """Trained models on trajectories none of them saw (another world, another system): mean ATE
     per trajectory of the SLAM input and of each model's correction, as Markdown and CSV in `out`."""
-    from model.train import load_checkpoint
-
     loaded = {name: load_checkpoint(path) for name, path in checkpoints.items()}
     start = max(t.settings.window for t in loaded.values()) - 1
     rows = []
     for p in pairs:
         row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
         for name, t in loaded.items():
-            row[f"{name} (gain {t.settings.gain:g})"] = mean_ate(t.correct(p.slam), p.ground_truth, start)
+            row[f"{name} (gain {t.settings.gain:g})"] = mean_ate(correct_poses(t, p.slam), p.ground_truth, start)
             if t.settings.gain != 1.0:
-                row[f"{name} (gain 1)"] = mean_ate(t.correct(p.slam, gain=1.0), p.ground_truth, start)
+                row[f"{name} (gain 1)"] = mean_ate(correct_poses(t, p.slam, gain=1.0), p.ground_truth, start)
         rows.append(row)
     rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
-    with atomic_directory(out, "scores", [*(inputs or []), *checkpoints.values()]) as tmp:
+    with atomic_directory(out, SCORES, [*(inputs or []), *checkpoints.values()]) as tmp:
         _write_table(tmp / "scores", rows, "Mean ATE (m) per trajectory: each model with the gain fitted on its own "
                      "validation set, and with all of its correction (gain 1)")
     return rows
 
 
-def random_window_split(pairs: list[TrajectoryPair], window: int, seed: int, shares=(0.7, 0.15, 0.15)):
-    """The paper's split, for comparison only: every single window (the current pose and the
-    `window - 1` before it) is dealt to train / validation / test at random, so a test window's
-    poses are, all but one, inputs of training windows too. Each window becomes a pair of `window`
-    poses (views into the trajectory, not copies) whose last pose is the one scored; its source
-    trajectory is kept in params["window_of"]."""
-    rng = np.random.default_rng(seed)
-    sets: tuple[list[TrajectoryPair], ...] = ([], [], [])
-    for p in pairs:
-        ends = window_indices(len(p.slam), window)
-        which = rng.choice(3, size=len(ends), p=list(shares))
-        for e, k in zip(ends, which, strict=True):
-            lo = e - window + 1
-            sets[k].append(p.part(lo, e + 1, f"{p.name}-w{e}", {"window_of": p.name}))
-    if not all(sets):
-        raise ValueError(f"too few windows of {window} poses for a 70/15/15 split by window")
-    return sets
+def score_dataset(dataset: Path, checkpoints: dict[str, Path], out: Path) -> list[dict]:
+    """`slamscope score`: score_models on a dataset folder, `out` checked before anything is loaded."""
+    check_output(out, SCORES, [dataset, *checkpoints.values()])
+    return score_models(load_dataset(dataset), checkpoints, out, [dataset])
 
 
 def _write_table(stem: Path, rows: list[dict], title: str) -> None:

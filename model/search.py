@@ -3,7 +3,7 @@
 The paper's grid: LSTM units 2^5..2^9, windows 10..90 (step 10), vanilla / stacked (2 or 3 layers) /
 bidirectional LSTMs, then 1-3 dense layers (as wide as the LSTMs) with a sigmoid, swish, tanh, relu
 or linear activation, always ending in the dense 3 sigmoid output. Every configuration is one Ray
-Tune trial: it trains with `model.train.train` on the training trajectories of the same split by
+Tune trial: it trains with `model.training.train` on the training trajectories of the same split by
 trajectory as `slamscope experiment` (seeded), then reports the mean ATE of its corrected poses on
 the validation trajectories, next to the SLAM input's. Trials are ranked by that validation mean ATE;
 the test trajectories are never looked at.
@@ -16,15 +16,19 @@ import io
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from model.dataset import TrajectoryPair
+from model.settings import Trained, TrainSettings
 from model.windows import ENCODINGS
 from slam.core.errors import InputError
-from slam.io.outputs import atomic_directory
+from slam.core.progress import SILENT
+from slam.io.outputs import OutputKind, atomic_directory, register_output
+
+SEARCH = register_output(OutputKind("search", "a search", ("search.json", "search.md")))
 
 # kind -> (architecture in model.networks.build, LSTM layers)
 KINDS = {"vanilla": ("vanilla", 1), "stacked2": ("stacked", 2), "stacked3": ("stacked", 3), "bidirectional": ("bidirectional", 1)}
@@ -112,10 +116,8 @@ def _names(option: str, text: str | None, default: tuple[str, ...], allowed: tup
     return tuple(items)
 
 
-def train_settings(config: dict, s: SearchSettings):
+def train_settings(config: dict, s: SearchSettings) -> TrainSettings:
     """The TrainSettings of one trial's configuration (a checkpoint of it loads with load_checkpoint)."""
-    from model.train import TrainSettings
-
     architecture, layers = KINDS[config["kind"]]
     overrides = {"units": config["units"], "layers": layers, "head": (config["units"],) * config["head"],
                  "activation": config["activation"]}
@@ -123,12 +125,13 @@ def train_settings(config: dict, s: SearchSettings):
                          epochs=s.epochs, patience=s.patience, seed=s.seed, max_minutes=s.minutes, overrides=overrides)
 
 
-def validation_ate(model, settings, norm, pairs: list[TrajectoryPair]) -> tuple[float, float]:
+def validation_ate(trained: Trained, pairs: list[TrajectoryPair]) -> tuple[float, float]:
     """Mean ATE (corrected, SLAM input) over `pairs`, from pose `window - 1` on, as in experiment.py."""
-    from model.train import correct, mean_ate
+    from model.correction import correct_poses
+    from model.gain import mean_ate
 
-    start = settings.window - 1
-    fixed = [mean_ate(correct(model, settings, norm, p.slam, context=p.context), p.ground_truth, start) for p in pairs]
+    start = trained.settings.window - 1
+    fixed = [mean_ate(correct_poses(trained, p.slam, p.context), p.ground_truth, start) for p in pairs]
     slam = [mean_ate(p.slam, p.ground_truth, start) for p in pairs]
     return float(np.mean(fixed)), float(np.mean(slam))
 
@@ -137,17 +140,18 @@ def run_trial(config: dict, pairs: list[TrajectoryPair], settings: dict) -> dict
     """One configuration: train, correct the validation trajectories, measure. Also Ray Tune's trainable body."""
     import torch
 
-    from model.experiment import split_by_trajectory
     from model.networks import parameter_count
-    from model.train import train
+    from model.splits import split_by_trajectory
+    from model.training import train
 
     s = SearchSettings(**settings)
     torch.set_num_threads(max(1, int(s.cpus_per_trial)))
     train_p, val_p, _ = split_by_trajectory(pairs, s.seed)
     ts = train_settings(config, s)
     start = time.monotonic()
-    trained = train(train_p, val_p, ts, progress=False)
-    val, slam_val = validation_ate(trained.model, ts, trained.normaliser, val_p)
+    trained = train(train_p, val_p, ts, progress=SILENT)
+    # Scored on the network's whole correction (the trial's settings, gain 1), not the share fitted after.
+    val, slam_val = validation_ate(replace(trained, settings=ts), val_p)
     return {"val_mean_ate": val, "slam_val_mean_ate": slam_val, "params": parameter_count(trained.model),
             "epochs": trained.metadata["epochs_run"], "best_val_mae": float(trained.metadata["best_val_mae"]),
             "seconds": round(time.monotonic() - start, 1)}
@@ -160,7 +164,7 @@ def search_trial(config: dict, pairs: list[TrajectoryPair], settings: dict) -> N
 
 
 def check_inputs(pairs: list[TrajectoryPair], grid: Grid, s: SearchSettings) -> tuple[list, list, list]:
-    from model.experiment import split_by_trajectory
+    from model.splits import split_by_trajectory
 
     if s.encoding not in ENCODINGS:
         raise InputError(f"--encoding: unknown {s.encoding!r}; expected one of {', '.join(ENCODINGS)}")
@@ -193,7 +197,7 @@ def run_search(dataset: Path, out: Path, grid: Grid, s: SearchSettings, address:
         raise InputError(f"{dataset}: the dataset has no trajectories")
     train_p, val_p, test_p = check_inputs(pairs, grid, s)
     # Ray's trial folders are written into the temporary folder too: `out` appears only when complete.
-    with atomic_directory(Path(out).absolute(), "search", [dataset]) as tmp:
+    with atomic_directory(Path(out).absolute(), SEARCH, [dataset]) as tmp:
         return _run_search(dataset, tmp, pairs, (train_p, val_p, test_p), grid, s, address, verbose)
 
 

@@ -110,31 +110,6 @@ def motion_corrections(base: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return out
 
 
-def _design(motion: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
-    """Rows 1.. of a calibration's regressors: the motion, a constant, any context channels."""
-    columns = [motion[1:], np.ones((len(motion) - 1, 1))]
-    return np.concatenate(columns if extra is None else [*columns, extra[1:]], axis=1)
-
-
-def fit_calibration(pairs, context: tuple[str, ...] | list[str] = ()) -> np.ndarray:
-    """(4 + C, 3) least-squares affine map from SLAM's motions (and the `context` channels of each
-    step, context_track) to the true ones over the pairs' motions (rows: dx, dy, dtheta, 1, context)."""
-    rows = [_design(motions(p.slam), context_track(len(p.slam), p.context, context)) for p in pairs]
-    if not sum(len(m) for m in rows):
-        raise ValueError("no training trajectory has two poses")
-    truth = np.concatenate([motions(p.ground_truth)[1:] for p in pairs])
-    coefficients, *_ = np.linalg.lstsq(np.concatenate(rows), truth, rcond=None)
-    return coefficients
-
-
-def calibrate(motion: np.ndarray, coefficients: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
-    """`motions`' rows mapped by a calibration (row 0, no motion, stays as it is); `extra`: the
-    context channels it was fitted with."""
-    out = motion.copy()
-    out[1:] = _design(motion, extra) @ coefficients
-    return out
-
-
 def encode_inputs(slam: np.ndarray, window: int, encoding: str, ends: np.ndarray | None = None,
                   extra: np.ndarray | None = None) -> np.ndarray:
     """(M, window, 3 + C) windows ending at `ends` (default: every pose from window-1 on), each step

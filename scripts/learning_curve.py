@@ -16,6 +16,7 @@ import json
 import sys
 from pathlib import Path
 
+from model.experiment import EXPERIMENT
 from slam.io.outputs import atomic_directory
 
 
@@ -41,7 +42,7 @@ def rows_of(folders: list[Path]) -> list[dict]:
 def main(out: Path, folders: list[Path]) -> None:
     rows = rows_of(folders)
     keys = list(rows[0])
-    with atomic_directory(out, "experiment", folders) as tmp:
+    with atomic_directory(out, EXPERIMENT, folders) as tmp:
         with open(tmp / "learning-curve.csv", "w", newline="") as f:
             writer = csv.DictWriter(f, keys)
             writer.writeheader()

@@ -18,11 +18,13 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def main(dataset: Path, out: Path) -> None:
-    from model.baselines import correct_calibration, train_calibration
+    from model.calibration import correct_calibration, train_calibration
+    from model.checkpoint import load_checkpoint
+    from model.correction import correct_poses
     from model.dataset import load_dataset
-    from model.experiment import CALIBRATION, _write_table
+    from model.experiment import CALIBRATION, SCORES, _write_table
+    from model.gain import mean_ate
     from model.shipped import shipped_model
-    from model.train import load_checkpoint, mean_ate
     from slam.io.outputs import atomic_directory
 
     shipped = load_checkpoint(shipped_model("paper-room"))
@@ -43,11 +45,11 @@ def main(dataset: Path, out: Path) -> None:
         row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
         for name, (model, reads) in methods.items():
             row[name] = mean_ate(correct_calibration(model, p.slam, p.context if reads else None), p.ground_truth, start)
-        row[f"shipped paper-room ({shipped.describe()})"] = mean_ate(shipped.correct(p.slam, context=p.context),
+        row[f"shipped paper-room ({shipped.describe()})"] = mean_ate(correct_poses(shipped, p.slam, p.context),
                                                                      p.ground_truth, start)
         rows.append(row)
     rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
-    with atomic_directory(out, "scores", [dataset]) as tmp:
+    with atomic_directory(out, SCORES, [dataset]) as tmp:
         _write_table(tmp / "scores", rows, f"Mean ATE (m) on {len(pairs)} paper-preset trajectories of new seeds "
                      f"({', '.join(str(p.params['simulation']['seed']) for p in pairs)}); calibrations fitted on the "
                      "shipped model's own training trajectories")

@@ -15,7 +15,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from slam.io.outputs import atomic_write_text
+from model.checkpoint import CHECKPOINT
+from slam.io.outputs import atomic_output_file, atomic_write_text
 
 SHIPPED = Path(__file__).resolve().parent.parent / "model" / "shipped"
 
@@ -52,8 +53,8 @@ def main(experiment: Path, dataset: Path, name: str, method: str = "best") -> No
     size = (experiment / f"{method}.pt").stat().st_size
     if size > 10 * 2**20:
         raise SystemExit(f"{experiment / f'{method}.pt'}: {size / 2**20:.1f} MiB, over the 10 MiB a shipped model may take")
-    shutil.copyfile(experiment / f"{method}.pt", SHIPPED / f".{name}.pt.partial")
-    (SHIPPED / f".{name}.pt.partial").replace(SHIPPED / f"{name}.pt")
+    with atomic_output_file(SHIPPED / f"{name}.pt", CHECKPOINT, [experiment]) as partial:
+        shutil.copyfile(experiment / f"{method}.pt", partial)
     atomic_write_text(SHIPPED / f"{name}.json", json.dumps(meta, indent=1) + "\n")
     by_gain = meta["val_mean_ate_by_gain"]
     print(f"shipped {name} ({method}): {size / 2**20:.1f} MiB, gain {meta['settings']['gain']}, "

@@ -15,6 +15,7 @@ import pytest
 
 from model.dataset import TrajectoryPair
 from slam.core.geometry import wrap_angle
+from slam.core.progress import SILENT
 from slam.pipeline import RunSettings, run
 from slam.sim.simulate import SimulationSettings, simulate
 
@@ -118,7 +119,7 @@ def tum_file(name: str) -> Path:
 def short_sequence(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """120 frames of paper-room, seed 3: enough for every stage to have work."""
     out = tmp_path_factory.mktemp("seq") / "paper-short"
-    return simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=120, seed=3), out, progress=False)
+    return simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=120, seed=3), out, progress=SILENT)
 
 
 @pytest.fixture(scope="session")
@@ -128,12 +129,12 @@ def drift_sequence(tmp_path_factory: pytest.TempPathFactory) -> Path:
     settings = SimulationSettings(world="paper-room", trajectory="loop", frames=450, seed=11)
     settings.odometry_noise.wheelbase_error = 0.08
     settings.odometry_noise.wheel_radius_error = 0.03
-    return simulate(settings, out, progress=False)
+    return simulate(settings, out, progress=SILENT)
 
 
 @pytest.fixture(scope="session")
 def drift_run(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("run") / "drift"
     cache = tmp_path_factory.mktemp("cache")
-    metrics, _ = run(drift_sequence, out, RunSettings(), cache_dir=cache, progress=False)
+    metrics, _ = run(drift_sequence, out, RunSettings(), cache_dir=cache, progress=SILENT)
     return out, metrics

@@ -267,14 +267,17 @@ def test_export_map_writes_clouds_that_load_back(drift_run: tuple[Path, dict], t
 
 
 def _tiny_model(folder: Path) -> Path:
+    from model.checkpoint import save_checkpoint
     from model.dataset import TrajectoryPair
-    from model.train import TrainSettings, save_checkpoint, train
+    from model.settings import TrainSettings
+    from model.training import train
+    from slam.core.progress import SILENT
 
     t = np.linspace(0, 2 * np.pi, 200)
     gt = np.column_stack([np.cos(t), np.sin(t), t + np.pi / 2])
     pairs = [TrajectoryPair(f"t{k}", t, gt + [0.1 * k, 0.0, 0.0], gt, {}) for k in range(2)]
     trained = train(pairs[:1], pairs[1:], TrainSettings(architecture="shallow", window=10, epochs=2, patience=2),
-                    progress=False)
+                    progress=SILENT)
     save_checkpoint(trained, folder / "m.pt")
     return folder / "m.pt"
 

@@ -4,7 +4,7 @@ InputError (one line naming the file) or a result, never another exception.
 Readers: rgb.txt / depth.txt (slam.fileio.read_file_list), groundtruth.txt / odometry.txt
 (slam.fileio.read_tum_trajectory), a whole TUM folder's lists as slam.sources opens them (the
 rgb/depth association, the ground truth and odometry at the frames), world JSON (slam.sim.world),
-session JSON (app.session) and a checkpoint's JSON (model.train). Derandomised and bounded, so that
+session JSON (app.session) and a checkpoint's JSON (model.checkpoint). Derandomised and bounded, so that
 CI sees the same examples every run and the whole file takes well under a minute.
 """
 
@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from app.session import read_session
-from model.train import load_checkpoint
+from model.checkpoint import load_checkpoint
 from slam.core.errors import InputError
 from slam.core.geometry import camera_poses_from_base, yaw_quat
 from slam.core.trajectory import TumTrajectory

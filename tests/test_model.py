@@ -9,11 +9,15 @@ import pytest
 import torch
 from conftest import circle, circle_pairs, miscalibrated_pairs
 
+from model.checkpoint import load_checkpoint, save_checkpoint
+from model.correction import correct_poses
 from model.networks import build, parameter_count
-from model.train import TrainSettings, correct, load_checkpoint, save_checkpoint, train
+from model.settings import Trained, TrainSettings
+from model.training import train
 from model.windows import Normaliser, decode_outputs, encode_inputs, encode_targets, window_indices
 from slam.core.errors import InputError
 from slam.core.geometry import wrap_angle
+from slam.core.progress import SILENT
 
 
 def test_the_papers_network_has_about_850k_parameters() -> None:
@@ -56,10 +60,10 @@ def test_normaliser_maps_to_the_papers_range_and_back() -> None:
 def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path: Path) -> None:
     settings = TrainSettings(architecture="stacked", encoding="residual", window=10, stride=2, epochs=40, batch=50,
                              learning_rate=3e-3, patience=40, seed=1, overrides={"units": 32, "head": (32,)})
-    trained = train(circle_pairs(0, 4), circle_pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 4), circle_pairs(1, 1), settings, progress=SILENT)
     assert trained.history[-1]["train_mae"] < trained.history[0]["train_mae"]
     test = circle_pairs(2, 1)[0]
-    fixed = correct(trained.model, trained.settings, trained.normaliser, test.slam)
+    fixed = correct_poses(trained, test.slam)
     # The applied share of the correction is fitted on validation: gain 0 scores exactly the SLAM input.
     val = circle_pairs(1, 1)[0]
     assert 0.0 <= trained.settings.gain <= 1.0 and trained.metadata["gain"] == trained.settings.gain
@@ -73,14 +77,14 @@ def test_training_learns_a_systematic_error_and_checkpoints_round_trip(tmp_path:
     save_checkpoint(trained, tmp_path / "m.pt")
     loaded = load_checkpoint(tmp_path / "m.pt")
     assert loaded.metadata["parameters"] == parameter_count(loaded.model) and loaded.settings.window == 10
-    assert np.allclose(loaded.correct(test.slam), fixed)
+    assert np.allclose(correct_poses(loaded, test.slam), fixed)
     with pytest.raises(InputError, match="fewer than the model's window"):
-        loaded.correct(test.slam[:5])
+        correct_poses(loaded, test.slam[:5])
 
 
 def test_a_checkpoint_of_the_wrong_shape_is_refused(tmp_path: Path) -> None:
     settings = TrainSettings(architecture="shallow", window=10, epochs=1, patience=1)
-    trained = train(circle_pairs(0, 1), circle_pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 1), circle_pairs(1, 1), settings, progress=SILENT)
     save_checkpoint(trained, tmp_path / "m.pt")
     meta = (tmp_path / "m.json").read_text().replace('"window": 10', '"window": 20')
     (tmp_path / "m.json").write_text(meta)
@@ -92,13 +96,14 @@ def test_a_checkpoint_of_the_wrong_shape_is_refused(tmp_path: Path) -> None:
 
 
 def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
-    from model.experiment import run_experiment, split_by_trajectory
+    from model.experiment import run_experiment
+    from model.splits import split_by_trajectory
 
     pairs = circle_pairs(3, 7)
     train_p, val_p, test_p = split_by_trajectory(pairs, seed=0)
     assert not {p.name for p in train_p} & {p.name for p in test_p} and len(test_p) == 1 and len(val_p) == 1
     base = TrainSettings(window=10, stride=3, epochs=3, patience=3, seed=0, overrides={"units": 16, "head": (16,)})
-    results = run_experiment(pairs, tmp_path, ["stacked", "shallow", "svr"], base, progress=False)
+    results = run_experiment(pairs, tmp_path, ["stacked", "shallow", "svr"], base, progress=SILENT)
     for name in ("table3.md", "table3.csv", "table4.md", "table4.csv", "results.json", "theta-regression.png",
                  "stacked.pt", "stacked.json"):
         assert (tmp_path / name).exists(), name
@@ -109,11 +114,11 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
     assert "linear motion calibration" in results["table3"][0]
     assert results["theta_pearson_r"] > 0.5  # headings along circles: even 3 epochs follow them
     assert "1-NN (memorisation ceiling)" in results["table3"][0]
-    fewer = run_experiment(pairs, tmp_path / "fewer", ["stacked-stream"], base, progress=False, train_count=2, paper=None,
+    fewer = run_experiment(pairs, tmp_path / "fewer", ["stacked-stream"], base, progress=SILENT, train_count=2, paper=None,
                            minutes={"stacked-stream": 0.05})
     assert len(fewer["train"]) == 2 and fewer["test"] == results["test"] and len(fewer["table4"]) == 3
     assert fewer["plotted"] == "Stacked LSTM (stream)" and (tmp_path / "fewer" / "stacked-stream.pt").exists()
-    labelled = run_experiment(pairs, tmp_path / "random", ["shallow"], base, split="random-windows", progress=False)
+    labelled = run_experiment(pairs, tmp_path / "random", ["shallow"], base, split="random-windows", progress=SILENT)
     assert "LEAKY" in labelled["split"] and "LEAKY" in (tmp_path / "random" / "table3.md").read_text()
     # One row per source trajectory, not per window.
     assert sorted(r["trajectory"] for r in labelled["table3"]) == sorted(p.name for p in pairs)
@@ -121,8 +126,8 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
 
 def test_random_window_split_deals_single_windows_and_rewards_memorising() -> None:
     from model.baselines import correct_nearest, train_nearest
-    from model.experiment import random_window_split
-    from model.train import mean_ate
+    from model.gain import mean_ate
+    from model.splits import random_window_split
 
     pairs = circle_pairs(4, 6)
     train_p, val_p, test_p = random_window_split(pairs, window=10, seed=0)
@@ -145,7 +150,7 @@ def test_correct_command(tmp_path: Path) -> None:
     from slam.io.formats import format_tum_trajectory, read_tum_trajectory
 
     settings = TrainSettings(architecture="shallow", window=10, epochs=2, patience=2)
-    trained = train(circle_pairs(0, 2), circle_pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 2), circle_pairs(1, 1), settings, progress=SILENT)
     save_checkpoint(trained, tmp_path / "m.pt")
     p = circle_pairs(4, 1)[0]
     est = tmp_path / "est.txt"
@@ -168,7 +173,7 @@ def test_dataset_pairs_come_from_the_real_pipeline(tmp_path: Path) -> None:
     from model.dataset import build_dataset, load_dataset
 
     pairs = build_dataset(tmp_path / "ds", "paper-room", count=2, frames=60, seed=5, trajectory="mixed", workers=1,
-                          progress=False)
+                          progress=SILENT)
     again = load_dataset(tmp_path / "ds")
     assert [p.name for p in again] == ["paper-room-loop-seed5", "paper-room-random-seed6"]
     for p, q in zip(pairs, again, strict=True):
@@ -188,7 +193,7 @@ def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> Non
 
     settings = TrainSettings(architecture="shallow", window=10, stride=2, epochs=30, batch=50, learning_rate=3e-3,
                              patience=30, seed=0)
-    trained = train(circle_pairs(0, 3), circle_pairs(1, 1), settings, progress=False)
+    trained = train(circle_pairs(0, 3), circle_pairs(1, 1), settings, progress=SILENT)
     save_checkpoint(trained, tmp_path / "snn.pt")
     unseen = circle_pairs(5, 2)
     rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores")
@@ -217,13 +222,13 @@ def test_the_shipped_models_load_and_correct_by_default(tmp_path: Path) -> None:
         poses = circle(120)
         # What a model with context inputs reads beside the poses: here an odometry that is the poses.
         context = {"odometry": poses, "observed": np.ones(120), "marginal": np.full((120, 3), 0.02)}
-        exact = shipped.correct(poses, gain=1.0, context=context)
+        exact = correct_poses(shipped, poses, context, gain=1.0)
         assert np.isfinite(exact).all() and not np.allclose(exact, poses)
         if shipped.settings.encoding == "increments":  # integrated motions: bfloat16's rounding would add up
             with pytest.raises(InputError, match="float32"):
-                shipped.correct(poses, bf16=True, context=context)
+                correct_poses(shipped, poses, context, bf16=True)
         else:
-            fast = shipped.correct(poses, gain=1.0, bf16=True, context=context)
+            fast = correct_poses(shipped, poses, context, bf16=True, gain=1.0)
             assert np.abs(fast[:, :2] - exact[:, :2]).max() < 0.01  # bfloat16: millimetres for the relative encoding
     gt = circle(200)
     est = tmp_path / "est.txt"
@@ -253,8 +258,8 @@ def test_a_real_estimate_is_anchored_at_its_first_pose(tmp_path: Path) -> None:
 
 
 def test_the_residual_form_starts_as_the_identity_and_decodes_to_the_truth() -> None:
+    from model.losses import training_loss
     from model.networks import zero_output_layer
-    from model.train import training_loss
 
     pair = circle_pairs(6, 1)[0]
     ends = window_indices(len(pair.slam), 10)
@@ -269,7 +274,7 @@ def test_the_residual_form_starts_as_the_identity_and_decodes_to_the_truth() -> 
         model = build(architecture, 10, **({"units": 16, "head": (16,)} if architecture == "stacked" else {}))
         zero_output_layer(model)
         settings = TrainSettings(architecture=architecture, encoding="residual", window=10)
-        untrained = correct(model, settings, norm, pair.slam)
+        untrained = correct_poses(Trained(model, settings, norm, [], {}), pair.slam)
         assert np.allclose(untrained, pair.slam, atol=1e-6), architecture  # before training: SLAM's poses
     # The loss is in metres: predicting no correction costs the mean correction (x, y; theta weighs little).
     loss = training_loss("residual", norm, torch.device("cpu"))
@@ -314,8 +319,8 @@ def test_the_stream_form_is_the_windowed_network_without_the_window() -> None:
 
 
 def test_the_linear_calibration_recovers_a_miscalibrated_robot() -> None:
-    from model.baselines import correct_calibration, train_calibration
-    from model.train import mean_ate
+    from model.calibration import correct_calibration, train_calibration
+    from model.gain import mean_ate
 
     calibration = train_calibration(miscalibrated_pairs(1, 4))
     test = miscalibrated_pairs(2, 3)
@@ -325,21 +330,21 @@ def test_the_linear_calibration_recovers_a_miscalibrated_robot() -> None:
 
 
 def test_the_stream_form_learns_a_miscalibration_and_round_trips(tmp_path: Path) -> None:
-    from model.train import mean_ate
+    from model.gain import mean_ate
 
     settings = TrainSettings(architecture="stacked", encoding="increments", form="stream", chunk=50, epochs=30,
                              learning_rate=3e-3, patience=30, seed=0, overrides={"units": 32, "head": (32,)})
-    trained = train(miscalibrated_pairs(3, 8), miscalibrated_pairs(4, 2), settings, progress=False)
+    trained = train(miscalibrated_pairs(3, 8), miscalibrated_pairs(4, 2), settings, progress=SILENT)
     assert trained.metadata["form"] == "stream"
     assert min(h["val_mean_ate"] for h in trained.history) < trained.history[0]["val_mean_ate"]
     test = miscalibrated_pairs(5, 3)
     before = np.mean([mean_ate(p.slam, p.ground_truth, 0) for p in test])
-    fixed = [trained.correct(p.slam, gain=1.0) for p in test]
+    fixed = [correct_poses(trained, p.slam, gain=1.0) for p in test]
     after = np.mean([mean_ate(f, p.ground_truth, 0) for f, p in zip(fixed, test, strict=True)])
     assert after < 0.6 * before, (before, after)
     save_checkpoint(trained, tmp_path / "s.pt")
     loaded = load_checkpoint(tmp_path / "s.pt")
-    assert loaded.settings.form == "stream" and np.allclose(loaded.correct(test[0].slam, gain=1.0), fixed[0])
+    assert loaded.settings.form == "stream" and np.allclose(correct_poses(loaded, test[0].slam, gain=1.0), fixed[0])
     meta = (tmp_path / "s.json").read_text().replace('"encoding": "increments"', '"encoding": "residual"')
     (tmp_path / "s.json").write_text(meta)
     with pytest.raises(InputError, match="s.json: the stream form runs"):
@@ -347,22 +352,22 @@ def test_the_stream_form_learns_a_miscalibration_and_round_trips(tmp_path: Path)
 
 
 def test_the_stream_form_on_the_calibration_starts_at_it_and_round_trips(tmp_path: Path) -> None:
-    from model.baselines import correct_calibration, train_calibration
+    from model.calibration import correct_calibration, train_calibration
 
     train_p, val_p = miscalibrated_pairs(6, 4), miscalibrated_pairs(7, 2)
     settings = TrainSettings(architecture="stacked", encoding="increments", form="stream", base="calibration", epochs=1,
                              patience=1, seed=0, learning_rate=0.0, overrides={"units": 16, "head": (16,)})
-    trained = train(train_p, val_p, settings, progress=False)
+    trained = train(train_p, val_p, settings, progress=SILENT)
     assert np.asarray(trained.settings.calibration).shape == (4, 3)
     # Not trained (learning rate 0): the zero-initialised correction leaves the calibration's poses.
     calibration = train_calibration(train_p)
     test = miscalibrated_pairs(8, 1)[0]
-    assert np.allclose(trained.correct(test.slam, gain=1.0), correct_calibration(calibration, test.slam), atol=1e-6)
-    assert np.allclose(trained.correct(test.slam, gain=0.0), correct_calibration(calibration, test.slam), atol=1e-9)
+    assert np.allclose(correct_poses(trained, test.slam, gain=1.0), correct_calibration(calibration, test.slam), atol=1e-6)
+    assert np.allclose(correct_poses(trained, test.slam, gain=0.0), correct_calibration(calibration, test.slam), atol=1e-9)
     save_checkpoint(trained, tmp_path / "c.pt")
-    assert np.allclose(load_checkpoint(tmp_path / "c.pt").correct(test.slam), trained.correct(test.slam))
+    assert np.allclose(correct_poses(load_checkpoint(tmp_path / "c.pt"), test.slam), correct_poses(trained, test.slam))
     with pytest.raises(InputError, match="calibration base is for the stream form only"):
-        train(train_p, val_p, TrainSettings(base="calibration", epochs=1), progress=False)
+        train(train_p, val_p, TrainSettings(base="calibration", epochs=1), progress=SILENT)
 
 
 def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_saw() -> None:
@@ -370,8 +375,8 @@ def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_
     test trajectories of the dataset it was made from (its JSON names them; it trained on others and
     chose its gain on others again) takes the mean ATE to at most half the SLAM input's."""
     from model.dataset import load_dataset
+    from model.gain import mean_ate
     from model.shipped import shipped_model
-    from model.train import mean_ate
 
     shipped = load_checkpoint(shipped_model("paper-room"))
     data = shipped.metadata["training_data"]
@@ -381,11 +386,11 @@ def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_
     assert len(pairs) == len(test_names) >= 10
     start = shipped.first_corrected
     before = np.mean([mean_ate(p.slam, p.ground_truth, start) for p in pairs])
-    after = np.mean([mean_ate(shipped.correct(p.slam, context=p.context), p.ground_truth, start) for p in pairs])
+    after = np.mean([mean_ate(correct_poses(shipped, p.slam, p.context), p.ground_truth, start) for p in pairs])
     assert after <= 0.5 * before, (before, after)
     # And it beats the linear calibration of the same inputs fitted on the same training trajectories, the
     # strongest baseline of model/results/paper-preset-context (the network sits on it and must add to it).
-    from model.baselines import correct_calibration, train_calibration
+    from model.calibration import correct_calibration, train_calibration
 
     train_names = set(shipped.metadata["scores"]["train"])
     calibration = train_calibration([p for p in load_dataset(Path(__file__).parents[1] / data["folder"])
@@ -415,9 +420,9 @@ def odometry_fixed_pairs(seed: int, count: int, poses: int = 300) -> list:
 
 
 def test_context_inputs_let_a_corrector_read_what_slams_poses_do_not_say(tmp_path: Path) -> None:
-    from model.baselines import correct_calibration, train_calibration
+    from model.calibration import correct_calibration, train_calibration
     from model.experiment import method_settings, parse_method
-    from model.train import mean_ate
+    from model.gain import mean_ate
     from model.windows import context_track, encode_inputs
 
     train_p, test = odometry_fixed_pairs(11, 4), odometry_fixed_pairs(12, 3)
@@ -436,20 +441,20 @@ def test_context_inputs_let_a_corrector_read_what_slams_poses_do_not_say(tmp_pat
     assert parse_method("stacked-calibrated+odometry+observed") == ("stacked-calibrated", ["odometry", "observed"])
     settings = method_settings("stacked-calibrated+odometry+observed", TrainSettings(epochs=2, patience=2, seed=0,
                                overrides={"units": 16, "head": (16,)}))
-    trained = train(train_p, odometry_fixed_pairs(13, 1), settings, progress=False)
+    trained = train(train_p, odometry_fixed_pairs(13, 1), settings, progress=SILENT)
     assert trained.model.lstms[0].input_size == 7 and "reading the run's odometry, observed" in trained.describe()
     # On the calibration of the same inputs: the network's zero share is that calibration.
     assert np.asarray(trained.settings.calibration).shape == (8, 3)
     same = train_calibration(train_p, ("odometry", "observed"))
-    assert np.allclose(trained.correct(pair.slam, gain=0.0, context=pair.context),
+    assert np.allclose(correct_poses(trained, pair.slam, pair.context, gain=0.0),
                        correct_calibration(same, pair.slam, pair.context), atol=1e-9)
     save_checkpoint(trained, tmp_path / "ctx.pt")
     loaded = load_checkpoint(tmp_path / "ctx.pt")
-    assert np.allclose(loaded.correct(pair.slam, context=pair.context), trained.correct(pair.slam, context=pair.context))
+    assert np.allclose(correct_poses(loaded, pair.slam, pair.context), correct_poses(trained, pair.slam, pair.context))
     with pytest.raises(InputError, match="reads the run's odometry beside its poses, and this trajectory has none"):
-        loaded.correct(pair.slam)
+        correct_poses(loaded, pair.slam)
     with pytest.raises(InputError, match="context inputs are for the correction encodings"):
-        train(train_p, test, TrainSettings(encoding="absolute", context=["observed"], epochs=1), progress=False)
+        train(train_p, test, TrainSettings(encoding="absolute", context=["observed"], epochs=1), progress=SILENT)
     with pytest.raises(ValueError, match="distinct ones of odometry, observed, marginal"):
         parse_method("stacked+speed")
 
@@ -464,10 +469,10 @@ def test_a_context_model_corrects_a_run_folder_and_a_tum_estimate_with_its_odome
 
     settings = TrainSettings(form="stream", base="calibration", context=["odometry", "observed"], epochs=1, patience=1,
                              seed=0, overrides={"units": 16, "head": (16,)})
-    trained = train(odometry_fixed_pairs(21, 2), odometry_fixed_pairs(22, 1), settings, progress=False)
+    trained = train(odometry_fixed_pairs(21, 2), odometry_fixed_pairs(22, 1), settings, progress=SILENT)
     save_checkpoint(trained, tmp_path / "ctx.pt")
     rundir = tmp_path / "run"
-    run(short_sequence, rundir, RunSettings(), cache_dir=tmp_path / "cache", progress=False)
+    run(short_sequence, rundir, RunSettings(), cache_dir=tmp_path / "cache", progress=SILENT)
     model = ["--model", str(tmp_path / "ctx.pt")]
     r = slamscope("correct", str(rundir), *model, "--out", str(rundir / "corrected.txt"))
     assert r.returncode == 0, r.stderr
@@ -480,6 +485,15 @@ def test_a_context_model_corrects_a_run_folder_and_a_tum_estimate_with_its_odome
     assert_clean_error(slamscope("correct", str(rundir / "estimate.txt"), *model, "--odometry", str(rundir / "odometry.txt"),
                                  "--out", str(tmp_path / "x.txt")), "reads the run's observed beside its poses")
     assert not (tmp_path / "x.txt").exists()
+    # A solution in memory brings the same context (its records): correct_solution, what the app calls.
+    from model.correction import correct_solution
+    from slam.backend.solve import solve
+    from slam.pipeline import frontend_for, open_run_sequence
+
+    run_settings = RunSettings()
+    frontend = frontend_for(open_run_sequence(short_sequence, run_settings), run_settings, tmp_path / "cache")
+    solution = solve(frontend, run_settings.association, run_settings.backend)
+    assert np.allclose(correct_solution(trained, solution)[:, :2], from_run.xyz[:, :2], atol=1e-3)
     # The app reads the same context from its own solution (the run's iSAM2 one, from the cached front-end).
     state = AppState.open(short_sequence, cache_dir=tmp_path / "cache")
     state.set_model(str(tmp_path / "ctx.pt"))

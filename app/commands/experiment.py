@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict
 from pathlib import Path
 
 from app.argtypes import COUNT, POSITIVE, ZERO_OR_MORE, integer
 from app.commands.common import add_encoding
-from slam.core.errors import InputError
+from model.splits import SPLITS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(e.g. stacked-calibrated+odometry+observed+marginal, calibration+odometry) also reads the run's "
                    "context (the wheel odometry's motions, landmarks observed, iSAM2's marginal sigmas) where the "
                    "dataset recorded it")
-    p.add_argument("--split", choices=("trajectory", "random-windows"), default="trajectory",
+    p.add_argument("--split", choices=SPLITS, default="trajectory",
                    help="by whole trajectories (the headline), or the paper's: single windows dealt 70/15/15 at random "
                    "(LEAKY: test windows share poses with training ones; labelled so in every table)")
     add_encoding(p)
@@ -44,40 +43,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from model.dataset import load_dataset
-    from model.experiment import parse_method, run_experiment
-    from model.train import TrainSettings
+    from model.experiment import experiment
+    from model.settings import TrainSettings
 
-    methods, minutes = [], {}
-    for entry in (m.strip() for m in args.methods.split(",") if m.strip()):
-        method, _, budget = entry.partition(":")
-        try:
-            parse_method(method)
-        except ValueError as e:
-            raise InputError(f"--methods: {e}; each optionally with :MINUTES") from None
-        if budget:
-            try:
-                minutes[method] = float(budget)
-            except ValueError:
-                raise InputError(f"--methods: {entry!r}: expected METHOD:MINUTES with MINUTES a number") from None
-            if not minutes[method] > 0:
-                raise InputError(f"--methods: {entry!r}: the minutes must be above 0")
-        methods.append(method)
     base = TrainSettings(encoding=args.encoding, window=args.window, stride=args.stride, epochs=args.epochs,
-                         patience=args.patience, seed=args.seed, max_minutes=args.minutes)
-    if args.init:
-        from model.train import load_checkpoint
-
-        init = load_checkpoint(args.init).settings
-        base = TrainSettings(**{**asdict(base), "encoding": init.encoding, "window": init.window, "form": init.form,
-                                "overrides": init.overrides, "init": str(args.init)})
-    test = [t.strip() for t in args.test.split(",")] if args.test else None
-    try:
-        results = run_experiment(load_dataset(args.dataset), args.out, methods, base, args.split, test_names=test,
-                                 inputs=[args.dataset, args.init], minutes=minutes, train_count=args.train_count,
-                                 paper=None if args.paper_table == "none" else args.paper_table)
-    except ValueError as e:
-        raise InputError(f"{args.dataset}: {e}") from None
+                         patience=args.patience, seed=args.seed, max_minutes=args.minutes,
+                         init=str(args.init) if args.init else None)
+    results = experiment(args.dataset, args.out, args.methods, base, args.split, args.test, args.train_count,
+                         None if args.paper_table == "none" else args.paper_table)
     for name in ("table3", "table4"):
         print((args.out / f"{name}.md").read_text())
     if "theta_pearson_r" in results:

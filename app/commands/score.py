@@ -18,9 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from model.dataset import load_dataset
-    from model.experiment import score_models
-    from slam.io.outputs import check_output
+    from model.experiment import score_dataset
 
     checkpoints = {}
     for item in args.model:
@@ -28,8 +26,7 @@ def run(args: argparse.Namespace) -> int:
         if not path:
             raise InputError(f"--model {item!r}: expected NAME=CKPT or CKPT, a checkpoint path")
         checkpoints[name or Path(path).stem] = Path(path)
-    check_output(args.out, "scores", [args.dataset, *checkpoints.values()])
-    score_models(load_dataset(args.dataset), checkpoints, args.out, [args.dataset])
+    score_dataset(args.dataset, checkpoints, args.out)
     print((args.out / "scores.md").read_text())
     print(f"wrote {args.out}")
     return 0
