@@ -267,8 +267,11 @@ def test_export_map_writes_clouds_that_load_back(drift_run: tuple[Path, dict], t
 
 
 def _tiny_model(folder: Path) -> Path:
+    from model.checkpoint import save_checkpoint
     from model.dataset import TrajectoryPair
-    from model.train import TrainSettings, save_checkpoint, train
+    from model.settings import TrainSettings
+    from model.training import train
+    from slam.core.progress import SILENT
 
     t = np.linspace(0, 2 * np.pi, 200)
     gt = np.column_stack([np.cos(t), np.sin(t), t + np.pi / 2])
