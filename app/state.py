@@ -29,7 +29,7 @@ from slam.mapping import reproject_landmarks
 from slam.pipeline import RunSettings, frontend_for, open_run_sequence, run_settings_from_dict
 
 if TYPE_CHECKING:  # torch is imported only when a model is used
-    from model.train import Trained
+    from model.settings import Trained
 
 @dataclass
 class Bookmark:

@@ -23,7 +23,7 @@ from slam.core.trajectory import TumTrajectory
 from slam.core.types import Solution
 from slam.io.formats import format_tum_trajectory, read_tum_trajectory
 from slam.io.outputs import OutputKind, check_output, register_output, starts_with, write_output_text
-from slam.io.runfolder import RunFolder, open_run, poses_at_frames
+from slam.io.runfolder import Run, open_run, poses_at_frames
 
 CORRECTED_HEADER = "corrected by "
 # A corrected trajectory is a TUM file whose first comment says what corrected it.
@@ -67,7 +67,7 @@ def correct_solution(trained: Trained, solution: Solution) -> np.ndarray:
     return correct_poses(trained, solution.trajectory, context)
 
 
-def correct_run(trained: Trained, run: RunFolder, bf16: bool = False) -> TumTrajectory:
+def correct_run(trained: Trained, run: Run, bf16: bool = False) -> TumTrajectory:
     """A run folder's estimate.txt corrected, with the run folder's context for a model that reads
     some; what goes wrong is one InputError naming estimate.txt."""
     est = run.trajectory("estimate")

@@ -94,7 +94,7 @@ def run_context(records, pose_covariances: np.ndarray | None = None) -> dict[str
 
 
 def run_folder_context(run, poses: int) -> dict[str, np.ndarray]:
-    """run_context of a run folder (slam.io.runfolder.RunFolder): its records and pose_covariances.npy, for
+    """run_context of a run folder (slam.io.runfolder.Run): its records and pose_covariances.npy, for
     its estimate of `poses` poses (refused unless it has one per frame: the context is frame by frame)."""
     if poses != len(run.records):
         raise InputError(f"{run.path / 'estimate.txt'}: {poses} poses for the run's {len(run.records)} frames; a model "

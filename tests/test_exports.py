@@ -105,9 +105,10 @@ def test_export_rerun_holds_every_entity_at_the_logged_frames(drift_run: tuple[P
 
 def test_export_rerun_is_small_passes_rerun_verify_and_opens_on_its_blueprint(short_run: tuple[Path, dict],
                                                                                tmp_path: Path) -> None:
-    from app.exports.rerun import DEPTH_BLOCK
     from PIL import Image
     from rerun.chunk import RrdReader
+
+    from app.exports.rerun import DEPTH_BLOCK
 
     run_dir, metrics = short_run
     frames = metrics["frames"]
