@@ -49,10 +49,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from slam.core.progress import SILENT, TERMINAL
     from slam.io.outputs import check_output
-    from slam.pipeline import RunSettings, run
+    from slam.io.runfolder import RUN
+    from slam.pipeline import RunSettings, apply_run_preset, run
 
-    check_output(args.out, "run", [args.sequence])  # before the run, not after it
+    check_output(args.out, RUN, [args.sequence])  # before the run, not after it
     topics = {}
     for item in args.topic:
         role, sep, topic = item.partition("=")
@@ -62,8 +64,6 @@ def run(args: argparse.Namespace) -> int:
     s = RunSettings(align=args.align, detector_name=args.detector, classes=args.classes, camera_file=args.camera,
                     topics=topics or None, depth_scale=args.depth_scale, restamp=args.restamp)
     if args.preset:
-        from slam.pipeline import apply_run_preset
-
         apply_run_preset(s, args.preset)
     override(s, args, {"yolo_size": "yolo.input_size", "confidence": ("yolo.confidence", "detector.min_confidence"),
                        "assoc_threshold": "association.threshold", "gate": "association.gate",
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
                        "detector_seed": "detector.seed", "cluster_tolerance": "segmentation.cluster_tolerance"})
     s.association.mahalanobis = args.mahalanobis
     metrics, errors = run(args.sequence, args.out, s, cache_dir=args.cache_dir, use_cache=not args.no_cache,
-                          progress=not args.quiet)
+                          progress=SILENT if args.quiet else TERMINAL)
     if metrics["odometry_source"] != "wheel":
         failures = metrics.get("visual_odometry", {}).get("failures", 0)
         print(f"odometry: {metrics['odometry_source']} (the sequence has no wheel odometry); visual odometry failures: "

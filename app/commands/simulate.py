@@ -27,13 +27,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from slam.sim.simulate import SimulationSettings, simulate
+    from slam.sim.simulate import SimulationSettings, apply_simulation_preset, simulate
 
     settings = SimulationSettings(world=args.world, trajectory=args.trajectory, trajectory_from=args.trajectory_from,
                                   frames=args.frames, seed=args.seed)
     if args.preset:
-        from slam.presets import apply_simulation_preset
-
         apply_simulation_preset(settings, args.preset)
     override(settings, args, {"wheel_radius_error": "odometry_noise.wheel_radius_error",
                               "wheelbase_error": "odometry_noise.wheelbase_error"})
