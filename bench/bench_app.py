@@ -25,6 +25,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_live import prepared  # noqa: E402
 from bench_pipeline import sequence  # noqa: E402
 
 from app.navigator import association_differences  # noqa: E402
@@ -89,11 +90,7 @@ def main() -> None:
             print("a headless chromium page is open on the viewer")
         # The viewer began the pass that front-end changes re-run from (slam.live) as it opened; (ii)'s
         # memory is measured after it, as (i)'s latencies are, not beside it.
-        t0 = time.perf_counter()
-        live = state.live_frontend()
-        live.prepare()
-        print(f"the viewer's pass for front-end changes done {time.perf_counter() - t0:.1f} s later, keeping "
-              f"{live.nbytes / 1e6:.0f} MB")
+        prepared(state, "the viewer's pass for front-end changes, done")
 
         print("(i) live tuning: slider change -> re-solved trajectory redrawn (goal < 1 s)")
         for threshold in (0.5, 1.5, 0.8, 2.0, 1.0):

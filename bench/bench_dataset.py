@@ -39,17 +39,22 @@ def machine() -> str:
     return f"{platform.node()}: {cpu}, {cores} cores; load average {load} (1, 5, 15 min)"
 
 
-def run(slamscope: str, count: int, frames: int, flags: list[str]) -> tuple[float, float, float]:
-    """(wall seconds, user CPU seconds, system CPU seconds) of one `slamscope dataset`, its worker
-    processes included (they are its children, reaped before it exits)."""
-    with tempfile.TemporaryDirectory(prefix="bench-dataset-") as tmp:
+def timed_command(argv: list[str]) -> tuple[float, float, float]:
+    """(wall seconds, user CPU seconds, system CPU seconds) of one command, its worker processes included
+    (they are its children, reaped before it exits); `{tmp}` in `argv` is a fresh temporary folder."""
+    with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
-        subprocess.run([slamscope, "dataset", "--count", str(count), "--frames", str(frames), "--out",
-                        str(Path(tmp) / "ds"), *flags], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run([a.replace("{tmp}", tmp) for a in argv], check=True, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime
+
+
+def run(slamscope: str, count: int, frames: int, flags: list[str]) -> tuple[float, float, float]:
+    """One `slamscope dataset` timed (timed_command)."""
+    return timed_command([slamscope, "dataset", "--count", str(count), "--frames", str(frames), "--out", "{tmp}/ds", *flags])
 
 
 def main() -> None:

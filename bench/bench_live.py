@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pipeline import sequence  # noqa: E402
 
 from app.state import AppState  # noqa: E402
+from slam.core.progress import Progress  # noqa: E402
 from slam.pipeline import RunSettings
 
 CHANGES = [("cluster tolerance", "cluster_tolerance", 0.1), ("cluster tolerance", "cluster_tolerance", 0.06),
@@ -33,13 +34,21 @@ CHANGES = [("cluster tolerance", "cluster_tolerance", 0.1), ("cluster tolerance"
            ("box jitter", "box_jitter", 4.0), ("box jitter", "box_jitter", 2.0)]
 
 
+def prepared(state: AppState, what: str) -> None:
+    """The pass that front-end changes re-run from (slam.live), made now and timed."""
+    t0 = time.perf_counter()
+    live = state.live_frontend()
+    live.prepare()
+    print(f"{what}: {time.perf_counter() - t0:.1f} s, keeping {live.nbytes / 1e6:.0f} MB")
+
+
 def changes(state: AppState) -> str:
     """Each change in CHANGES, then the opening values again (not timed); the times in seconds."""
     base, shown = state.tuning, []
     for name, field, value in CHANGES:
         heard: list[float] = []
-        progress = {"progress": lambda _, share, heard=heard: heard.append(share)} if hasattr(state, "live_frontend") else {}
-        change = state.retune(replace(state.tuning, **{field: value}), **progress)
+        listener = Progress(lambda _, share, heard=heard: heard.append(share))
+        change = state.retune(replace(state.tuning, **{field: value}), listener)
         shown.append(f"{name} {value:g}: {change.seconds:.2f} s" + (f" ({len(heard)} progress reports)" if heard else ""))
     state.retune(base)
     return ", ".join(shown)
@@ -57,11 +66,7 @@ def main() -> None:
     if not hasattr(state, "live_frontend"):
         print(f"front-end changes, each the whole front-end again and the solve (goal <= 2 s):\n  {changes(state)}")
         return
-    t0 = time.perf_counter()
-    live = state.live_frontend()
-    live.prepare()
-    print(f"the pass front-end changes re-run from (the viewer's, on a thread when it opens): {time.perf_counter() - t0:.1f} s, "
-          f"keeping {live.nbytes / 1e6:.0f} MB")
+    prepared(state, "the pass front-end changes re-run from (the viewer's, on a thread when it opens)")
     print("front-end changes, change -> re-solved (goal <= 2 s):")
     print(f"  clustering here and in a helper process: {changes(state)}")
     os.environ["SLAMSCOPE_LIVE_HELPER"] = "0"

@@ -17,9 +17,7 @@ threads, writing), wall clock and CPU.
 from __future__ import annotations
 
 import argparse
-import resource
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -31,7 +29,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_dataset import machine  # noqa: E402
+from bench_dataset import machine, timed_command  # noqa: E402
 
 from slam.core.camera import SIMULATED  # noqa: E402
 from slam.core.sequence import DEPTH_SCALE  # noqa: E402
@@ -113,15 +111,8 @@ def breakdown(renderer: Renderer, poses: list[np.ndarray], index: list[int], see
 def simulate_command(frames: int, seed: int) -> tuple[float, float, float]:
     """(wall seconds, user CPU seconds, system CPU seconds) of `slamscope simulate --frames N`."""
     slamscope = shutil.which("slamscope") or str(Path(sys.executable).with_name("slamscope"))
-    with tempfile.TemporaryDirectory(prefix="bench-render-") as tmp:
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        start = time.perf_counter()
-        subprocess.run([slamscope, "simulate", "--world", "paper-room", "--trajectory", "loop", "--seed", str(seed),
-                        "--frames", str(frames), "--out", str(Path(tmp) / "seq")],
-                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        wall = time.perf_counter() - start
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime
+    return timed_command([slamscope, "simulate", "--world", "paper-room", "--trajectory", "loop", "--seed", str(seed),
+                          "--frames", str(frames), "--out", "{tmp}/seq"])
 
 
 def main() -> None:

@@ -254,7 +254,8 @@ def short_run(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) ->
 
 
 def test_a_pinned_solution_stays_while_the_sliders_change_a(state: AppState) -> None:
-    from app import drawing, viewer_panels
+    import app.viewer.drawing as drawing
+    import app.viewer.panels as viewer_panels
 
     base = state.tuning
     try:
@@ -420,7 +421,7 @@ def test_the_map_along_the_truth_beats_the_map_along_a_bent_trajectory(state: Ap
 
 
 def test_the_corrected_map_follows_the_model_and_says_when_there_is_none(state: AppState) -> None:
-    from app.viewer_panels import ate_summary, corrected_map_table
+    from app.viewer.panels import ate_summary, corrected_map_table
 
     state.set_model("none")
     assert state.corrected_map() is None

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from app.state import AppState
+from slam.core.progress import Progress
 from slam.core.types import FrontEnd
 from slam.io.records import load_records
 from slam.io.sources import open_sequence
@@ -50,7 +51,7 @@ def state(short_sequence: Path) -> AppState:
 ])
 def test_a_front_end_change_gives_a_fresh_front_ends_records(state: AppState, change: dict) -> None:
     heard: list[tuple[str, float]] = []
-    state.retune(replace(state.tuning, **change), lambda what, share: heard.append((what, share)))
+    state.retune(replace(state.tuning, **change), Progress(lambda what, share: heard.append((what, share))))
     assert_same_frontend(state.frontend, frontend_for(state.sequence, state.settings, None))
     segmenting = [share for what, share in heard if what == "re-segmenting"]  # (the first also reads the frames)
     assert segmenting[-1] == 1.0 and 3 <= len(segmenting) <= 22  # every 5 % or so, for the page
