@@ -33,10 +33,10 @@ from slam.core.sequence import Sequence
 from slam.core.types import Cluster, Detection, FrameRecord, FrontEnd
 from slam.frontend.detect import SimulatedDetector, VisiblePart
 from slam.frontend.frontend import detections_file, frontend_key, frontend_settings, observations_of, save_detections
-from slam.frontend.segment import BoxPoints, EuclideanClusterSegmenter, cluster_labels
+from slam.frontend.segment import AT_THE_EDGE, LEVEL, BoxPoints, EuclideanClusterSegmenter, Ground, Unclustered, cluster_labels
 from slam.io.prefetch import frames_ahead
 from slam.io.records import load_records, save_records
-from slam.pipeline import RunSettings, detector_name, make_detector
+from slam.pipeline import RunSettings, detector_name, make_detector, make_segmenter
 
 Box = tuple[int, int, int, int]
 MARGIN = 12  # pixels of depth kept around each visible part: 4 sigma of the default 3 px box jitter
@@ -69,36 +69,40 @@ class DepthWindows:
     rects: list[Box]
     pixels: list[np.ndarray]
     scale: float | None  # the units' count per metre; None: the pixels are float32 metres
+    ids: list[np.ndarray] | None = None  # the true object ids in each rectangle (simulated sequences)
 
     @classmethod
-    def around(cls, depth: np.ndarray, boxes: list[Box], margin: int, scale: float | None) -> DepthWindows:
+    def around(cls, depth: np.ndarray, boxes: list[Box], margin: int, scale: float | None,
+               instances: np.ndarray | None = None) -> DepthWindows:
         h, w = depth.shape
         rects = sorted({(max(0, x0 - margin), max(0, y0 - margin), min(w, x1 + margin), min(h, y1 + margin))
                         for x0, y0, x1, y1 in boxes})
         crops = [depth[y0:y1, x0:x1] for x0, y0, x1, y1 in rects]
+        ids = None if instances is None else [instances[y0:y1, x0:x1].copy() for x0, y0, x1, y1 in rects]
         if scale is not None:
             units = [np.rint(c.astype(np.float64) * scale) for c in crops]
             if all(u.size == 0 or (u.min() >= 0 and u.max() <= np.iinfo(np.uint16).max) for u in units):
                 units = [u.astype(np.uint16) for u in units]
                 # Exactly as decode_depth_png makes metres of them, or not at all.
                 if all(np.array_equal(u.astype(np.float32) / scale, c) for u, c in zip(units, crops, strict=True)):
-                    return cls(rects, units, scale)
-        return cls(rects, [c.copy() for c in crops], None)
+                    return cls(rects, units, scale, ids)
+        return cls(rects, [c.copy() for c in crops], None, ids)
 
     def holds(self, box: Box) -> bool:
         return self._window(box) is not None
 
-    def depth(self, box: Box) -> np.ndarray:
-        """The depth (float32 metres) inside `box`, which a window holds."""
+    def depth(self, box: Box) -> tuple[np.ndarray, np.ndarray | None]:
+        """The depth (float32 metres) inside `box`, which a window holds, and its true object ids (or None)."""
         k = self._window(box)
         assert k is not None, box
         (wx0, wy0, _, _), (x0, y0, x1, y1) = self.rects[k], box
         crop = self.pixels[k][y0 - wy0:y1 - wy0, x0 - wx0:x1 - wx0]
-        return crop if self.scale is None else crop.astype(np.float32) / self.scale
+        ids = None if self.ids is None else self.ids[k][y0 - wy0:y1 - wy0, x0 - wx0:x1 - wx0]
+        return (crop if self.scale is None else crop.astype(np.float32) / self.scale), ids
 
     @property
     def nbytes(self) -> int:
-        return sum(p.nbytes for p in self.pixels)
+        return sum(p.nbytes for p in self.pixels) + sum(i.nbytes for i in self.ids or [])
 
     def _window(self, box: Box) -> int | None:
         x0, y0, x1, y1 = box
@@ -115,8 +119,9 @@ class FrameInputs:
     shape: tuple[int, int]  # the image's rows and columns
     visible: list[VisiblePart] | None  # the simulated detector's (None: a detector without live settings)
     windows: DepthWindows | None  # depth around the boxes a re-run may make (None: its boxes never change)
-    points: dict[Box, BoxPoints | None]  # each box's points, for the boxes of the latest pass
-    clusters: dict[Box, Cluster | None] = field(default_factory=dict)  # each box's cluster in the latest re-run
+    points: dict[Box, BoxPoints | Unclustered]  # each box's points (or why none), for the boxes of the latest pass
+    ground: Ground = LEVEL  # the frame's floor (EuclideanClusterSegmenter.ground)
+    clusters: dict[Box, Cluster | Unclustered] = field(default_factory=dict)  # each box's cluster in the latest re-run
 
 
 class LiveFrontEnd:
@@ -126,7 +131,7 @@ class LiveFrontEnd:
     def __init__(self, sequence: Sequence, settings: RunSettings, frontend: FrontEnd, cache_dir: Path | None = None) -> None:
         self.sequence, self.settings, self.base, self.cache_dir = sequence, settings, frontend, cache_dir
         self.simulated = detector_name(sequence, settings) == "simulated"
-        self.segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
+        self.segmenter = make_segmenter(sequence, settings)
         self.inputs: list[FrameInputs] | None = None
         self._clustered_with: dict | None = None  # the segmentation settings of FrameInputs.clusters
         self.progress: Progress = SILENT  # who hears how far the work is (the latest caller)
@@ -163,15 +168,16 @@ class LiveFrontEnd:
             images = ("depth", "instances") if self.simulated else ("depth",)
             with closing(frames_ahead(self.sequence, lambda _: images)) as frames:
                 for i, frame in enumerate(frames):
-                    depth = frame.depth()
+                    depth, instances = frame.depth(), frame.instances()
                     detections = records[i].detections
                     visible, windows = None, None
                     if isinstance(detector, SimulatedDetector):
-                        instances = frame.instances()
                         visible = detector.visible(instances)
-                        windows = self._windows(depth, visible, detections, MARGIN, scale)
-                    inputs.append(FrameInputs(depth.shape, visible, windows,
-                                              {d.box: self.segmenter.box_points(depth, d) for d in detections}))
+                        windows = self._windows(depth, visible, detections, MARGIN, scale, instances)
+                    ground = self.segmenter.ground(depth) if detections else LEVEL
+                    points = {d.box: self.segmenter.box_points(depth, d, ground=ground, instances=instances)
+                              for d in detections}
+                    inputs.append(FrameInputs(depth.shape, visible, windows, points, ground))
                     self._report("reading the frames", (i + 1) / len(records))
             self.inputs = inputs
 
@@ -195,13 +201,14 @@ class LiveFrontEnd:
         total = 0
         for inp in self.inputs or []:
             total += inp.windows.nbytes if inp.windows else 0
-            total += sum(p.points.nbytes + p.u.nbytes + p.v.nbytes for p in inp.points.values() if p is not None)
+            total += sum(p.points.nbytes + p.u.nbytes + p.v.nbytes + (0 if p.instances is None else p.instances.nbytes)
+                         for p in inp.points.values() if isinstance(p, BoxPoints))
         return total
 
     # -- inside ---------------------------------------------------------------------------------
     def _rerun(self, settings: RunSettings) -> FrontEnd:
         detector = make_detector(self.sequence, settings) if self.simulated else None
-        segmenter = EuclideanClusterSegmenter(self.sequence.camera, settings.segmentation)
+        segmenter = make_segmenter(self.sequence, settings)
         inputs, records = self.inputs, self.base.records
         assert inputs is not None
         # Another detector has no live settings: its detections are the base front-end's.
@@ -224,21 +231,24 @@ class LiveFrontEnd:
         # clustered again; the others are, here and in the helper process.
         same = asdict(settings.segmentation) == self._clustered_with
         jobs = [(i, box, p) for i, (inp, mine) in enumerate(zip(inputs, points, strict=True)) for box, p in mine.items()
-                if p is not None and not (same and box in inp.clusters)]
+                if isinstance(p, BoxPoints) and not (same and box in inp.clusters)]
         labels = self._labels([p.points for _, _, p in jobs], settings.segmentation.cluster_tolerance)
         found = {(i, box): k for k, (i, box, _) in enumerate(jobs)}
         out: list[FrameRecord] = []
         for i, (inp, dets) in enumerate(zip(inputs, detections, strict=True)):
-            kept: dict[Box, Cluster | None] = {}
+            kept: dict[Box, Cluster | Unclustered] = {}
             for d in dets:
                 if d.box not in kept:
                     box_points = points[i][d.box]
-                    kept[d.box] = (None if box_points is None else inp.clusters[d.box] if (i, d.box) not in found
+                    kept[d.box] = (box_points if isinstance(box_points, Unclustered)
+                                   else inp.clusters[d.box] if (i, d.box) not in found
                                    else segmenter.cluster(box_points, d, labels[found[i, d.box]]))
             inp.points, inp.clusters = points[i], kept
-            clusters = [kept[d.box] for d in dets]
-            out.append(replace(records[i], detections=dets, clusters=clusters,
-                               observations=observations_of(dets, clusters, settings.observation)))
+            found_here = [kept[d.box] for d in dets]
+            clusters = [c if isinstance(c, Cluster) else None for c in found_here]
+            observations, misses = observations_of(dets, clusters, settings.observation)
+            misses |= {k: c.reason for k, c in enumerate(found_here) if isinstance(c, Unclustered)}
+            out.append(replace(records[i], detections=dets, clusters=clusters, observations=observations, misses=misses))
         self._clustered_with = asdict(settings.segmentation)
         frontend = FrontEnd(out, fe_settings, key)
         if folder is not None:
@@ -246,7 +256,7 @@ class LiveFrontEnd:
         return frontend
 
     def _gathered(self, segmenter: EuclideanClusterSegmenter, inputs: list[FrameInputs], detections: list[list[Detection]],
-                  box_jitter: float) -> list[dict[Box, BoxPoints | None]]:
+                  box_jitter: float) -> list[dict[Box, BoxPoints | Unclustered]]:
         """Each frame's points by box: kept, read from a depth window, or from the frame decoded again;
         the windows of a frame decoded again are widened for this jitter."""
         # Frames with a box whose points are neither kept nor in a window are decoded again.
@@ -255,18 +265,20 @@ class LiveFrontEnd:
                         for d in dets)]
         margin = max(MARGIN, math.ceil(4 * box_jitter))
         scale = self.sequence.depth_scale
-        points: list[dict[Box, BoxPoints | None]] = []
-        with closing(frames_ahead(self.sequence, lambda _: ("depth",), again)) as decoded:
+        points: list[dict[Box, BoxPoints | Unclustered]] = []
+        images = ("depth", "instances") if self.simulated else ("depth",)
+        with closing(frames_ahead(self.sequence, lambda _: images, again)) as decoded:
             redo = set(again)
             for i, (inp, dets) in enumerate(zip(inputs, detections, strict=True)):
-                depth = next(decoded).depth() if i in redo else None
-                mine: dict[Box, BoxPoints | None] = {}
+                frame = next(decoded) if i in redo else None
+                depth, instances = (None, None) if frame is None else (frame.depth(), frame.instances())
+                mine: dict[Box, BoxPoints | Unclustered] = {}
                 for d in dets:
                     if d.box not in mine:
-                        mine[d.box] = self._points(segmenter, inp, d, depth)
+                        mine[d.box] = self._points(segmenter, inp, d, depth, instances)
                 points.append(mine)
                 if depth is not None and inp.visible is not None:  # widened for this jitter
-                    inp.windows = self._windows(depth, inp.visible, dets, margin, scale)
+                    inp.windows = self._windows(depth, inp.visible, dets, margin, scale, instances)
         return points
 
     def _labels(self, clouds: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
@@ -316,22 +328,23 @@ class LiveFrontEnd:
         return out  # type: ignore[return-value]
 
     def _points(self, segmenter: EuclideanClusterSegmenter, inp: FrameInputs, d: Detection,
-                depth: np.ndarray | None) -> BoxPoints | None:
+                depth: np.ndarray | None, instances: np.ndarray | None) -> BoxPoints | Unclustered:
         if d.box in inp.points:
             return inp.points[d.box]
         if not segmenter.observable(d):
-            return None
+            return AT_THE_EDGE
         if inp.windows is not None and inp.windows.holds(d.box):
-            return segmenter.box_points(inp.windows.depth(d.box), d, (d.box[0], d.box[1]))
+            window, ids = inp.windows.depth(d.box)
+            return segmenter.box_points(window, d, (d.box[0], d.box[1]), inp.ground, ids)
         assert depth is not None, d.box
-        return segmenter.box_points(depth, d)
+        return segmenter.box_points(depth, d, ground=inp.ground, instances=instances)
 
     @staticmethod
     def _windows(depth: np.ndarray, visible: list[VisiblePart], detections: list[Detection], margin: int,
-                 scale: float | None) -> DepthWindows:
+                 scale: float | None, instances: np.ndarray | None) -> DepthWindows:
         # Around each visible part (its jittered boxes), and each false positive (not a visible part's box).
         boxes = [p.box for p in visible] + [d.box for d in detections if d.instance < 0]
-        return DepthWindows.around(depth, boxes, margin, scale)
+        return DepthWindows.around(depth, boxes, margin, scale, instances)
 
     def _save(self, frontend: FrontEnd, folder: Path, detector: SimulatedDetector | None,
               detections: list[list[Detection]]) -> None:

@@ -91,9 +91,14 @@ def detector_confidence(sequence: Sequence, settings: RunSettings) -> float:
 def frontend_for(sequence: Sequence, settings: RunSettings, cache_dir: Path | None,
                  progress: Progress = SILENT) -> FrontEnd:
     """The front-end pass the run settings describe (slam.frontend.run_frontend), cached in `cache_dir`."""
-    detector = make_detector(sequence, settings)
-    segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
-    return run_frontend(sequence, detector, segmenter, settings.observation, cache_dir, progress)
+    return run_frontend(sequence, make_detector(sequence, settings), make_segmenter(sequence, settings),
+                        settings.observation, cache_dir, progress)
+
+
+def make_segmenter(sequence: Sequence, settings: RunSettings) -> EuclideanClusterSegmenter:
+    """The segmenter the settings describe; a sequence with wheel odometry is a level robot's (its floor
+    is the known mount's, SegmentationSettings.ground)."""
+    return EuclideanClusterSegmenter(sequence.camera, settings.segmentation, level_robot=sequence.odometry is not None)
 
 
 def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None = None,

@@ -8,9 +8,16 @@ import numpy as np
 import pytest
 
 from slam.core.errors import InputError
-from slam.core.types import Detection
+from slam.core.types import Cluster, Detection
 from slam.frontend.detect import SimulatedDetector, SimulatedDetectorSettings
-from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings, observe
+from slam.frontend.segment import (
+    AT_THE_EDGE,
+    EuclideanClusterSegmenter,
+    ObservationSettings,
+    SegmentationSettings,
+    Unclustered,
+    observe,
+)
 from slam.io.sources import open_sequence
 
 
@@ -61,7 +68,7 @@ def test_cluster_centroid_lies_on_the_object(short_sequence: Path) -> None:
         depth, gt = frame.depth(), seq.ground_truth[i]
         for d in detector.detect(frame):
             cluster = segmenter.segment(depth, d)
-            if cluster is None:
+            if not isinstance(cluster, Cluster):
                 continue
             obs = observe(cluster, 0, d.label, ObservationSettings())
             o = objects[d.instance]
@@ -77,12 +84,12 @@ def test_no_observation_where_the_box_has_no_depth() -> None:
 
     segmenter = EuclideanClusterSegmenter(SIMULATED, SegmentationSettings())
     depth = np.zeros((480, 640), np.float32)
-    assert segmenter.segment(depth, Detection((200, 200, 300, 300), "bottle", 0.9)) is None
+    assert isinstance(segmenter.segment(depth, Detection((200, 200, 300, 300), "bottle", 0.9)), Unclustered)
     depth[150:350, 150:350] = 2.0  # a flat patch 2 m ahead, well inside the box's centre
     cluster = segmenter.segment(depth, Detection((200, 200, 300, 300), "bottle", 0.9))
-    assert cluster is not None and cluster.centroid[0] == pytest.approx(2.1, abs=1e-3)  # 0.1 m mount offset
+    assert isinstance(cluster, Cluster) and cluster.centroid[0] == pytest.approx(2.1, abs=1e-3)  # 0.1 m mount offset
     # Cut by the image's edge: skipped.
-    assert segmenter.segment(depth, Detection((0, 200, 300, 300), "bottle", 0.9)) is None
+    assert segmenter.segment(depth, Detection((0, 200, 300, 300), "bottle", 0.9)) == AT_THE_EDGE
 
 
 def test_nearest_cluster_that_spans_the_box_wins() -> None:
@@ -93,7 +100,7 @@ def test_nearest_cluster_that_spans_the_box_wins() -> None:
     depth[200:300, 200:300] = 2.0  # the object, filling its box
     depth[200:300, 240:250] = 1.0  # a thin pole in front of it
     cluster = segmenter.segment(depth, Detection((200, 200, 300, 300), "tvmonitor", 0.9))
-    assert cluster is not None and cluster.centroid[0] == pytest.approx(2.1, abs=0.02)
+    assert isinstance(cluster, Cluster) and cluster.centroid[0] == pytest.approx(2.1, abs=0.02)
 
 
 def test_detector_refuses_a_sequence_without_instances(tmp_path: Path, short_sequence: Path) -> None:

@@ -81,14 +81,17 @@ def test_changes_go_to_the_cache_and_wait_for_a_pass_on_another_thread(short_seq
 
 def test_depth_windows_give_back_the_depth_exactly(short_sequence: Path) -> None:
     seq = open_sequence(short_sequence)
-    depth = seq.frame(30).depth()
-    windows = DepthWindows.around(depth, [(100, 100, 180, 150), (600, 400, 640, 480)], 12, seq.depth_scale)
+    frame = seq.frame(30)
+    depth, instances = frame.depth(), frame.instances()
+    windows = DepthWindows.around(depth, [(100, 100, 180, 150), (600, 400, 640, 480)], 12, seq.depth_scale, instances)
     assert windows.scale == seq.depth_scale  # the PNG's integer units, exact: half the memory of metres
     for box in [(90, 95, 190, 160), (610, 410, 640, 480), (120, 110, 150, 140)]:
         assert windows.holds(box)
-        assert np.array_equal(windows.depth(box), depth[box[1]:box[3], box[0]:box[2]])
-        assert windows.depth(box).dtype == np.float32
+        window, ids = windows.depth(box)
+        assert np.array_equal(window, depth[box[1]:box[3], box[0]:box[2]]) and window.dtype == np.float32
+        assert np.array_equal(ids, instances[box[1]:box[3], box[0]:box[2]])  # the true objects beside the depth
     assert not windows.holds((80, 100, 180, 150))  # 20 px left of the box: beyond the 12 px margin
     odd = depth + np.float32(1e-4)  # metres no depth PNG unit gives back
     kept = DepthWindows.around(odd, [(100, 100, 180, 150)], 12, seq.depth_scale)
-    assert kept.scale is None and np.array_equal(kept.depth((100, 100, 180, 150)), odd[100:150, 100:180])
+    window, ids = kept.depth((100, 100, 180, 150))
+    assert kept.scale is None and np.array_equal(window, odd[100:150, 100:180]) and ids is None

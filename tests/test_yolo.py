@@ -14,6 +14,7 @@ from slam.core.camera import FREIBURG2
 from slam.core.errors import InputError
 from slam.core.geometry import MOUNT_FORWARD
 from slam.core.progress import SILENT
+from slam.core.types import Cluster
 from slam.frontend.segment import EuclideanClusterSegmenter
 from slam.frontend.weights import fetch_weights, weights_dir
 from slam.io.cache import default_cache_dir
@@ -44,7 +45,7 @@ def test_monitor_found_and_its_cluster_lies_on_it_at_the_measured_depth(detector
     # The monitor stands in the middle of the image, on the desk.
     assert 150 < (x0 + x1) / 2 < 450 and (y0 + y1) / 2 < 300
     cluster = EuclideanClusterSegmenter(FREIBURG2).segment(depth, best)
-    assert cluster is not None
+    assert isinstance(cluster, Cluster), cluster
     centre = depth[y0 + (y1 - y0) // 3:y1 - (y1 - y0) // 3, x0 + (x1 - x0) // 3:x1 - (x1 - x0) // 3]
     measured = float(np.median(centre[centre > 0]))
     # The centroid's distance along the optical axis is the depth image's at the monitor.

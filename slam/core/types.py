@@ -36,10 +36,15 @@ class Cluster:
     centroid: np.ndarray  # (3,)
     size: float  # largest horizontal extent, metres
     candidates: int  # how many clusters the box held
+    # The true object most of its pixels show, on simulated sequences (0: the walls and floor; -1: unknown).
+    instance: int = -1
 
     def summary(self) -> dict:
-        return {"centroid": [round(float(v), 5) for v in self.centroid], "size": round(self.size, 4),
-                "points": len(self.points), "candidates": self.candidates}
+        out = {"centroid": [round(float(v), 5) for v in self.centroid], "size": round(self.size, 4),
+               "points": len(self.points), "candidates": self.candidates}
+        if self.instance >= 0:  # written only where known, so that real sequences' records stay as they were
+            out["instance"] = self.instance
+        return out
 
 
 @dataclass
@@ -129,6 +134,9 @@ class FrameRecord:
     # prior), and the camera's SE(3) pose (x y z qx qy qz qw, optical frame) for the planarity check.
     odometry_failure: str | None = None
     camera_pose: np.ndarray | None = None
+    # Why each detection without an observation has none (by detection index): no cluster and why, a
+    # range no camera measures, a confidence below the live threshold.
+    misses: dict[int, str] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         def vec(v: np.ndarray | None) -> list[float] | None:
@@ -151,6 +159,8 @@ class FrameRecord:
             out["odometry_failure"] = self.odometry_failure
         if self.camera_pose is not None:
             out["camera_pose"] = vec(self.camera_pose)
+        if self.misses:
+            out["misses"] = {str(k): v for k, v in sorted(self.misses.items())}
         return out
 
 

@@ -17,13 +17,13 @@ from slam.core.progress import SILENT, Progress
 from slam.core.sequence import Frame, Sequence
 from slam.core.types import Cluster, Detection, FrameRecord, FrontEnd, Observation
 from slam.frontend.detect import Detector
-from slam.frontend.segment import ObservationSettings, Segmenter, observe, plausible_range
+from slam.frontend.segment import ObservationSettings, Segmenter, Unclustered, observe, plausible_range
 from slam.frontend.visual_odometry import RgbdOdometry
 from slam.io.outputs import atomic_write_text
 from slam.io.prefetch import frames_ahead
 from slam.io.records import load_records, save_records
 
-FRONTEND_VERSION = 2
+FRONTEND_VERSION = 3  # 3: clusters' true objects, the ground fitted, why a detection has no observation
 
 
 def frontend_key(sequence: Sequence, settings: dict) -> str:
@@ -46,11 +46,31 @@ def detections_file(sequence: Sequence, detector: Detector, cache_dir: Path) -> 
 
 
 def observations_of(detections: list[Detection], clusters: list[Cluster | None],
-                    settings: ObservationSettings) -> list[Observation]:
-    """A frame's observations: one per cluster, but a cluster at a range no camera measures (bad depth)
-    is kept in the record and not observed."""
-    return [o for o in (observe(c, k, detections[k].label, settings) for k, c in enumerate(clusters) if c is not None)
-            if plausible_range(o, settings)]
+                    settings: ObservationSettings) -> tuple[list[Observation], dict[int, str]]:
+    """A frame's observations, one per cluster, and why a cluster was not observed: a cluster at a range
+    no camera measures (bad depth) is kept in the record and not observed."""
+    observations, misses = [], {}
+    for k, c in enumerate(clusters):
+        if c is None:
+            continue
+        o = observe(c, k, detections[k].label, settings)
+        if plausible_range(o, settings):
+            observations.append(o)
+        else:
+            misses[k] = (f"its cluster is at {o.range:.2f} m, a range no camera measures "
+                         f"({settings.min_range:g}-{settings.max_range:g} m)")
+    return observations, misses
+
+
+def segmented(segmenter: Segmenter, depth: np.ndarray, detections: list[Detection], observation: ObservationSettings,
+              instances: np.ndarray | None = None) -> tuple[list[Cluster | None], list[Observation], dict[int, str]]:
+    """A frame's clusters (None where there is none), observations, and why each detection without an
+    observation has none."""
+    found = segmenter.segment_frame(depth, detections, instances)
+    clusters = [c if isinstance(c, Cluster) else None for c in found]
+    observations, misses = observations_of(detections, clusters, observation)
+    misses |= {k: c.reason for k, c in enumerate(found) if isinstance(c, Unclustered)}
+    return clusters, observations, misses
 
 
 def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, observation: ObservationSettings,
@@ -74,11 +94,13 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
     cached = load_detections(det_file) if det_file is not None and det_file.exists() else {}
     known = set(cached)
     records: list[FrameRecord] = []
+    truth = sequence.world is not None  # a simulated sequence: its instance images say each cluster's true object
 
     def images(i: int) -> tuple[str, ...]:
         # Decoded ahead on other threads: depth always, the detector's own images only where its
         # detections are not cached, colour for visual odometry.
-        return ("depth", *(detector.reads if i not in cached else ()), *(("rgb",) if vo is not None else ()))
+        return ("depth", *(detector.reads if i not in cached else ()), *(("rgb",) if vo is not None else ()),
+                *(("instances",) if truth else ()))
 
     pose = np.zeros(3)
     with progress.step("front-end", len(sequence)) as advance, closing(frames_ahead(sequence, images)) as frames:
@@ -106,12 +128,12 @@ def _frame_record(sequence: Sequence, frame: Frame, detections: list[Detection],
         step = vo.step(frame.rgb(), depth)
         pose, failure = compose(pose, step.delta)[0], step.failure
         camera_pose = np.concatenate([vo.camera_pose[:3, 3], matrix_to_quat(vo.camera_pose[:3, :3])])
-    clusters = [segmenter.segment(depth, d) for d in detections]
+    clusters, observations, misses = segmented(segmenter, depth, detections, observation, frame.instances())
     odo = pose.copy() if sequence.odometry is None else sequence.odometry[i].copy()
     gt = sequence.ground_truth
-    record = FrameRecord(i, frame.stamp, odo, detections, clusters, observations_of(detections, clusters, observation),
+    record = FrameRecord(i, frame.stamp, odo, detections, clusters, observations,
                          ground_truth=None if gt is None or np.isnan(gt[i]).any() else gt[i].copy(),
-                         odometry_failure=failure, camera_pose=camera_pose)
+                         odometry_failure=failure, camera_pose=camera_pose, misses=misses)
     return record, pose
 
 

@@ -49,7 +49,8 @@ def load_records(folder: Path) -> list[FrameRecord]:
                 if c is None:
                     clusters.append(None)
                     continue
-                clusters.append(Cluster(points[offsets[k]:offsets[k + 1]], np.array(c["centroid"]), c["size"], c["candidates"]))
+                clusters.append(Cluster(points[offsets[k]:offsets[k + 1]], np.array(c["centroid"]), c["size"], c["candidates"],
+                                        int(c.get("instance", -1))))
                 k += 1
 
             def vec(v: list | None) -> np.ndarray | None:
@@ -62,5 +63,6 @@ def load_records(folder: Path) -> list[FrameRecord]:
                  for a in d["associations"]],
                 vec(d["estimate"]), vec(d["ground_truth"]),
                 {int(k): np.array(v) for k, v in d.get("landmarks", {}).items()},
-                d.get("odometry_failure"), vec(d.get("camera_pose"))))
+                d.get("odometry_failure"), vec(d.get("camera_pose")),
+                {int(k): str(v) for k, v in d.get("misses", {}).items()}))
     return records
