@@ -32,11 +32,10 @@ def run(args: argparse.Namespace) -> int:
     viewer takes the page over."""
     import time
 
-    from model.correction import load_model
-
     from app.session import checked_session
     from app.viewer import open_server, serve, server_url
     from app.viewer.gui import PreparationGui
+    from model.correction import load_model
     from slam.core.progress import Progress
 
     if args.model:
