@@ -1,6 +1,6 @@
 """What a run reports (metrics.json): the trajectories' ATE and RPE against the ground truth, the
-landmarks' errors against the true objects, what the run did about bad input, and how planar the
-camera moved."""
+landmarks' errors against the true objects, the association decisions scored against the truth
+(slam.eval.association), what the run did about bad input, and how planar the camera moved."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from slam.core.geometry import Planarity, planarity
 from slam.core.sequence import Sequence
 from slam.core.trajectory import ground_truth_tum, planar_tum
 from slam.core.types import Solution
+from slam.eval.association import association_score
 from slam.eval.metrics import TrajectoryError, ate, landmark_position_errors, rpe
 from slam.io.sources import depth_scale_hint
 
@@ -108,6 +109,9 @@ def run_metrics(solution: Solution, sequence: Sequence, align: str, timing: dict
     lm_err = landmark_errors(solution, sequence.world) if align == "none" else None
     if lm_err:
         metrics["landmark_error"] = lm_err
+    scored = association_score(solution.records)
+    if scored is not None:
+        metrics["association"] = scored.as_dict()
     metrics.update(robustness_metrics(solution))
     found = camera_planarity(sequence, solution)
     if found is not None:
