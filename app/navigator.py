@@ -18,6 +18,7 @@ def _next(hits: list[int], current: int) -> int | None:
 
 
 def largest_error(errors: np.ndarray | None) -> int | None:
+    """The frame of the largest error (the step errors: where the error grows most)."""
     if errors is None or np.isnan(errors).all():
         return None
     return int(np.nanargmax(errors))
@@ -66,10 +67,14 @@ def changed_association_frames(a: list[FrameRecord], b: list[FrameRecord]) -> li
 
 def next_frame(kind: str, records: list[FrameRecord], current: int, *, previous: list[FrameRecord] | None = None,
                errors: np.ndarray | None = None, bookmarks: list[int] | None = None,
-               pinned: list[FrameRecord] | None = None) -> int | None:
-    """The frame to jump to for a navigator button (`pinned`: B's records, for the A/B differences)."""
+               pinned: list[FrameRecord] | None = None, wrong: list[int] | None = None) -> int | None:
+    """The frame to jump to for a navigator button: `errors` are the step errors (app.findings: where the
+    error grows, not an artefact of aligning the whole trajectory), `pinned` B's records (the A/B
+    differences), `wrong` the frames with a wrong association (the truth's merges and splits)."""
     if kind == "largest-error":
         return largest_error(errors)
+    if kind == "wrong-association":
+        return _next(wrong or [], current)
     if kind == "new-landmark":
         return _next(new_landmark_frames(records), current)
     if kind == "unclustered":

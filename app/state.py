@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from app.findings import Findings, findings
 from app.navigator import association_differences
 from app.tuning import Change, Tuning
 from slam.backend.solve import resolve, solve
@@ -109,6 +110,8 @@ class AppState:
     _batch_seeded: tuple[FrontEnd, Solution] | None = field(init=False, default=None, repr=False)
     _ab_cache: tuple[Solution, Pinned, dict[int, set[int]]] | None = field(init=False, default=None, repr=False)
     _corrected_map: tuple[np.ndarray, MapAlong] | None = field(init=False, default=None, repr=False)
+    _change_cache: tuple[Solution, Solution, dict[int, set[int]]] | None = field(init=False, default=None, repr=False)
+    _findings: list[tuple[Solution, Findings]] = field(init=False, default_factory=list, repr=False)  # newest first
 
     def __post_init__(self) -> None:
         self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, self.progress)
@@ -292,6 +295,17 @@ class AppState:
         solution = Solution(run.records, run.poses("estimate"), run.landmarks)
         return self._pin(solution, run_settings_from_dict(run.settings), run.path.resolve())
 
+    def changed_associations(self) -> dict[int, set[int]]:
+        """Frame -> its detections whose landmark changed with the last live change (the navigator's
+        comparison, landmarks matched by where they were made); kept per (before, after)."""
+        if self.previous is None:
+            return {}
+        cached = self._change_cache
+        if cached is None or cached[0] is not self.previous or cached[1] is not self.solution:
+            cached = self._change_cache = (self.previous, self.solution,
+                                           association_differences(self.previous.records, self.solution.records))
+        return cached[2]
+
     def ab_differences(self) -> dict[int, set[int]]:
         """Frame -> its detections whose landmark differs between A and B (the navigator's comparison;
         landmarks matched by where they were made); empty with nothing pinned. Kept per (A, B)."""
@@ -349,6 +363,17 @@ class AppState:
         if cached is None or cached[0] is not corrected:
             cached = self._corrected_map = (corrected, self.map_along(corrected))
         return cached[1]
+
+    def findings(self, solution: Solution | None = None) -> Findings:
+        """What the page says of a solution beyond its trajectory (app.findings): the current one's by
+        default; kept for the last three (the current, the one before a change, B)."""
+        solution = solution or self.solution
+        for made_for, found in self._findings:
+            if made_for is solution:
+                return found
+        found = findings(self.sequence, solution, self.alignment)
+        self._findings = [(solution, found), *self._findings[:2]]
+        return found
 
     def clamp(self, frame: int) -> int:
         return int(min(max(frame, 0), self.frames - 1))

@@ -17,8 +17,9 @@ PALETTE_ARRAY = np.array(PALETTE, dtype=np.uint8)
 TRAJECTORY_COLOURS = {"odometry": (230, 80, 60), "estimate": (40, 120, 230), "online": (140, 180, 250),
                       "groundtruth": (40, 180, 80), "corrected": (200, 60, 200), "pinned": (120, 80, 255)}
 
-# A detection's box and ray by what association did with it.
-MATCHED, NEW, UNCLUSTERED = (40, 200, 80), (255, 150, 0), (230, 30, 30)
+# A detection's box and ray by what association did with it; WRONG: a decision the simulator's truth says
+# was a merge or a split.
+MATCHED, NEW, UNCLUSTERED, WRONG = (40, 200, 80), (255, 150, 0), (230, 30, 30), (20, 20, 20)
 
 
 def label_colour(label: str) -> tuple[int, int, int]:

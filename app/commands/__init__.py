@@ -14,9 +14,10 @@ from app.commands import (
     score,
     search,
     simulate,
+    sweep,
     to_bag,
 )
 
 # In the order `slamscope --help` lists them.
-COMMANDS = (simulate, run, evaluate, demo, fetch_weights, to_bag, dataset, correct, experiment, search, export_rerun,
+COMMANDS = (simulate, run, sweep, evaluate, demo, fetch_weights, to_bag, dataset, correct, experiment, search, export_rerun,
             export_map, app, score)

@@ -6,20 +6,24 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from app.style import MATCHED, NEW, PALETTE_ARRAY, UNCLUSTERED
+from app.style import MATCHED, NEW, PALETTE_ARRAY, UNCLUSTERED, WRONG
 from slam.core.camera import Camera
 from slam.core.geometry import base_to_camera_matrix, planar_to_matrix
 from slam.core.types import Association, FrameRecord
+from slam.eval.association import MERGE, SPLIT, UNKNOWN, Decision
 from slam.mapping import depth_points
 
 
-def detection_colours(record: FrameRecord) -> list[tuple[int, int, int]]:
-    """Per detection: green matched to a landmark, orange made a new one, red no cluster (grey: observed, unassociated)."""
+def detection_colours(record: FrameRecord, wrong: set[int] | frozenset = frozenset()) -> list[tuple[int, int, int]]:
+    """Per detection: green matched to a landmark, orange made a new one, red no cluster, black a decision
+    the truth says is wrong (`wrong`: a merge or a split; grey: observed, unassociated)."""
     by_detection = {record.observations[a.observation].detection: a for a in record.associations}
     out = []
     for k, cluster in enumerate(record.clusters):
         if cluster is None:
             out.append(UNCLUSTERED)
+        elif k in wrong:
+            out.append(WRONG)
         elif k in by_detection:
             out.append(NEW if by_detection[k].new else MATCHED)
         else:
@@ -27,9 +31,9 @@ def detection_colours(record: FrameRecord) -> list[tuple[int, int, int]]:
     return out
 
 
-def annotated_rgb(rgb: np.ndarray, record: FrameRecord) -> np.ndarray:
+def annotated_rgb(rgb: np.ndarray, record: FrameRecord, wrong: set[int] | frozenset = frozenset()) -> np.ndarray:
     img = np.ascontiguousarray(rgb.copy())
-    for d, colour in zip(record.detections, detection_colours(record), strict=True):
+    for d, colour in zip(record.detections, detection_colours(record, wrong), strict=True):
         x0, y0, x1, y1 = d.box
         cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colour, 2)
         text = f"{d.label} {d.score:.2f}"
@@ -100,16 +104,18 @@ def ellipse_segments(centres: np.ndarray, covariances: np.ndarray, sigmas: float
     return np.concatenate(out) if out else np.zeros((0, 2, 3))
 
 
-def observation_rays(record: FrameRecord, pose: np.ndarray, landmark_xy: dict[int, np.ndarray],
-                     z: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
-    """Segments from the pose to each landmark this frame observed, coloured new / matched."""
+def observation_rays(record: FrameRecord, pose: np.ndarray, landmark_xy: dict[int, np.ndarray], z: float = 0.3,
+                     wrong: set[int] | frozenset = frozenset()) -> tuple[np.ndarray, np.ndarray]:
+    """Segments from the pose to each landmark this frame observed, coloured new / matched, black where
+    the truth says the decision was wrong (`wrong`: detections)."""
     segs, cols = [], []
     for a in record.associations:
         xy = landmark_xy.get(a.landmark)
         if xy is None:
             continue
         segs.append([[pose[0], pose[1], z], [xy[0], xy[1], z]])
-        cols.append(NEW if a.new else MATCHED)
+        detection = record.observations[a.observation].detection
+        cols.append(WRONG if detection in wrong else NEW if a.new else MATCHED)
     if not segs:
         return np.zeros((0, 2, 3)), np.zeros((0, 2, 3), np.uint8)
     c = np.array(cols, np.uint8)
@@ -117,6 +123,7 @@ def observation_rays(record: FrameRecord, pose: np.ndarray, landmark_xy: dict[in
 
 
 AB_MARK = "≠"  # a detection whose landmark differs between A and B, in the frame table
+WRONG_MARK = "✗"  # a decision the truth says is wrong (a merge or a split)
 
 
 def _by_detection(record: FrameRecord) -> dict[int, Association]:
@@ -124,29 +131,65 @@ def _by_detection(record: FrameRecord) -> dict[int, Association]:
 
 
 def _landmark_cell(a: Association | None) -> str:
-    return "" if a is None else (f"new #{a.landmark}" if a.new else f"#{a.landmark} ({a.distance:.2f})")
+    return "" if a is None else (f"new #{a.landmark}" if a.new else f"#{a.landmark} at {a.distance:.2f}")
 
 
-def frame_table(record: FrameRecord, pinned: FrameRecord | None = None, differs: set[int] | frozenset = frozenset()) -> str:
-    """Markdown: this frame's detections, their clusters and what the associator decided; with a pinned
-    solution's record, what B decided too (B's own ids), the rows in `differs` marked ≠."""
+def _object(instance: int) -> str:
+    return "–" if instance < 0 else "wall or floor" if instance == 0 else f"object {instance}"
+
+
+def _truth_cell(d: Decision | None) -> str:
+    """What the truth says of the decision: right, or which of the two wrongs and why."""
+    if d is None or d.kind == UNKNOWN:
+        return ""
+    if d.kind == MERGE:
+        return f"**{WRONG_MARK} merge**: #{d.landmark} is object {d.owner}'s"
+    if d.kind == SPLIT:
+        return f"**{WRONG_MARK} split**: object {d.truth} has #{d.home}"
+    return "✓"
+
+
+def frame_table(record: FrameRecord, pinned: FrameRecord | None = None, differs: set[int] | frozenset = frozenset(),
+                before: FrameRecord | None = None, changed: set[int] | frozenset = frozenset(),
+                decided: dict[int, Decision] | None = None, highlight: set[int] | frozenset = frozenset()) -> str:
+    """Markdown: this frame's detections, their clusters (or why none), observations and what the
+    associator decided; with the truth (`decided`, simulated sequences), each cluster's true object and
+    whether the decision was right; after a live change (`before`: the record before it), what each
+    detection went to then, the `changed` rows marked; with a pinned solution's record, what B decided
+    (B's own ids), the rows in `differs` marked ≠. Rows in `highlight` (a bookmark's) are bold."""
     by_detection = _by_detection(record)
+    columns = ["#", "label", "conf", "cluster (points, size)", "range, bearing", "landmark (at: m from it)"]
+    if decided is not None:
+        columns[3:3] = ["true object"]
+        columns.append("truth")
+    if before is not None:
+        columns.append("before the change")
+    if pinned is not None:
+        columns.append("B (pinned)")
+    rows = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     b_by_detection = _by_detection(pinned) if pinned is not None else {}
+    before_by_detection = _by_detection(before) if before is not None else {}
     observed = {o.detection: o for o in record.observations}
-    b = pinned is not None
-    rows = ["| # | label | conf | cluster | range, bearing | landmark |" + (" B |" if b else ""),
-            "|---|---|---|---|---|---|" + ("---|" if b else "")]
     for k, d in enumerate(record.detections):
         c = record.clusters[k]
-        cluster = "none" if c is None else f"{len(c.points)} pts, {c.size:.2f} m"
+        cluster = f"none: {record.misses.get(k, 'no cluster')}" if c is None else f"{len(c.points)} pts, {c.size:.2f} m"
+        if c is not None and k in record.misses:
+            cluster += f" ({record.misses[k]})"
         o = observed.get(k)
-        rb = "" if o is None else f"{o.range:.2f} m, {np.degrees(o.bearing):.0f}°"
-        lm = _landmark_cell(by_detection.get(k))
-        row = f"| {k} | {d.label} | {d.score:.2f} | {cluster} | {rb} | {lm} |"
-        if b:
+        seen = "" if o is None else f"{o.range:.2f} m, {np.degrees(o.bearing):.0f}°"
+        cells = [str(k), d.label, f"{d.score:.2f}", cluster, seen, _landmark_cell(by_detection.get(k))]
+        if decided is not None:
+            cells[3:3] = [_object(-1 if c is None else c.instance)]
+            cells.append(_truth_cell(decided.get(k)))
+        if before is not None:
+            was = _landmark_cell(before_by_detection.get(k)) or "none"
+            cells.append(f"**changed** from {was}" if k in changed else was)
+        if pinned is not None:
             cell = _landmark_cell(b_by_detection.get(k))
-            row += f" **{AB_MARK}** {cell or 'none'} |" if k in differs else f" {cell} |"
-        rows.append(row)
+            cells.append(f"**{AB_MARK}** {cell or 'none'}" if k in differs else cell)
+        if k in highlight:
+            cells = [f"**{x}**" if x and not x.startswith("**") else x for x in cells]
+        rows.append("| " + " | ".join(cells) + " |")
     if not record.detections:
-        rows.append("| | no detections | | | | |" + (" |" if b else ""))
+        rows.append("| " + " | ".join(["", "no detections", *[""] * (len(columns) - 2)]) + " |")
     return "\n".join(rows)

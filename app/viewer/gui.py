@@ -24,9 +24,10 @@ if TYPE_CHECKING:
 
     from app.tuning import Change
 
-NAVIGATION = {"largest-error": "Largest error", "new-landmark": "Next new landmark",
+NAVIGATION = {"largest-error": "Largest step error (RPE)", "new-landmark": "Next new landmark",
               "unclustered": "Next detection without cluster", "association-change": "Next changed association",
-              "bookmark": "Next bookmark", "ab-difference": "Next A/B difference"}
+              "wrong-association": "Next wrong association (truth)", "bookmark": "Next bookmark",
+              "ab-difference": "Next A/B difference"}
 
 
 class PreparationGui:
@@ -119,6 +120,7 @@ class ViewerGui:
 
     def _frame_folder(self, s: AppState, act: Actions) -> None:
         gui = self.gui
+        self.warnings = gui.add_markdown(panels.warnings_text(s))
         with gui.add_folder("Frame"):
             self.frame_slider = gui.add_slider("frame", 0, max(1, s.frames - 1), 1, s.frame, hint="N / P step, space plays")
             self.frame_slider.on_update(lambda _: act.show(int(self.frame_slider.value)))
@@ -242,7 +244,8 @@ class ViewerGui:
         return {k: float(h.value) for k, h in self.sliders.items()}
 
     @contextmanager
-    def _syncing(self) -> Iterator[None]:
+    def syncing_widgets(self) -> Iterator[None]:
+        """Widgets set by the program, not the user: their callbacks do nothing meanwhile."""
         self.syncing = True
         try:
             yield
@@ -251,7 +254,7 @@ class ViewerGui:
 
     def show_state(self, s: AppState, saved_layers: dict, layers: dict[str, bool]) -> None:
         """The widgets set to a reopened session's state and layers (`layers`, the viewer's, updated too)."""
-        with self._syncing():
+        with self.syncing_widgets():
             self.frame_slider.max = max(1, s.frames - 1)
             for k, handle in self.sliders.items():
                 handle.value = getattr(s.tuning, k)
@@ -266,18 +269,20 @@ class ViewerGui:
     # -- filled from the state -----------------------------------------------------------------
     def show_images(self, v: FrameView) -> None:
         rgb, depth = v.images
-        self.rgb_image.image = drawing.annotated_rgb(rgb, v.record)
+        self.rgb_image.image = drawing.annotated_rgb(rgb, v.record, v.wrong)
         self.depth_image.image = drawing.coloured_depth(depth)
 
     def show_frame(self, v: FrameView) -> None:
         """The frame's table, the plot's marker and the status line."""
-        self.table.content = drawing.frame_table(v.record, v.pinned_record, v.differs)
+        before, changed = v.before
+        self.table.content = drawing.frame_table(v.record, v.pinned_record, v.differs, before, changed, v.decided)
         self.ate_plot.data = panels.plot_data(v.state)
         self.ate_plot.scales = panels.plot_scales(v.state)
         self.status.content = panels.status_line(v)
 
     def show_ate(self, s: AppState) -> None:
         self.ate_text.content = panels.ate_summary(s)
+        self.warnings.content = panels.warnings_text(s)
         self.ab_status.content = panels.ab_summary(s)  # B's line holds A's ATE too
         self.map_text.content = panels.corrected_map_table(s)
 

@@ -36,22 +36,23 @@ def status_line(v: FrameView) -> str:
             f"{sum(a.new for a in record.associations)} new landmarks{e_now}")
 
 
-def _hex(rgb: tuple[int, int, int]) -> str:
+def hex_colour(rgb: tuple[int, int, int]) -> str:
     return "#{:02x}{:02x}{:02x}".format(*rgb)
 
 
 def plot_series() -> tuple:
     """The plot's curves in the trajectories' own colours (app.style)."""
-    return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke=_hex(TRAJECTORY_COLOURS["estimate"]), width=1.5),
-            uplot.Series(label="corrected", stroke=_hex(TRAJECTORY_COLOURS["corrected"]), width=1.5),
+    return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke=hex_colour(TRAJECTORY_COLOURS["estimate"]), width=1.5),
+            uplot.Series(label="corrected", stroke=hex_colour(TRAJECTORY_COLOURS["corrected"]), width=1.5),
             uplot.Series(label="now", stroke="#ff7800", width=0, points={"show": True, "size": 9, "fill": "#ff7800"}),
-            uplot.Series(label="B (pinned)", stroke=_hex(TRAJECTORY_COLOURS["pinned"]), width=1.5, dash=(6.0, 4.0)))
+            uplot.Series(label="odometry", stroke=hex_colour(TRAJECTORY_COLOURS["odometry"]), width=1.0),
+            uplot.Series(label="B (pinned)", stroke=hex_colour(TRAJECTORY_COLOURS["pinned"]), width=1.5, dash=(6.0, 4.0)))
 
 
 def plot_scales(s: AppState) -> dict:
     """A y range of our own: uPlot's automatic one turns NaN when a series is all NaN (no model)."""
     errs = [e for e in (s.errors(s.solution.trajectory), s.errors(s.corrected) if s.corrected is not None else None,
-                        s.pinned.errors if s.pinned is not None else None)
+                        s.pinned.errors if s.pinned is not None else None, s.findings().odometry_errors)
             if e is not None and not np.isnan(e).all()]
     top = max((float(np.nanmax(e)) for e in errs), default=0.0)
     return {"x": {"time": False}, "y": {"range": [0.0, 1.1 * top if top > 0 else 1.0]}}
@@ -67,19 +68,45 @@ def plot_data(s: AppState) -> tuple:
     now[s.frame] = 0.0 if np.isnan(slam[s.frame]) else slam[s.frame]
     b = s.pinned.errors if s.pinned is not None else None
     b = np.full(s.frames, np.nan) if b is None or len(b) != s.frames else b
-    return (x, slam, corr, now, b)
+    odometry = s.findings().odometry_errors
+    return (x, slam, corr, now, np.full(s.frames, np.nan) if odometry is None else odometry, b)
 
 
 def ate_summary(s: AppState) -> str:
     rows = [f"SLAM mean ATE: **{metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
-    if s.alignment == "none":
-        rows.append(f"odometry: {metres(s.mean_ate(s.solution.odometry))}")
+    rows.append(f"odometry ({s.frontend.odometry_source}): {metres(mean_error(s.findings().odometry_errors))}"
+                + (" (its own SE(2) alignment, as metrics.json's)" if s.alignment == "se2" else ""))
     if s.corrected is not None:
         rows.append(f"corrected ({s.model_name}): **{metres(s.mean_ate(s.corrected))}**")
     if s.pinned is not None:
         rows.append(f"B ({s.pinned.label}): **{metres(mean_error(s.pinned.errors))}**")
     rows += corrected_map_summary(s)
+    rows.append(association_line(s))
     return "  \n".join(rows)
+
+
+def association_line(s: AppState) -> str:
+    """The association decisions scored against the truth, before and after the last change."""
+    now = s.findings().score
+    if now is None:
+        return "_association: no truth to score it against (a real recording: the simulator knows each object)_"
+    line = (f"association vs truth: precision **{_share(now.precision)}**, recall **{_share(now.recall)}**, "
+            f"**{now.merges}** merges, **{now.splits}** splits")
+    before = s.findings(s.previous).score if s.previous is not None else None
+    if before is not None:
+        line += (f" (before the change: {_share(before.precision)}, {_share(before.recall)}, {before.merges} merges, "
+                 f"{before.splits} splits)")
+    return line
+
+
+def _share(v: float | None) -> str:
+    return "–" if v is None else f"{v:.3f}"
+
+
+def warnings_text(s: AppState) -> str:
+    """The run's warnings, as `slamscope run` prints them (and metrics.json keeps them)."""
+    found = s.findings().warnings
+    return "" if not found else "**Warnings** (as `slamscope run` gives them):\n\n" + "\n".join(f"- {w}" for w in found)
 
 
 def ab_summary(s: AppState) -> str:

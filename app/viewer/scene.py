@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 
     from app.state import AppState
     from slam.core.types import FrameRecord, Landmark
+    from slam.eval.association import Decision
 
 # Each trajectory layer's colour (app.style's, under the layer's name).
 COLOURS = {"odometry": TRAJECTORY_COLOURS["odometry"], "estimate": TRAJECTORY_COLOURS["estimate"],
@@ -51,7 +52,9 @@ class FrameView:
     @cached_property
     def poses(self) -> dict[str, np.ndarray | None]:
         s = self.state
-        return {"odometry": s.aligned(s.solution.odometry) if s.alignment == "none" else None,
+        # The odometry by its own alignment where the run is aligned (it starts in a frame of its own).
+        odometry = s.aligned(s.solution.odometry) if s.alignment == "none" else s.findings().odometry_aligned
+        return {"odometry": odometry,
                 "estimate": s.aligned(s.solution.trajectory),
                 "corrected": None if s.corrected is None else s.aligned(s.corrected),
                 "ground_truth": s.ground_truth}
@@ -84,6 +87,25 @@ class FrameView:
     def differs(self) -> set[int]:
         """This frame's detections whose landmark differs between A and B."""
         return self.state.ab_differences().get(self.i, set())
+
+    @cached_property
+    def decided(self) -> dict[int, Decision] | None:
+        """This frame's association decisions scored against the truth, by detection (None: no truth)."""
+        found = self.state.findings()
+        return None if found.score is None else found.by_frame.get(self.i, {})
+
+    @property
+    def wrong(self) -> set[int]:
+        """This frame's detections whose decision the truth says was wrong."""
+        return {k for k, d in (self.decided or {}).items() if d.wrong}
+
+    @cached_property
+    def before(self) -> tuple[FrameRecord | None, set[int]]:
+        """This frame's record before the last change, and its detections that went elsewhere since."""
+        s = self.state
+        if s.previous is None or self.i >= len(s.previous.records):
+            return None, set()
+        return s.previous.records[self.i], s.changed_associations().get(self.i, set())
 
 
 class Scene:
@@ -222,7 +244,7 @@ class Scene:
 
     def rays(self, v: FrameView) -> list:
         landmark_xy = {lm.id: v.to_view(lm.position) for lm in v.state.solution.landmarks}
-        segs, cols = drawing.observation_rays(v.record, v.pose, landmark_xy)
+        segs, cols = drawing.observation_rays(v.record, v.pose, landmark_xy, wrong=v.wrong)
         return [self.scene.add_line_segments("/frame/rays", segs, cols, thickness=2.0, thickness_units="screen",
                                              visible=len(segs) > 0)]
 

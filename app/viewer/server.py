@@ -26,6 +26,7 @@ from app.tuning import Tuning
 from app.viewer.gui import NAVIGATION, ViewerGui
 from app.viewer.panels import correction_line
 from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
+from app.viewer.sweep_panel import SweepPanel
 from app.viewer.workers import LatestWorker, Player
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
@@ -47,6 +48,7 @@ class Viewer:
         self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed, stale=lambda t: t == self.state.tuning)
         self.player = Player(self._play_step, lambda: float(self.gui.speed.value))
         self.gui = ViewerGui(self.server, state, self.layers, session_file, self)
+        self.sweep = SweepPanel(self.server.gui, lambda: self.state, list(self.gui.sliders), self.set_value)
         with self.server.atomic():
             self.scene.draw_static(state)
         self.show(state.frame)
@@ -92,10 +94,11 @@ class Viewer:
     def navigate(self, kind: str) -> int | None:
         s = self.state
         with self.lock:
+            found = s.findings()
             target = next_frame(kind, s.solution.records, s.frame,
                                 previous=s.previous.records if s.previous else None,
-                                errors=s.errors(s.solution.trajectory), bookmarks=[b.frame for b in s.bookmarks],
-                                pinned=s.pinned.solution.records if s.pinned else None)
+                                errors=found.step_errors, bookmarks=[b.frame for b in s.bookmarks],
+                                pinned=s.pinned.solution.records if s.pinned else None, wrong=found.wrong_frames)
         if target is None:
             self.gui.nav_status.content = f"_{NAVIGATION[kind]}: none in this run._"
             return None
@@ -142,6 +145,15 @@ class Viewer:
         """Re-solve with these live values (the sliders'), the others as they are."""
         self.request_tuning(replace(self.state.tuning, **values))
 
+    def set_value(self, key: str, value: float) -> None:
+        """One live value set (the sweep's pick): its slider moved, and the page re-solved."""
+        slider = self.gui.sliders.get(key)
+        if slider is not None:
+            with self.gui.syncing_widgets():
+                slider.max, slider.min = max(slider.max, value), min(slider.min, value)
+                slider.value = value
+        self.request_tuning(replace(self.state.tuning, **{key: value}))
+
     def request_tuning(self, tuning: Tuning) -> None:
         """Re-solve with `tuning` on the worker (which takes the latest one asked for)."""
         self.gui.tuning_status.content = "_re-solving…_"
@@ -153,6 +165,7 @@ class Viewer:
             change = self.state.retune(tuning, Progress(self.gui.show_progress))
             self.scene.clear_labels()  # the re-solved map has other landmarks, at other places
             self.gui.show_tuning(change, self.state)
+            self.sweep.show(self.state)
             self.show(self.state.frame, force=True)
         self._update_correction()
 

@@ -33,6 +33,7 @@ class Decision:
     truth: int  # the cluster's true object (-1: none known)
     owner: int  # the true object that made the landmark (-1: none known)
     kind: str  # MATCH, NEW, MERGE, SPLIT or UNKNOWN
+    home: int = -1  # the landmark the true object made first (-1: none yet), the one a split missed
 
     @property
     def wrong(self) -> bool:
@@ -91,7 +92,8 @@ def decisions(records: Sequence[FrameRecord]) -> list[Decision]:
             else:
                 made_by = owner.get(a.landmark, -1)
                 kind = UNKNOWN if truth < 0 or made_by < 0 else MATCH if made_by == truth else MERGE
-            out.append(Decision(r.index, detection, a.landmark, truth, owner.get(a.landmark, -1), kind))
+            home = homes.get(truth, -1) if truth >= 0 else -1
+            out.append(Decision(r.index, detection, a.landmark, truth, owner.get(a.landmark, -1), kind, home))
     return out
 
 
