@@ -23,14 +23,21 @@ class LatestWorker(Generic[T]):
         self._pending: T | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
+        self._idle = threading.Event()  # set while nothing is pending or running
+        self._idle.set()
         self._thread = threading.Thread(target=self._run, daemon=True, name=name)
 
     def start(self) -> None:
         self._thread.start()
 
     def submit(self, value: T) -> None:
+        self._idle.clear()
         self._pending = value
         self._wake.set()
+
+    def wait_idle(self, timeout: float | None = None) -> bool:
+        """Wait until every value submitted so far has been dealt with; whether it was, within `timeout`."""
+        return self._idle.wait(timeout)
 
     def stop(self) -> None:
         self._stop.set()
@@ -41,13 +48,14 @@ class LatestWorker(Generic[T]):
             self._wake.wait(0.5)
             self._wake.clear()
             value, self._pending = self._pending, None
-            if value is None or self.stale(value):
-                continue
-            try:
-                self.job(value)
-            except Exception as e:  # keep serving; say what failed
-                self.failed(e)
-                traceback.print_exc()
+            if value is not None and not self.stale(value):
+                try:
+                    self.job(value)
+                except Exception as e:  # keep serving; say what failed
+                    self.failed(e)
+                    traceback.print_exc()
+            if self._pending is None:
+                self._idle.set()
 
 
 class Player:

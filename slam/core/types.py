@@ -21,7 +21,7 @@ class Detection:
     instance: int = -1
 
     def as_dict(self) -> dict:
-        return {"box": list(self.box), "label": self.label, "score": round(self.score, 4), "instance": self.instance}
+        return {"box": list(self.box), "label": self.label, "score": self.score, "instance": self.instance}
 
     @classmethod
     def from_dict(cls, d: dict) -> Detection:
@@ -40,7 +40,7 @@ class Cluster:
     instance: int = -1
 
     def summary(self) -> dict:
-        out = {"centroid": [round(float(v), 5) for v in self.centroid], "size": round(self.size, 4),
+        out = {"centroid": [float(v) for v in self.centroid], "size": float(self.size),
                "points": len(self.points), "candidates": self.candidates}
         if self.instance >= 0:  # written only where known, so that real sequences' records stay as they were
             out["instance"] = self.instance
@@ -59,7 +59,7 @@ class Observation:
     sigma_bearing: float
 
     def as_dict(self) -> dict:
-        return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> Observation:
@@ -83,7 +83,7 @@ class Association:
 
     def as_dict(self) -> dict:
         return {"observation": self.observation, "landmark": self.landmark, "new": self.new,
-                "distance": None if np.isnan(self.distance) else round(self.distance, 5)}
+                "distance": None if np.isnan(self.distance) else float(self.distance)}
 
 
 @dataclass
@@ -116,7 +116,9 @@ class Landmark:
 
 @dataclass
 class FrameRecord:
-    """What happened at one frame: the one record the viewer, exports and tests read."""
+    """What happened at one frame: the one record the viewer, exports and tests read. Its dictionary
+    (`as_dict`, a front-end cache's and a run folder's frames.jsonl) keeps every number unrounded, so
+    that a front-end read back from its cache solves exactly as the one just made."""
 
     index: int
     stamp: float
@@ -140,7 +142,7 @@ class FrameRecord:
 
     def as_dict(self) -> dict:
         def vec(v: np.ndarray | None) -> list[float] | None:
-            return None if v is None else [round(float(x), 6) for x in v]
+            return None if v is None else [float(x) for x in v]
 
         out = {
             "index": self.index,

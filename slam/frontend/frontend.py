@@ -23,7 +23,9 @@ from slam.io.outputs import atomic_write_text
 from slam.io.prefetch import frames_ahead
 from slam.io.records import load_records, save_records
 
-FRONTEND_VERSION = 3  # 3: clusters' true objects, the ground fitted, why a detection has no observation
+# 4: clusters' true objects, the ground fitted, why a detection has no observation, and the records at full
+# precision (a cached front-end solves exactly as a fresh one: the numbers round-trip through JSON unrounded).
+FRONTEND_VERSION = 4
 
 
 def frontend_key(sequence: Sequence, settings: dict) -> str:

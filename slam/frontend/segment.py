@@ -249,8 +249,11 @@ def fit_ground(points: np.ndarray, iterations: int = 64, tolerance: float = 0.03
     normals = normals[ok] / lengths[ok, None]
     normals *= np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]  # facing up
     offsets = -np.einsum("ij,ij->i", normals, triples[ok, 0])
-    camera_height = MOUNT_HEIGHT  # the plane's height under the camera (at the base origin, x forward 0.1 m)
-    plausible = (normals[:, 2] > np.cos(np.radians(60))) & (camera_height + offsets / normals[:, 2] > 0.3)
+    facing_up = normals[:, 2] > np.cos(np.radians(60))
+    # The plane's height at the base origin is -offset / n_z: at least 0.3 m below the camera (MOUNT_HEIGHT).
+    below = np.zeros(len(normals), bool)
+    below[facing_up] = MOUNT_HEIGHT + offsets[facing_up] / normals[facing_up, 2] > 0.3
+    plausible = facing_up & below
     if not plausible.any():
         return None
     normals, offsets = normals[plausible], offsets[plausible]
