@@ -42,6 +42,9 @@ class Session:
     # B: {"settings": {...}} (a pinned solution, re-solved from them on opening) or {"run": "RUNDIR"}
     # (a compare run, read again; relative to the session file as the sequence is); None: nothing pinned.
     pin: dict | None = None
+    # The run's warnings when it was saved (what `slamscope run` gives; the page works them out again on
+    # opening, so they are kept for whoever reads the file: a teaching note, a bug report).
+    warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return {"kind": KIND, "schema": SCHEMA, **asdict(self)}
@@ -94,6 +97,8 @@ def read_session(path: str | Path) -> Session:
     if not isinstance(session.layers, dict) or not all(isinstance(v, bool) for v in session.layers.values()):
         raise bad("layers", "an object of layer names and true or false", session.layers)
     _check_pin(session.pin, bad)
+    if not isinstance(session.warnings, list) or not all(isinstance(w, str) for w in session.warnings):
+        raise bad("warnings", "a list of strings", session.warnings)
     return session
 
 
@@ -297,4 +302,5 @@ def session_of(state: AppState, sequence: str | dict, layers: dict | None = None
 
     return Session(sequence=sequence, settings=json.loads(to_json(asdict(state.settings))), model=state.model_name,
                    frame=state.frame, bookmarks=[{"frame": b.frame, "note": b.note} for b in state.bookmarks],
-                   layers=layers or {}, title=title, description=description, pin=pin_of(state))
+                   layers=layers or {}, title=title, description=description, pin=pin_of(state),
+                   warnings=state.findings().warnings)

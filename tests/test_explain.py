@@ -123,6 +123,21 @@ def test_a_changed_association_shows_what_it_was(state: AppState) -> None:
     assert table.count("**changed** from") == len(detections)
 
 
+def test_a_bookmark_highlights_the_detection_its_note_names(state: AppState) -> None:
+    from app.state import Bookmark
+
+    r = next(r for r in state.solution.records if any(c is not None and c.instance > 0 for c in r.clusters))
+    k, cluster = next((k, c) for k, c in enumerate(r.clusters) if c is not None and c.instance > 0)
+    state.bookmarks = [Bookmark(r.index, f"{r.detections[k].label} (object {cluster.instance}): its cluster")]
+    try:
+        view = FrameView(state, r.index)
+        assert k in view.highlight
+        row = drawing.frame_table(view.record, highlight=view.highlight).splitlines()[2 + k]
+        assert row.startswith(f"| **{k}** |")
+    finally:
+        state.bookmarks = []
+
+
 def test_the_largest_error_is_where_the_error_grows(state: AppState) -> None:
     steps = state.findings().step_errors
     assert np.isnan(steps[0]) and np.isfinite(steps[1:]).all()

@@ -275,7 +275,8 @@ class ViewerGui:
     def show_frame(self, v: FrameView) -> None:
         """The frame's table, the plot's marker and the status line."""
         before, changed = v.before
-        self.table.content = drawing.frame_table(v.record, v.pinned_record, v.differs, before, changed, v.decided)
+        self.table.content = drawing.frame_table(v.record, v.pinned_record, v.differs, before, changed, v.decided,
+                                                 v.highlight)
         self.ate_plot.data = panels.plot_data(v.state)
         self.ate_plot.scales = panels.plot_scales(v.state)
         self.status.content = panels.status_line(v)

@@ -7,6 +7,7 @@ The callers hold the viewer's lock and call these inside `server.atomic()`.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -100,6 +101,14 @@ class FrameView:
         return {k for k, d in (self.decided or {}).items() if d.wrong}
 
     @cached_property
+    def highlight(self) -> set[int]:
+        """The detections a bookmark of this frame talks about: those whose cluster shows the true object its
+        note names ("object N", as the shipped sessions' notes do)."""
+        notes = " ".join(b.note for b in self.state.bookmarks if b.frame == self.i)
+        objects = {int(n) for n in re.findall(r"\bobject (\d+)", notes)}
+        return {k for k, c in enumerate(self.record.clusters) if c is not None and c.instance in objects}
+
+    @cached_property
     def before(self) -> tuple[FrameRecord | None, set[int]]:
         """This frame's record before the last change, and its detections that went elsewhere since."""
         s = self.state
@@ -140,8 +149,11 @@ class Scene:
             return []
         # On the floor, like the (planar) landmarks, so a landmark sits on its object seen from above.
         pts = np.array([[o["x"], o["y"], 0.02] for o in world["objects"]], np.float32)
+        # Each object's id beside it, so a note ("object 21") and the frame table's true-object column can be followed.
+        ids = [self.scene.add_label(f"/truth/ids/{o['id']}", f"object {o['id']}", position=(o["x"], o["y"], 0.05),
+                                    visible=self.on["true_objects"]) for o in world["objects"]]
         return [self.scene.add_point_cloud("/truth/objects", pts, (120, 120, 120), point_size=0.07, point_shape="diamond",
-                                           visible=self.on["true_objects"])]
+                                           visible=self.on["true_objects"]), *ids]
 
     # -- a frame -------------------------------------------------------------------------------
     def draw_frame(self, v: FrameView) -> None:
