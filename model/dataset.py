@@ -59,6 +59,7 @@ class TrajectoryPair:
 def simulate_pair(job: dict) -> TrajectoryPair:
     """Simulate in memory (no images written), run the front-end and iSAM2, return the pair."""
     from slam.backend.solve import solve
+    from slam.eval.association import association_score
     from slam.pipeline import RunSettings, apply_run_preset, frontend_for
     from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
@@ -79,6 +80,9 @@ def simulate_pair(job: dict) -> TrajectoryPair:
     params = {"simulation": settings.as_dict(), "detector": frontend.settings["detector"],
               "association": solution.settings["associator"], "landmarks": len(solution.landmarks),
               "render_step": sequence.render_step}
+    scored = association_score(solution.records)  # its decisions against the simulator's truth
+    if scored is not None:
+        params["association_truth"] = scored.as_dict()
     return TrajectoryPair(job["name"], sequence.stamps, solution.trajectory, sequence.ground_truth, params,
                           run_context(solution.records, solution.pose_covariances))
 
