@@ -389,11 +389,11 @@ def test_the_viewer_pins_compares_and_unpins(state: AppState, drift_sequence: Pa
         viewer.show(state.frames - 1)
         assert all(n.visible for n in viewer.scene.nodes["pinned"])
         assert len(viewer.scene.nodes["pinned"][0].points) == state.frames - 1  # B's path up to the frame
-        assert "| B |" in viewer.gui.table.content
+        assert "| B (pinned) |" in viewer.gui.table.content
         viewer.pin()  # the current solution replaces the run as B
         assert state.pinned.run is None and state.pinned.solution is state.solution
         viewer.unpin()
-        assert state.pinned is None and not viewer.scene.nodes["pinned"][0].visible and "| B |" not in viewer.gui.table.content
+        assert state.pinned is None and not viewer.scene.nodes["pinned"][0].visible and "| B (pinned) |" not in viewer.gui.table.content
     finally:
         state.unpin()
         viewer.close()

@@ -55,8 +55,9 @@ class SweepPanel:
             self.buttons.on_click(lambda _: self.start() if self.buttons.value == "Run sweep" else self.cancel.set())
             self.bar = gui.add_progress_bar(0.0, animated=False)
             self.status = gui.add_markdown("_exact solves at each value, over this page's front-end_")
-            self.errors_plot = gui.add_uplot(*self._empty(2), title="error (m)", aspect=2.0)
-            self.truth_plot = gui.add_uplot(*self._empty(3), title="association vs truth", aspect=2.0)
+            # Ranges of our own: uPlot's automatic one turns NaN while a series is all NaN (no sweep yet).
+            self.errors_plot = gui.add_uplot(*self._empty(2), title="error (m)", aspect=2.0, scales=_scales(1.0))
+            self.truth_plot = gui.add_uplot(*self._empty(3), title="association vs truth", aspect=2.0, scales=_scales(1.05))
             self.pick = gui.add_slider("pick a value", 0, 1, 1, 0, disabled=True)
             self.pick.on_update(lambda _: self._show_pick())
             self.use = gui.add_button_group("use", ("Use this value", "Use the best"), disabled=True)
@@ -126,6 +127,8 @@ class SweepPanel:
                                    uplot.Series(label="landmark error", stroke="#ff8c00", width=1.5),
                                    uplot.Series(label="now", stroke="#000000", width=0, points={"show": True, "size": 9}))
         self.errors_plot.data = (x, values_of(r.rows, "slam_ate_mean"), values_of(r.rows, "landmark_error_mean"), now)
+        top = np.nanmax([*self.errors_plot.data[1], *self.errors_plot.data[2], 0.0])
+        self.errors_plot.scales = _scales(1.1 * top if top > 0 else 1.0)
         self.truth_plot.series = (uplot.Series(label=SWEEPS[r.flag][1]),
                                   uplot.Series(label="precision", stroke="#2ca02c", width=1.5),
                                   uplot.Series(label="recall", stroke="#9467bd", width=1.5),
@@ -157,3 +160,7 @@ class SweepPanel:
         else:
             value = r.rows[min(int(self.pick.value), len(r.rows) - 1)].value
         self.apply(SWEEPS[r.flag][0], float(value))
+
+
+def _scales(top: float) -> dict:
+    return {"x": {"time": False}, "y": {"range": [0.0, float(top)]}}
