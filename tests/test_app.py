@@ -393,7 +393,8 @@ def test_the_viewer_pins_compares_and_unpins(state: AppState, drift_sequence: Pa
         viewer.pin()  # the current solution replaces the run as B
         assert state.pinned.run is None and state.pinned.solution is state.solution
         viewer.unpin()
-        assert state.pinned is None and not viewer.scene.nodes["pinned"][0].visible and "| B (pinned) |" not in viewer.gui.table.content
+        assert state.pinned is None and not viewer.scene.nodes["pinned"][0].visible
+        assert "| B (pinned) |" not in viewer.gui.table.content
     finally:
         state.unpin()
         viewer.close()
