@@ -133,6 +133,10 @@ def rgb_digest(page) -> str:
     raise AssertionError("could not read the RGB image's data")
 
 
+# The ATE plot's uPlot chart (its x axis is the frame; the Sweep panel's plots are the value's).
+ATE_CHART = "Object.values(window.__viserTestpoints.uplots).map(u => u.chart).find(c => c.series[0].label === 'frame')"
+
+
 def wait_until(condition: Callable[[], bool], what: str, timeout: float = 60.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
@@ -218,7 +222,7 @@ def test_ate_plot_has_a_y_range(browser, viewer) -> None:
         page.get_by_text("position error (m)").wait_for()
         wait_until(lambda: page.evaluate("() => Object.keys(window.__viserTestpoints?.uplots ?? {}).length") > 0,
                    "the uPlot chart")
-        y = page.evaluate("() => { const c = Object.values(window.__viserTestpoints.uplots)[0].chart; "
+        y = page.evaluate(f"() => {{ const c = {ATE_CHART}; "
                           "return [c.scales.y.min, c.scales.y.max]; }")
         assert all(v is not None and np.isfinite(v) for v in y), y
     finally:
@@ -362,7 +366,7 @@ def test_pin_move_the_threshold_see_the_ghost_and_a_marked_difference(browser, a
         assert ghost.visible and len(ghost.points) == last and landmarks.visible and len(landmarks.points) > 0
         wait_until(lambda: ghost_pixels(page) > before + 200, "B's ghost in the 3-D view", timeout=30)
         # The ATE plot has B's curve beside A's.
-        labels = page.evaluate("() => Object.values(window.__viserTestpoints.uplots)[0].chart.series.map(s => s.label)")
+        labels = page.evaluate(f"() => {ATE_CHART}.series.map(s => s.label)")
         assert "SLAM" in labels and "B (pinned)" in labels, labels
         # The navigator jumps to the next A/B difference; the frame table marks its rows.
         click_nav(page, "Next A/B difference")
@@ -552,3 +556,40 @@ def test_the_demo_page_answers_at_once_and_shows_its_preparation(browser, tmp_pa
         os.killpg(proc.pid, signal.SIGINT)
         out = proc.communicate(timeout=60)[0]
     assert f"slamscope app: open {url}" in out and f"slamscope app: ready at {url} ({frames} frames" in out, out[-2000:]
+
+
+def test_the_sweep_panel_sweeps_in_the_page_and_sets_the_slider(browser, ab_sequence: Path, tmp_path: Path, shots) -> None:
+    """The page's Sweep panel: run from its button, the curves drawn with the best value named, the best
+    applied to the live slider (which re-solves); its picture is the README's (docs/sweep.png)."""
+    from playwright.sync_api import expect
+
+    from app.viewer import serve
+
+    state = AppState.open(ab_sequence, cache_dir=tmp_path / "cache")
+    viewer = serve(state, str(ab_sequence), "127.0.0.1", free_port())
+    errors: list[str] = []
+    page = open_page(browser, viewer, errors)
+    try:
+        page.set_viewport_size({"width": 1400, "height": 1300})
+        for folder in ("Images", "This frame", "Navigate"):
+            page.get_by_text(folder, exact=True).click()  # folded: the Sweep panel in view
+        page.get_by_text("Sweep", exact=True).click()
+        box = row(page, "range").locator("input")
+        box.fill("0.05,0.3,1.0,2.0,4.0")
+        box.press("Enter")
+        wait_until(lambda: viewer.sweep.range.value == "0.05,0.3,1.0,2.0,4.0", "the range typed")
+        page.get_by_role("button", name="Run sweep").click()
+        wait_until(lambda: viewer.sweep.result is not None and len(viewer.sweep.result.rows) == 5, "the sweep", timeout=600)
+        expect(page.get_by_text(re.compile(r"best: .*association f1"))).to_be_visible()
+        assert viewer.sweep.result.rows[0].splits > viewer.sweep.result.rows[2].splits  # 0.05 m splits objects
+        page.get_by_text("Sweep", exact=True).scroll_into_view_if_needed()
+        time.sleep(1.0)  # the plots drawn
+        shots(page, "sweep")
+        best = viewer.sweep.result.best()["association_f1"]
+        redraws = viewer.redraws
+        page.get_by_role("button", name="Use the best").click()
+        wait_until(lambda: tuning_done(viewer, state, redraws, threshold=best), "the best value applied", timeout=120)
+        assert errors == []
+    finally:
+        page.close()
+        viewer.close()
