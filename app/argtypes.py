@@ -1,5 +1,7 @@
 """Value types for the command line's flags: a bad value is refused by argparse with one line that
-names the flag and the range expected (exit code 2), before any work starts."""
+names the flag and the range expected (exit code 2), before any work starts. A flag that sets a run
+setting takes its range from slam.limits (`setting`), the table sessions and run folders are checked
+against too."""
 
 from __future__ import annotations
 
@@ -7,44 +9,45 @@ import argparse
 import math
 from collections.abc import Callable
 
+from slam.core.checks import Range
+from slam.limits import LIMITS, Maybe
+
+
+def checked(rule: Range) -> Callable[[str], float | int]:
+    """A parser of `rule`'s values: a whole number or a float (nan and inf always refused)."""
+    def parse(text: str) -> float | int:
+        try:
+            value: float | int = int(text) if rule.whole else float(text)
+        except ValueError:
+            kind = "a whole number" if rule.whole else "a number"
+            raise argparse.ArgumentTypeError(f"expected {kind}, found {text!r}") from None
+        if not rule.holds(value):
+            raise argparse.ArgumentTypeError(f"expected {rule.expected}, found {text}")
+        return value
+
+    parse.__name__ = "integer" if rule.whole else "number"  # argparse names the type in its messages
+    return parse
+
 
 def number(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False, hi_open: bool = False,
            what: str = "") -> Callable[[str], float]:
     """A finite float in [lo, hi] (open at an end where told); nan and inf are always refused."""
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, found {text!r}") from None
-        low_ok = value > lo if lo_open else value >= lo
-        high_ok = value < hi if hi_open else value <= hi
-        if not math.isfinite(value) or not low_ok or not high_ok:
-            raise argparse.ArgumentTypeError(f"expected {what or _range(lo, hi, lo_open, hi_open)}, found {text}")
-        return value
-
-    parse.__name__ = "number"  # argparse names the type in its messages
-    return parse
+    return checked(Range(lo, hi, lo_open, hi_open, what=what))  # type: ignore[return-value]
 
 
 def integer(lo: int | None = None, hi: int | None = None, what: str = "") -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, found {text!r}") from None
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            bounds = (f"at least {lo}" if hi is None else f"from {lo} to {hi}") if lo is not None else f"at most {hi}"
-            raise argparse.ArgumentTypeError(f"expected {what or 'a whole number ' + bounds}, found {text}")
-        return value
-
-    parse.__name__ = "integer"
-    return parse
+    low, high = -math.inf if lo is None else lo, math.inf if hi is None else hi
+    if lo is None and not what:
+        what = f"a whole number at most {hi}"
+    return checked(Range(low, high, whole=True, what=what))  # type: ignore[return-value]
 
 
-def _range(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
-    if hi == math.inf:
-        return f"a finite number {'above' if lo_open else 'of at least'} {lo:g}"
-    return f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+def setting(path: str) -> Callable[[str], float | int]:
+    """The flag of a run setting (e.g. "association.threshold"): its range from slam.limits."""
+    rule = LIMITS[path]
+    rule = rule.rule if isinstance(rule, Maybe) else rule
+    assert isinstance(rule, Range), path
+    return checked(rule)
 
 
 POSITIVE = number(0.0, lo_open=True)  # metres, seconds: above zero

@@ -14,12 +14,11 @@ from pathlib import Path
 
 from app.state import AppState, Bookmark
 from app.tuning import Tuning
-from slam.core.checks import is_int, is_number, quoted
+from slam.core.checks import is_int, quoted
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
-from slam.eval.metrics import ALIGNMENTS
 from slam.io.outputs import atomic_write_text
-from slam.pipeline import RunSettings
+from slam.limits import check_settings, is_schema, settings_error
 from slam.presets import PRESETS
 
 # 2: the live parameters live in "settings" only; 1 also had a "tuning" object (still read). A schema-2
@@ -64,22 +63,19 @@ def read_session(path: str | Path) -> Session:
     if not isinstance(data, dict) or data.get("kind") != KIND:
         raise InputError(f"{path}: not a slamscope session (expected \"kind\": \"{KIND}\")")
     schema = data.get("schema")
-    if not is_int(schema):
-        raise InputError(f"{path}: expected an integer \"schema\", found {quoted(schema)}")
+    if not is_schema(schema):
+        raise InputError(f"{path}: expected an integer \"schema\" from 1, found {quoted(schema)}")
     if schema > SCHEMA:
         raise InputError(f"{path}: written by a newer slamscope (session schema {schema}; this one reads up to {SCHEMA})")
     if "sequence" not in data:
         raise InputError(f"{path}: expected the session's \"sequence\"")
     session = Session(**{k: v for k, v in data.items() if k in Session.__dataclass_fields__})
 
-    def bad(key: str, expected: str, found: object) -> InputError:
-        return InputError(f"{path}: \"{key}\" must be {expected}, found {quoted(found)}")
-
+    bad = settings_error(path)
     _check_sequence(session.sequence, bad)
-    _check_settings(session.settings, bad)
+    check_settings(session.settings, bad, "settings.")
     if "tuning" in data:  # schema 1: the live values beside the settings; each now goes to its one home
         session.settings = _with_live_values(session.settings, Tuning.checked(data["tuning"], str(path)))
-    _check_live_values(session.settings, bad)
     for key in ("model", "title", "description"):
         if not isinstance(getattr(session, key), str):
             raise bad(key, "a string", getattr(session, key))
@@ -109,11 +105,7 @@ def _check_pin(pin: object, bad: Callable[[str, str, object], InputError]) -> No
             raise bad("pin.run", "a run folder's path", pin["run"])
         return
 
-    def pinned(key: str, expected: str, found: object) -> InputError:
-        return bad(f"pin.{key}", expected, found)
-
-    _check_settings(pin["settings"], pinned)
-    _check_live_values(pin["settings"], pinned)
+    check_settings(pin["settings"], bad, "pin.settings.")
 
 
 def _with_live_values(settings: dict, live: dict[str, float]) -> dict:
@@ -122,19 +114,6 @@ def _with_live_values(settings: dict, live: dict[str, float]) -> dict:
         stage, name = Tuning.SETTING[key]
         out.setdefault(stage, {})[name] = value
     return out
-
-
-def _check_live_values(settings: dict, bad: Callable[[str, str, object], InputError]) -> None:
-    """What the type checks leave to say about the live parameters: the threshold above zero and the
-    rates at most 1 (the viewer's sliders widen to hold any other value a run used)."""
-    for key, (stage, name) in Tuning.SETTING.items():
-        value = settings.get(stage, {}).get(name) if isinstance(settings.get(stage), dict) else None
-        if not is_number(value):
-            continue  # absent (the default), or refused by the type checks
-        if key == "threshold" and value <= 0:
-            raise bad(f"settings.{stage}.{name}", "a distance above 0 (metres)", value)
-        if key in ("min_confidence", "miss_rate") and not 0 <= value <= 1:
-            raise bad(f"settings.{stage}.{name}", "a number 0-1", value)
 
 
 DEMO_KEYS = ("frames", "seed", "trajectory", "world", "preset")  # app.demo.demo_sequence's arguments
@@ -156,53 +135,6 @@ def _check_sequence(sequence: object, bad: Callable[[str, str, object], InputErr
                               ("preset", lambda v: v in PRESETS, f"one of {', '.join(PRESETS)}")):
         if key in demo and not ok(demo[key]):
             raise bad(f"sequence.demo.{key}", expected, demo[key])
-
-
-# Run settings whose default is None: what else each may be.
-_OPTIONAL_SETTINGS = {"align": (lambda v: v in ALIGNMENTS, f"null or one of {', '.join(ALIGNMENTS)}"),
-                      "classes": (lambda v: isinstance(v, str), "null or a path"),
-                      "camera_file": (lambda v: isinstance(v, str), "null or a path"),
-                      "topics": (lambda v: isinstance(v, dict) and all(isinstance(t, str) for t in v.values()),
-                                 "null or an object of roles and topic names")}
-
-
-def _check_settings(settings: object, bad: Callable[[str, str, object], InputError]) -> None:
-    """A session's "settings" (RunSettings as a dict): each known value of its default's type, numbers
-    finite and not negative (they are sizes, rates, sigmas, thresholds and seeds)."""
-    if not isinstance(settings, dict):
-        raise bad("settings", "an object of run settings", settings)
-    defaults = asdict(RunSettings())
-    for group, value in settings.items():
-        if group not in defaults:
-            continue  # a newer slamscope's; left out when read
-        default = defaults[group]
-        if isinstance(default, dict):
-            if not isinstance(value, dict):
-                raise bad(f"settings.{group}", "an object", value)
-            for key, v in value.items():
-                if key in default:
-                    _check_setting(f"settings.{group}.{key}", v, default[key], bad)
-        elif default is None:
-            ok, expected = _OPTIONAL_SETTINGS.get(group, (lambda v: isinstance(v, str), "null or a string"))
-            if value is not None and not ok(value):
-                raise bad(f"settings.{group}", expected, value)
-        else:
-            _check_setting(f"settings.{group}", value, default, bad)
-
-
-def _check_setting(key: str, value: object, default: object,
-                   bad: Callable[[str, str, object], InputError]) -> None:
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise bad(key, "true or false", value)
-    elif isinstance(default, int):
-        if not is_int(value) or value < 0:
-            raise bad(key, "an integer, 0 or more", value)
-    elif isinstance(default, float):
-        if not is_number(value) or value < 0:
-            raise bad(key, "a number, 0 or more", value)
-    elif isinstance(default, str) and not isinstance(value, str):
-        raise bad(key, "a string", value)
 
 
 def check_writable(path: Path) -> None:
@@ -253,7 +185,7 @@ def open_session(path: str | Path, cache_dir: Path | None = None,
 
     path = Path(path)
     session = checked_session(path)  # before the front-end runs: a bad session is refused at once
-    settings = run_settings_from_dict(session.settings)
+    settings = run_settings_from_dict(session.settings, path, "settings.")
     state = AppState.open(sequence_path(session, path, progress), settings, cache_dir, progress)
     state.bookmarks = [Bookmark(b["frame"], b["note"]) for b in session.bookmarks]
     state.frame = state.clamp(session.frame)
@@ -276,7 +208,7 @@ def _open_pin(state: AppState, pin: dict, session_file: Path) -> None:
         except InputError as e:
             raise InputError(f"{session_file}: its \"pin\": {e}") from None
     else:
-        state.pin_settings(run_settings_from_dict(pin["settings"]))
+        state.pin_settings(run_settings_from_dict(pin["settings"], session_file, "pin.settings."))
 
 
 def pin_of(state: AppState) -> dict | None:

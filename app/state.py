@@ -130,7 +130,7 @@ class AppState:
             saved = read_json(path / "settings.json")
             if "sequence" not in saved:
                 raise InputError(f"{path / 'settings.json'}: expected the run's 'sequence'")
-            settings = run_settings_from_dict(saved)
+            settings = run_settings_from_dict(saved, path / "settings.json")
             path = Path(saved["sequence"])
             if not path.exists():
                 raise InputError(f"{path}: the run's sequence is not there any more")
@@ -290,7 +290,7 @@ class AppState:
             raise InputError(f"{run.path}: the run has {len(run.records)} frames, this sequence {self.frames}; "
                              "expected a run over the whole sequence")
         solution = Solution(run.records, run.poses("estimate"), run.landmarks)
-        return self._pin(solution, run_settings_from_dict(run.settings), run.path.resolve())
+        return self._pin(solution, run_settings_from_dict(run.settings, run.path / "settings.json"), run.path.resolve())
 
     def ab_differences(self) -> dict[int, set[int]]:
         """Frame -> its detections whose landmark differs between A and B (the navigator's comparison;

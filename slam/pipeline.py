@@ -24,6 +24,7 @@ from slam.frontend.yolo import YoloSettings
 from slam.io.cache import default_cache_dir
 from slam.io.runfolder import Run, write_run_folder
 from slam.io.sources import open_sequence
+from slam.limits import check_settings, settings_error
 from slam.presets import PAPER_BACKEND, PAPER_DETECTOR, check_preset
 
 
@@ -135,7 +136,7 @@ def run_sequence(run: Run, override: Path | None = None) -> Sequence:
             raise InputError(f"{run.path}: its sequence {where!r} is not there (moved, or simulated in memory); "
                              "pass --sequence PATH")
         override = Path(where)
-    sequence = open_run_sequence(override, run_settings_from_dict(run.settings))
+    sequence = open_run_sequence(override, run_settings_from_dict(run.settings, run.where + "/settings.json"))
     run.check_sequence(sequence, override)
     return sequence
 
@@ -151,9 +152,12 @@ def apply_run_preset(settings: RunSettings, name: str) -> RunSettings:
     return settings
 
 
-def run_settings_from_dict(d: dict) -> RunSettings:
-    """The inverse of `asdict(RunSettings)`, as kept in a run's settings.json or a session; keys it
-    does not know (a newer writer's) are left out."""
+def run_settings_from_dict(d: dict, where: object = "the run settings", prefix: str = "") -> RunSettings:
+    """The inverse of `asdict(RunSettings)`, as kept in a run's settings.json or a session, every value
+    checked against slam.limits (a bad one is one InputError naming `where` and the key: the same
+    rules as the command line's flags); keys it does not know (a newer writer's) are left out."""
+    bad = settings_error(where)
+    check_settings(d, bad, prefix)
     settings = RunSettings()
     for name in RunSettings.__dataclass_fields__:
         if name not in d:
@@ -167,4 +171,6 @@ def run_settings_from_dict(d: dict) -> RunSettings:
             settings.camera_file = Path(value) if value else None
         else:
             setattr(settings, name, value)
+    # The ranges across keys, of the values given with the defaults of those not given.
+    check_settings({"observation": asdict(settings.observation)}, bad, prefix)
     return settings

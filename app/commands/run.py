@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.argtypes import NON_NEGATIVE, POSITIVE, PROBABILITY, ZERO_OR_MORE, integer
+from app.argtypes import setting
 from app.commands.common import override
 from slam.core.errors import InputError
 from slam.presets import PRESETS
@@ -18,27 +18,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--detector", default="auto", help="auto (simulated for simulated sequences, else yolo), simulated, "
                    "yolo (YOLOv3-tiny) or onnx:PATH (a YOLOv5/YOLOv8 export; give --classes)")
     p.add_argument("--classes", help="class names of an ONNX detector, one a line")
-    p.add_argument("--yolo-size", type=integer(32, 4096, what="a size in pixels from 32 to 4096"),
+    p.add_argument("--yolo-size", type=setting("yolo.input_size"),
                    help="YOLO input size in pixels (default 416; ONNX 640)")
-    p.add_argument("--confidence", type=PROBABILITY, help="detection confidence threshold (default 0.25)")
+    p.add_argument("--confidence", type=setting("yolo.confidence"), help="detection confidence threshold (default 0.25)")
     p.add_argument("--camera", type=Path, help="intrinsics file (JSON, an ORB-SLAM2 settings .yaml, or TUM's "
                    "'fx fy cx cy d0..d4')")
-    p.add_argument("--depth-scale", type=POSITIVE, metavar="N", help="depth PNG units per metre (default: the camera "
+    p.add_argument("--depth-scale", type=setting("depth_scale"), metavar="N",
+                   help="depth PNG units per metre (default: the camera "
                    "file's depth_scale / DepthMapFactor, else 5000 as TUM; RealSense: 1000)")
-    p.add_argument("--restamp", type=POSITIVE, metavar="HZ", help="stamp frame i at i / HZ seconds (for lists whose "
+    p.add_argument("--restamp", type=setting("restamp"), metavar="HZ", help="stamp frame i at i / HZ seconds (for lists whose "
                    "timestamps are not increasing); ground truth and odometry files are then not used")
     p.add_argument("--topic", action="append", default=[], metavar="ROLE=TOPIC",
                    help="ROS bag topic for a role: rgb, depth, camera_info, odometry, tf (repeatable)")
-    p.add_argument("--assoc-threshold", type=POSITIVE, help="metres (default 1.0)")
+    p.add_argument("--assoc-threshold", type=setting("association.threshold"), help="metres (default 1.0)")
     p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
-    p.add_argument("--gate", type=POSITIVE, help="chi-square gate of --mahalanobis (default 9.21: 99 %% for 2 dof)")
+    p.add_argument("--gate", type=setting("association.gate"),
+                   help="chi-square gate of --mahalanobis (default 9.21: 99 %% for 2 dof)")
     p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
-    p.add_argument("--miss-rate", type=PROBABILITY, help="simulated detector: probability of missing an object")
-    p.add_argument("--box-jitter", type=NON_NEGATIVE, help="simulated detector: box edge sigma, pixels")
-    p.add_argument("--false-positives", type=NON_NEGATIVE, help="simulated detector: expected false boxes per frame")
-    p.add_argument("--label-confusion", type=PROBABILITY, help="simulated detector: probability of a wrong label")
-    p.add_argument("--detector-seed", type=ZERO_OR_MORE, help="simulated detector: seed of its noise")
-    p.add_argument("--cluster-tolerance", type=POSITIVE, help="metres between points of one cluster")
+    p.add_argument("--miss-rate", type=setting("detector.miss_rate"), help="simulated detector: probability of missing an object")
+    p.add_argument("--box-jitter", type=setting("detector.box_jitter"), help="simulated detector: box edge sigma, pixels")
+    p.add_argument("--false-positives", type=setting("detector.false_positive_rate"),
+                   help="simulated detector: expected false boxes per frame")
+    p.add_argument("--label-confusion", type=setting("detector.label_confusion"),
+                   help="simulated detector: probability of a wrong label")
+    p.add_argument("--detector-seed", type=setting("detector.seed"), help="simulated detector: seed of its noise")
+    p.add_argument("--cluster-tolerance", type=setting("segmentation.cluster_tolerance"),
+                   help="metres between points of one cluster")
     p.add_argument("--align", choices=("none", "se2", "se3"), help="alignment for the ATE in metrics.json")
     p.add_argument("--preset", choices=PRESETS, help="paper: the paper's SLAM set-up (no robust kernel, a detector "
                    "missing 30 %% with 8 px box jitter); flags given with it override its values")
