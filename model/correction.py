@@ -17,9 +17,9 @@ from model.settings import Trained
 from model.shipped import model_path
 from model.stream import correct_stream
 from model.windowed import correct_windowed
-from slam.core.errors import InputError
+from slam.core.errors import InputError, warn
 from slam.core.geometry import yaw_poses, yaw_quat
-from slam.core.trajectory import TumTrajectory
+from slam.core.trajectory import TumTrajectory, ground_robot_problem
 from slam.core.types import Solution
 from slam.io.formats import format_tum_trajectory, read_tum_trajectory
 from slam.io.outputs import OutputKind, check_output, register_output, starts_with, write_output_text
@@ -56,7 +56,13 @@ def correct_trajectory(trained: Trained, est: TumTrajectory, context: dict | Non
                        bf16: bool = False) -> TumTrajectory:
     """A base-frame TUM trajectory corrected in the plane: z kept from `est`, the quaternion the
     corrected yaw's."""
+    problem = ground_robot_problem(est.stamps, est.xyz[:, :2])
+    if problem:
+        raise InputError(problem)
     fixed = correct_poses(trained, yaw_poses(est.xyz, est.quat), context, bf16)
+    if not np.isfinite(fixed).all():  # never written: a trajectory of nan rows is no correction
+        k = int(np.argmax(~np.isfinite(fixed).all(axis=1)))
+        raise InputError(f"the model's correction is not finite at pose {k} (t = {est.stamps[k]:.6f})")
     return TumTrajectory(est.stamps, np.column_stack([fixed[:, :2], est.xyz[:, 2]]), yaw_quat(fixed[:, 2]))
 
 
@@ -72,6 +78,10 @@ def correct_run(trained: Trained, run: Run, bf16: bool = False) -> TumTrajectory
     some; what goes wrong is one InputError naming estimate.txt."""
     est = run.trajectory("estimate")
     context = run_folder_context(run, len(est.stamps)) if trained.settings.context else None
+    if context and "odometry" in context:
+        problem = ground_robot_problem(run.stamps, context["odometry"][:, :2])
+        if problem:
+            raise InputError(f"{run.path / 'records'}: its wheel odometry's {problem}")
     try:
         return correct_trajectory(trained, est, context, bf16)
     except InputError as e:
@@ -110,6 +120,9 @@ def correct_file(estimate: Path, out: Path, model: str | Path, odometry: Path | 
     or a checkpoint) into the file `out`, checked before the model is loaded."""
     checkpoint = model_path(model)
     run_folder = estimate.is_dir()
+    if run_folder and odometry is not None:  # never left unread without a word
+        raise InputError(f"--odometry {odometry}: a run folder brings its own wheel odometry (its records); drop "
+                         f"--odometry, or correct {estimate / 'estimate.txt'} with it")
     # A run folder's files, not the folder: its corrected.txt (what export-map reads) is an output.
     read = [estimate / "estimate.txt", estimate / "odometry.txt", estimate / "records"] if run_folder else [estimate, odometry]
     inputs = [*read, checkpoint, checkpoint.with_suffix(".json")]
@@ -119,7 +132,12 @@ def correct_file(estimate: Path, out: Path, model: str | Path, odometry: Path | 
         traj = correct_run(trained, open_run(estimate), bf16)
     else:
         est = read_tum_trajectory(estimate)
+        problem = ground_robot_problem(est.stamps, est.xyz[:, :2])
+        if problem:
+            raise InputError(f"{estimate}: {problem}")
         context = _odometry_context(odometry, est.stamps, estimate) if trained.settings.context else None
+        if odometry is not None and not context:
+            warn(f"--odometry {odometry}: not used: {checkpoint.name} reads no odometry, only the estimate")
         try:
             traj = correct_trajectory(trained, est, context, bf16)
         except InputError as e:
@@ -139,4 +157,7 @@ def _odometry_context(odometry: Path | None, stamps: np.ndarray, estimate: Path)
     if missing:
         raise InputError(f"--odometry {odometry}: no pose within a millisecond of {missing} of the estimate's "
                          f"{len(stamps)} stamps; expected the odometry at every stamp of {estimate}")
+    problem = ground_robot_problem(stamps, poses[:, :2])
+    if problem:
+        raise InputError(f"--odometry {odometry}: {problem}")
     return {"odometry": poses}

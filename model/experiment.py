@@ -23,7 +23,7 @@ from model.settings import Trained, TrainSettings
 from model.splits import RANDOM_WINDOWS, by_source, random_window_split, source_of, split_by_trajectory, split_named
 from model.training import train
 from model.windows import check_context
-from slam.core.errors import InputError
+from slam.core.errors import InputError, warn
 from slam.core.progress import TERMINAL, Progress
 from slam.io.outputs import OutputKind, atomic_directory, check_output, register_output
 
@@ -103,7 +103,11 @@ def parse_methods(text: str) -> tuple[list[str], dict[str, float]]:
                 raise InputError(f"--methods: {entry!r}: expected METHOD:MINUTES with MINUTES a number") from None
             if not minutes[method] > 0:
                 raise InputError(f"--methods: {entry!r}: the minutes must be above 0")
+        if method in methods:
+            raise InputError(f"--methods: {method!r} is listed twice; expected each method once")
         methods.append(method)
+    if not methods:
+        raise InputError(f"--methods {text!r}: no method; expected a comma-separated list, e.g. stacked,svr")
     return methods, minutes
 
 
@@ -268,6 +272,7 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
     """Trained models on trajectories none of them saw (another world, another system): mean ATE
     per trajectory of the SLAM input and of each model's correction, as Markdown and CSV in `out`."""
     loaded = {name: load_checkpoint(path) for name, path in checkpoints.items()}
+    seen = _trained_on(loaded, checkpoints, pairs)
     start = max(t.settings.window for t in loaded.values()) - 1
     rows = []
     for p in pairs:
@@ -280,8 +285,23 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
     rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
     with atomic_directory(out, SCORES, [*(inputs or []), *checkpoints.values()]) as tmp:
         _write_table(tmp / "scores", rows, "Mean ATE (m) per trajectory: each model with the gain fitted on its own "
-                     "validation set, and with all of its correction (gain 1)")
+                     "validation set, and with all of its correction (gain 1)" + "".join(f"\n\n{w}" for w in seen))
     return rows
+
+
+def _trained_on(loaded: dict[str, Trained], checkpoints: dict[str, Path], pairs: list[TrajectoryPair]) -> list[str]:
+    """A warning (said now, and kept in scores.md) for each model that trained or validated on some of
+    `pairs` (its JSON lists them by name): its scores on those are not held out."""
+    names = {p.name for p in pairs}
+    out = []
+    for name, t in loaded.items():
+        used = {str(n) for key in ("train", "validation") if isinstance(t.metadata.get(key), list)
+                for n in t.metadata[key]} & names
+        if used:
+            shown = ", ".join(sorted(used)[:3]) + (", ..." if len(used) > 3 else "")
+            out.append(warn(f"{name} ({checkpoints[name]}) trained or validated on {len(used)} of these {len(names)} "
+                            f"trajectories ({shown}; its JSON lists them): its scores on them are not held out"))
+    return out
 
 
 def score_dataset(dataset: Path, checkpoints: dict[str, Path], out: Path) -> list[dict]:

@@ -16,7 +16,14 @@ from slam.core.progress import SILENT, TERMINAL, Progress
 from slam.core.sequence import Sequence
 from slam.core.types import FrontEnd, Solution
 from slam.eval.metrics import TrajectoryError
-from slam.eval.report import alignment_for, reading_warnings, run_metrics, solution_warnings, trajectory_errors
+from slam.eval.report import (
+    alignment_for,
+    feasible_alignment,
+    reading_warnings,
+    run_metrics,
+    solution_warnings,
+    trajectory_errors,
+)
 from slam.frontend.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
 from slam.frontend.frontend import run_frontend
 from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
@@ -49,7 +56,10 @@ class RunSettings:
 def open_run_sequence(path: str | Path, settings: RunSettings) -> Sequence:
     """The sequence read the way the run settings say (camera file, bag topics, depth scale,
     re-stamping): the one way a run, the app and the exports open a run's sequence."""
-    return open_sequence(path, settings.camera_file, settings.topics, settings.depth_scale, settings.restamp)
+    sequence = open_sequence(path, settings.camera_file, settings.topics, settings.depth_scale, settings.restamp)
+    if len(sequence) < 2:  # one pose is no trajectory: nothing to solve, align or score
+        raise InputError(f"{path}: has {len(sequence)} frame; expected a sequence of at least 2 frames")
+    return sequence
 
 
 def detector_name(sequence: Sequence, settings: RunSettings) -> str:
@@ -121,7 +131,9 @@ def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None
 def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict,
               odometry_source: str = "wheel", warnings: list[str] | None = None) -> dict:
     """A run folder of `solution` (slam.io.runfolder) with its report (slam.eval.report); the metrics."""
-    align = alignment_for(sequence, settings.align, odometry_source)
+    align, why = feasible_alignment(solution, alignment_for(sequence, settings.align, odometry_source))
+    if why:
+        warnings = [*(warnings or []), warn(why)]
     metrics = run_metrics(solution, sequence, align, timing, odometry_source, warnings)
     write_run_folder(out, solution, sequence, {**asdict(settings), **solution.settings}, metrics)
     return metrics

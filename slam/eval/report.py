@@ -92,6 +92,20 @@ def alignment_for(sequence: Sequence, align: str | None, odometry_source: str) -
     return align or ("none" if known_start else "se2")
 
 
+def feasible_alignment(solution: Solution, align: str) -> tuple[str, str | None]:
+    """`align`, or "none" with the reason where the estimate's positions at the ground truth's frames
+    cannot be aligned (a trajectory that never moved: visual odometry that failed on every frame)."""
+    gt = ground_truth_tum(solution.records)
+    if gt is None or align == "none":
+        return align, None
+    try:
+        trajectory_errors(solution, align)
+    except ValueError:
+        return "none", (f"the estimate does not move (or too few of its poses have a ground truth), so the {align} "
+                        "alignment is not possible; the ATE is reported without alignment")
+    return align, None
+
+
 def run_metrics(solution: Solution, sequence: Sequence, align: str, timing: dict, odometry_source: str = "wheel",
                 warnings: list[str] | None = None) -> dict:
     """What metrics.json holds of a run: counts, the ATE and RPE of odometry and SLAM, the landmarks'

@@ -67,6 +67,7 @@ class RgbdOdometry:
         self.mount = base_to_camera_matrix()
         # The last frame registered well (images and resized depth): the next one is registered against it.
         self.previous: tuple[o3d.geometry.RGBDImage, np.ndarray] | None = None
+        self.frames = 0  # stepped so far
         # The camera's SE(3) pose in the world of the first base pose (the first frame taken as level,
         # at the mount's height): kept for the planarity check, which the planar motion cannot give.
         self.camera_pose = self.mount.copy()
@@ -120,16 +121,16 @@ class RgbdOdometry:
         odometry fails, zero with the reason (`failure`: each one is in the frame's record, and the
         run's metrics.json counts them in `visual_odometry`)."""
         s = self.settings
+        first, self.frames = self.frames == 0, self.frames + 1
         reason = self._unusable(rgb, depth)
         if reason is not None:
-            if self.previous is None:
-                return OdometryStep(np.zeros(3))  # nothing to register yet: the first good frame starts the chain
-            return self._failed(reason)
+            # The first frame has no motion to measure; a later one's is unknown, a good frame before it or not.
+            return OdometryStep(np.zeros(3)) if first else self._failed(reason)
         current = self._rgbd(rgb, depth)
         previous = self.previous
         if previous is None:
-            self.previous = current
-            return OdometryStep(np.zeros(3))
+            self.previous = current  # the first good frame starts the chain
+            return OdometryStep(np.zeros(3)) if first else self._failed("no earlier frame to register against", current)
         ok, t_cur_prev, info = o3d.pipelines.odometry.compute_rgbd_odometry(
             previous[0], current[0], self.intrinsic, np.eye(4), self.jacobian, self.option)
         t_cur_prev = np.asarray(t_cur_prev)

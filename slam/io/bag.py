@@ -21,7 +21,7 @@ import numpy as np
 from slam.core.camera import Camera
 from slam.core.errors import InputError
 from slam.core.sequence import Frame
-from slam.io.camera_file import camera_for
+from slam.io.camera_file import camera_for, checked_camera
 from slam.io.formats import match_stamps
 from slam.io.reading import MAX_STAMP_DIFF, planar_at
 
@@ -136,8 +136,9 @@ class BagSequence:
             msg = self.reader.deserialize(raw, c.msgtype)
             k = np.asarray(msg.K if hasattr(msg, "K") else msg.k, dtype=float)
             d = np.asarray(msg.D if hasattr(msg, "D") else msg.d, dtype=float)
-            return Camera(int(msg.width), int(msg.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]),
-                          tuple(float(x) for x in d))
+            values = {"width": int(msg.width), "height": int(msg.height), "fx": float(k[0]), "fy": float(k[4]),
+                      "cx": float(k[2]), "cy": float(k[5]), "distortion": [float(x) for x in d]}
+            return checked_camera(values, f"{self.path}: topic {conn.topic} (camera_info)")
         return camera_for(self.name, None)
 
     def _odometry(self) -> np.ndarray | None:
@@ -176,7 +177,12 @@ class BagSequence:
     def _read(self, role: str, t_ns: int) -> np.ndarray:
         conn = self._conn[role]
         for c, _, raw in self.reader.messages([conn], start=int(t_ns), stop=int(t_ns) + 1):
-            return image_to_array(self.reader.deserialize(raw, c.msgtype), self.topics[role])
+            image = image_to_array(self.reader.deserialize(raw, c.msgtype), self.topics[role])
+            if image.shape[1::-1] != (self.camera.width, self.camera.height):
+                raise InputError(f"{self.path}: the {self.topics[role]} image at t = {t_ns * 1e-9:.6f} is "
+                                 f"{image.shape[1]}x{image.shape[0]}; expected {self.camera.width}x{self.camera.height} "
+                                 "(the camera's)")
+            return image
         raise InputError(f"{self.path}: no {self.topics[role]} message at t = {t_ns * 1e-9:.6f}")
 
     def _depth(self, t_ns: int) -> np.ndarray:

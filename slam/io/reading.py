@@ -20,16 +20,19 @@ from slam.core.trajectory import TumTrajectory
 from slam.io.formats import check_increasing, data_lines, match_stamps, read_tum_trajectory
 from slam.io.png import SIGNATURE as PNG_SIGNATURE
 from slam.io.png import check_png_bytes
+from slam.limits import LIMITS, MAX_RESTAMP_HZ
 
 MAX_STAMP_DIFF = 0.02  # seconds, for rgb/depth/ground-truth association
+MIN_FRAME_GAP = 1.0 / MAX_RESTAMP_HZ  # seconds between frames, at least (a millisecond)
 # ORB-SLAM2's pairing of colour and depth images, made by TUM's associate.py (the second name is
 # what some guides write).
 ASSOCIATION_FILES = ("associations.txt", "association.txt")
 
 
-def _decode(data: bytes | Path, flags: int, name: str, what: str) -> np.ndarray | None:
+def _decode(data: bytes | Path, flags: int, name: str, what: str, size: tuple[int, int] | None = None) -> np.ndarray | None:
     """An image decoded; a PNG is checked whole first, because OpenCV's libpng prints lines of its own
-    on stderr for a broken one (and OpenCV a warning for a missing file) before returning None."""
+    on stderr for a broken one (and OpenCV a warning for a missing file) before returning None. With
+    `size` (the camera's width and height), an image of another size is one InputError."""
     if isinstance(data, Path):
         try:
             data = data.read_bytes()
@@ -38,20 +41,25 @@ def _decode(data: bytes | Path, flags: int, name: str, what: str) -> np.ndarray 
         except OSError as e:
             raise InputError(f"{name}: cannot read the {what} ({e.strerror})") from None
     if data.startswith(PNG_SIGNATURE):
-        check_png_bytes(data, name, what=what)
-    return cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+        check_png_bytes(data, name, size, what=what)
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    if image is not None and size is not None and image.shape[1::-1] != tuple(size):
+        raise InputError(f"{name}: the {what} is {image.shape[1]}x{image.shape[0]}; expected {size[0]}x{size[1]} "
+                         "(the camera's)")
+    return image
 
 
-def decode_rgb(data: bytes | Path, name: str) -> np.ndarray:
-    img = _decode(data, cv2.IMREAD_COLOR, name, "colour image")
+def decode_rgb(data: bytes | Path, name: str, size: tuple[int, int] | None = None) -> np.ndarray:
+    img = _decode(data, cv2.IMREAD_COLOR, name, "colour image", size)
     if img is None:
         raise InputError(f"{name}: cannot read the colour image (missing or not an image)")
     return np.ascontiguousarray(img[:, :, ::-1])
 
 
-def decode_depth_png(data: bytes | Path, name: str, scale: float = DEPTH_SCALE) -> np.ndarray:
-    """A 16-bit depth PNG in metres, `scale` units per metre (0 stays 0: no reading)."""
-    img = _decode(data, cv2.IMREAD_UNCHANGED, name, "depth image")
+def decode_depth_png(data: bytes | Path, name: str, scale: float = DEPTH_SCALE,
+                     size: tuple[int, int] | None = None) -> np.ndarray:
+    """A 16-bit depth PNG in metres, `scale` units per metre (0 stays 0: no reading), of `size` where given."""
+    img = _decode(data, cv2.IMREAD_UNCHANGED, name, "depth image", size)
     if img is None:
         raise InputError(f"{name}: cannot read the depth image (missing or not an image)")
     if img.dtype != np.uint16 or img.ndim != 2:
@@ -61,8 +69,8 @@ def decode_depth_png(data: bytes | Path, name: str, scale: float = DEPTH_SCALE) 
     return img.astype(np.float32) / scale
 
 
-def decode_instances(data: bytes | Path, name: str) -> np.ndarray:
-    img = _decode(data, cv2.IMREAD_UNCHANGED, name, "instance image")
+def decode_instances(data: bytes | Path, name: str, size: tuple[int, int] | None = None) -> np.ndarray:
+    img = _decode(data, cv2.IMREAD_UNCHANGED, name, "instance image", size)
     if img is None or img.dtype != np.uint16 or img.ndim != 2:
         raise InputError(f"{name}: expected a 16-bit single-channel instance PNG")
     return img
@@ -121,12 +129,31 @@ def _stamped_lines(path: Path, text: str | None, fields: str) -> tuple[list[floa
 
 
 def _in_order(path: Path, stamps: list[float], numbers: list[int]) -> None:
+    """A list of frames: their stamps increasing, each frame at least MIN_FRAME_GAP after the one before
+    (the run's files keep stamps to the microsecond and match them within a millisecond)."""
+    restamp = ", or re-stamp the frames by their order with --restamp HZ (e.g. --restamp 30)"
     try:
         check_increasing(path, stamps, numbers)
     except InputError as e:
         # Capture scripts that write the time since the previous frame (or a clock that jumps) give
         # lists that cannot be timed, but whose order is right: the frame index can stand in.
-        raise InputError(f"{e}, or re-stamp the frames by their order with --restamp HZ (e.g. --restamp 30)") from None
+        raise InputError(f"{e}{restamp}") from None
+    for i in range(1, len(stamps)):
+        if stamps[i] - stamps[i - 1] < MIN_FRAME_GAP:
+            raise InputError(f"{path}:{numbers[i]}: timestamp {stamps[i]:.6f} is within {MIN_FRAME_GAP * 1e3:g} ms of "
+                             f"line {numbers[i - 1]}'s ({stamps[i - 1]:.6f}); expected each frame at its own time "
+                             f"(is a line listed twice?){restamp}")
+
+
+def _distinct_files(path: Path, rows: list[list[str]], numbers: list[int], column: int) -> None:
+    """No image listed twice (a line doubled makes one image two frames)."""
+    seen: dict[str, int] = {}
+    for row, number in zip(rows, numbers, strict=True):
+        name = row[column]
+        if name in seen:
+            raise InputError(f"{path}:{number}: {name} is listed again (first on line {seen[name]}); expected each "
+                             "image once")
+        seen[name] = number
 
 
 def associated_file_lists(rgb: Path, depth: Path, where: str | Path, rgb_text: str | None = None,
@@ -141,12 +168,15 @@ def associated_file_lists(rgb: Path, depth: Path, where: str | Path, rgb_text: s
     and depth.txt pair line by line."""
     if associations is not None:
         stamps, rows, numbers = _stamped_lines(associations, associations_text, ASSOCIATION_FIELDS)
+        _distinct_files(associations, rows, numbers, 1)
         if restamp is None:
             _in_order(associations, stamps, numbers)
         out = np.array(stamps), [r[1] for r in rows], [r[3] for r in rows]
     else:
         (rgb_stamps, rgb_rows, rgb_numbers), (depth_stamps, depth_rows, depth_numbers) = (
             _stamped_lines(rgb, rgb_text, "timestamp filename"), _stamped_lines(depth, depth_text, "timestamp filename"))
+        _distinct_files(rgb, rgb_rows, rgb_numbers, 1)
+        _distinct_files(depth, depth_rows, depth_numbers, 1)
         if restamp is not None:
             if len(rgb_rows) != len(depth_rows):
                 raise InputError(f"{where}: with --restamp, rgb.txt and depth.txt pair line by line, but they list "
@@ -165,10 +195,10 @@ def associated_file_lists(rgb: Path, depth: Path, where: str | Path, rgb_text: s
 
 
 def checked_rate(hz: object) -> float:
-    rate = float(hz) if isinstance(hz, int | float) and not isinstance(hz, bool) else float("nan")
-    if not np.isfinite(rate) or rate <= 0:
-        raise InputError(f"--restamp must be a frame rate in Hz above 0 (e.g. 30), found {hz!r}")
-    return rate
+    rule = LIMITS["restamp"]
+    if hz is None or not rule.holds(hz):
+        raise InputError(f"--restamp must be {rule.expected.removeprefix('null or ')}, found {hz!r}")
+    return float(hz)  # type: ignore[arg-type]
 
 
 def reading_digest(camera: Camera, camera_file: Path | None, depth_scale: float, restamp: float | None) -> str:

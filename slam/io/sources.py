@@ -20,15 +20,18 @@ from slam.io.tum_archive import TumArchive
 from slam.io.tum_folder import TumFolder
 
 # Depth no RGB-D camera reads as a typical value: most of a scene nearer than this or farther than
-# that means the depth PNGs' units are not what the depth scale says.
-PLAUSIBLE_MEDIAN_DEPTH = (0.25, 20.0)  # metres
+# that, or much of it beyond any RGB-D camera's reach, means the depth PNGs' units are not what the
+# depth scale says.
+PLAUSIBLE_MEDIAN_DEPTH = (0.25, 8.0)  # metres
+FARTHEST_READING, FAR_SHARE = 10.0, 0.25  # metres; no more than this share of the readings beyond it
 KNOWN_DEPTH_SCALES = {1000.0: "millimetres", 5000.0: "TUM's 5000 per metre"}  # the usual ones: RealSense and others, TUM
 
 
 def depth_scale_hint(sequence: Sequence, samples: int = 5) -> str | None:
-    """One line when the depth PNGs' scale is plainly wrong (the median valid depth of a few frames
-    spread over the sequence below 0.25 m or beyond 20 m), naming the likely scale; else None.
-    Only for readers with a depth scale (TUM folders and archives)."""
+    """One line when the depth PNGs' scale is plainly wrong, from the depth's own distribution in a few
+    frames spread over the sequence (its median below 0.25 m or beyond 8 m, or a quarter of its readings
+    beyond 10 m), naming the likely scale; one line too when those frames hold no depth at all; else
+    None. Only for readers with a depth scale (TUM folders and archives)."""
     scale = sequence.depth_scale
     if scale is None or len(sequence) == 0:
         return None
@@ -36,19 +39,21 @@ def depth_scale_hint(sequence: Sequence, samples: int = 5) -> str | None:
     valid = [d[d > 0] for d in (sequence.frame(int(i)).depth() for i in picked)]
     pooled = np.concatenate(valid) if valid else np.zeros(0)
     if len(pooled) == 0:
-        return None  # no depth at all is for the odometry and segmentation to report
-    median = float(np.median(pooled))
+        return (f"{sequence.name}: the {len(picked)} depth images sampled hold no reading at all (every pixel 0): "
+                "nothing can be observed (expected 16-bit depth PNGs, 0 where the sensor read nothing)")
+    median, far = float(np.median(pooled)), float(np.mean(pooled > FARTHEST_READING))
     low, high = PLAUSIBLE_MEDIAN_DEPTH
-    if low <= median <= high:
+    if low <= median <= high and far <= FAR_SHARE:
         return None
     units = median * scale  # the PNGs' own median value
     # The known scale that puts the median nearest a room's typical 1.5 m (on a log scale).
     likely = min(KNOWN_DEPTH_SCALES, key=lambda k: abs(np.log(units / k / 1.5)))
-    if not low <= units / likely <= high:
+    if not low <= units / likely <= high or likely == scale:
         likely = float(round(units / 1.5))
     what = KNOWN_DEPTH_SCALES.get(likely, f"{likely:g} units per metre")
     return (f"{sequence.name}: depth looks like {what}: try --depth-scale {likely:g} (the median depth of "
-            f"{len(picked)} frames is {median:.3g} m at {scale:g} per metre, {units / likely:.3g} m at {likely:g})")
+            f"{len(picked)} frames is {median:.3g} m at {scale:g} per metre, {far:.0%} of it beyond "
+            f"{FARTHEST_READING:g} m; {units / likely:.3g} m at {likely:g})")
 
 
 def open_sequence(path: str | Path, camera_file: Path | None = None, topics: dict[str, str] | None = None,

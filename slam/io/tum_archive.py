@@ -101,10 +101,12 @@ class TumArchive:
     def frame(self, index: int) -> Frame:
         rgb, depth = self._rgb[index], self._depth[index]
         inst = self._instances[index] if self._instances else None
+        size = (self.camera.width, self.camera.height)
         return Frame(index, float(self.stamps[index]), str(self.path),
-                     lambda: decode_rgb(self._read("rgb", rgb), f"{self.path}:{rgb}"),
-                     lambda: decode_depth_png(self._read("depth", depth), f"{self.path}:{depth}", self.depth_scale),
-                     None if inst is None else (lambda: decode_instances(self._read("instances", inst), f"{self.path}:{inst}")))
+                     lambda: decode_rgb(self._read("rgb", rgb), f"{self.path}:{rgb}", size),
+                     lambda: decode_depth_png(self._read("depth", depth), f"{self.path}:{depth}", self.depth_scale, size),
+                     None if inst is None else (lambda: decode_instances(self._read("instances", inst), f"{self.path}:{inst}",
+                                                                         size)))
 
     def fingerprint(self) -> str:
         st = self.path.stat()

@@ -69,21 +69,29 @@ class TumFolder:
         inst = self._instances[index] if self._instances else None
         # The simulated detector never decodes the colour image: its first and last bytes tell that it is
         # there, whole and the camera's size, so a damaged one is named here, not when something draws it.
+        size = (self.camera.width, self.camera.height)
         if rgb.suffix.lower() == ".png":
-            check_png_file(rgb, (self.camera.width, self.camera.height), "colour image")
-        return Frame(index, float(self.stamps[index]), str(self.path), lambda: decode_rgb(rgb, str(rgb)),
-                     lambda: decode_depth_png(depth, str(depth), self.depth_scale),
-                     None if inst is None else (lambda: decode_instances(inst, str(inst))))
+            check_png_file(rgb, size, "colour image")
+        return Frame(index, float(self.stamps[index]), str(self.path), lambda: decode_rgb(rgb, str(rgb), size),
+                     lambda: decode_depth_png(depth, str(depth), self.depth_scale, size),
+                     None if inst is None else (lambda: decode_instances(inst, str(inst), size)))
 
     def fingerprint(self) -> str:
-        """Identifies the sequence's content cheaply (file lists, sizes and mtimes of the lists) and
-        how it is read (camera file, depth scale, re-stamping)."""
+        """Identifies the sequence's content cheaply (the lists' contents, every image's size and
+        modification time, so that an image changed in place is a new sequence to the caches) and how it
+        is read (camera file, depth scale, re-stamping)."""
         h = hashlib.sha256(str(self.path.resolve()).encode())
         for name in ("rgb.txt", "depth.txt", *ASSOCIATION_FILES, "odometry.txt", "groundtruth.txt", "camera.json",
                      "world.json", "simulation.json"):
             p = self.path / name
             if p.exists():
                 h.update(p.read_bytes())
+        for image in (*self._rgb, *self._depth, *(self._instances or ())):
+            try:
+                st = image.stat()
+                h.update(f"{st.st_size}:{st.st_mtime_ns};".encode())
+            except OSError:
+                h.update(b"missing;")
         if self._digest:
             h.update(self._digest.encode())
         return h.hexdigest()[:16]
