@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from collections.abc import Callable
+from pathlib import Path
 
 from slam.core.checks import Range
 from slam.limits import LIMITS, Maybe
@@ -57,3 +59,11 @@ SYSTEMATIC_ERROR = number(-0.5, 0.5, what="a fraction in [-0.5, 0.5] (e.g. 0.03 
 COUNT = integer(1)  # frames, trajectories, epochs
 ZERO_OR_MORE = integer(0)
 PORT = integer(0, 65535, what="a port from 0 to 65535")
+
+
+def file_path(text: str) -> Path:
+    """An output file's path: one ending in a slash names a folder, which a file output never is (it was
+    written as a plain file of that name)."""
+    if text.endswith(("/", os.sep)):
+        raise argparse.ArgumentTypeError(f"expected a file path, found {text!r} (a folder: it ends with '/')")
+    return Path(text)

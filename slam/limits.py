@@ -134,6 +134,9 @@ LIMITS: dict[str, Rule] = {
                            what=f"a frame rate in Hz above 0 and at most {MAX_RESTAMP_HZ:g} (e.g. 30)")),
     "preset": Maybe(Choice(PRESET_NAMES)),
 }
+# Not a run setting, but checked the same way by its flag and its function (app.exports.map.export_map):
+# open3d's voxel grid overflows below a millimetre, and a metre is coarser than any object a map shows.
+VOXEL = Range(1e-3, 1.0, what="a voxel size above 0 (metres, from 0.001 to 1)")
 GROUPS = {key.partition(".")[0] for key in LIMITS if "." in key}
 
 

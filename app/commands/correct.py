@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from app.argtypes import file_path
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("correct", help="correct a planar trajectory (TUM format) with a trained model")
@@ -17,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
     p.add_argument("--bf16", action="store_true", help="run a windowed network in bfloat16 (faster on CPUs with AMX; ~mm "
                    "changes); models that integrate their motions (the shipped ones) run in float32")
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--out", type=file_path, required=True)
     p.set_defaults(func=run)
 
 

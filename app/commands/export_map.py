@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.argtypes import COUNT, POSITIVE
+from app.argtypes import COUNT, checked
+from slam.limits import VOXEL
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -14,7 +15,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run", type=Path, help="run folder (what 'slamscope run --out' wrote)")
     p.add_argument("--trajectory", choices=("estimate", "corrected", "odometry", "groundtruth"), default="estimate")
     p.add_argument("--out", type=Path, required=True, help="folder to write map.ply, landmarks.ply and map.json")
-    p.add_argument("--voxel", type=POSITIVE, default=0.05, help="voxel size of the cloud, metres (default 0.05)")
+    p.add_argument("--voxel", type=checked(VOXEL), default=0.05, help="voxel size of the cloud, metres (default 0.05)")
     p.add_argument("--every", type=COUNT, default=10, help="depth frames for the cloud: every Nth (default 10)")
     p.add_argument("--model", type=Path, help="--trajectory corrected without RUNDIR/corrected.txt: correct "
                    "estimate.txt with this checkpoint (default: the shipped model for --world)")

@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from app.argtypes import file_path
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("to-bag", help="write a sequence folder as a ROS1 bag laid out like the TUM ones")
     p.add_argument("sequence", type=Path)
-    p.add_argument("out", type=Path)
+    p.add_argument("out", type=file_path)
     p.add_argument("--depth-encoding", choices=("32FC1", "16UC1"), default="32FC1")
     p.set_defaults(func=run)
 

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 
 from app.style import label_colour
 from slam.core.errors import InputError
@@ -19,6 +18,7 @@ from slam.eval.metrics import MIN_OBSERVATIONS, landmark_position_errors
 from slam.io.formats import to_json
 from slam.io.outputs import OutputKind, atomic_directory, check_output, register_output
 from slam.io.runfolder import TRAJECTORIES, Run, open_run, poses_at_frames
+from slam.limits import VOXEL
 from slam.mapping import depth_cloud, reproject_landmarks
 from slam.pipeline import run_sequence
 
@@ -66,6 +66,25 @@ def map_entry(lm: Landmark) -> dict:
 
 
 
+def write_ply(path: Path, points: np.ndarray, colours: np.ndarray) -> None:
+    """A binary PLY of points (N,3) and their colours (N,3 in 0-1; none where empty), as open3d writes
+    one, written by Python: an empty cloud (a run with no landmark) is a valid file too, and a full
+    disk is one OSError (open3d's RPly printed a line per point and returned False)."""
+    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")] + ([("red", "u1"), ("green", "u1"), ("blue", "u1")]
+                                                          if len(colours) else [])
+    rows = np.zeros(len(points), dtype=fields)
+    for k, axis in enumerate("xyz"):
+        rows[axis] = points[:, k] if len(points) else []
+    for k, channel in enumerate(("red", "green", "blue") if len(colours) else ()):
+        rows[channel] = np.clip(np.rint(colours[:, k] * 255), 0, 255)
+    types = {"<f8": "double", "u1": "uchar"}
+    header = ["ply", "format binary_little_endian 1.0", "comment slamscope export-map", f"element vertex {len(points)}",
+              *(f"property {types[t]} {name}" for name, t in fields), "end_header"]
+    with open(path, "wb") as f:
+        f.write(("\n".join(header) + "\n").encode())
+        f.write(rows.tobytes())
+
+
 @dataclass
 class MapResult:
     trajectory: str
@@ -83,8 +102,8 @@ def export_map(run: Run, sequence: Sequence, trajectory: str, out: Path, voxel: 
     `sequence` is the run's (pipeline.run_sequence checks it); `poses` (one per record) replace the run's
     own trajectory of that name (e.g. a correction made on the fly), with `source` saying where they
     came from."""
-    if voxel <= 0:
-        raise InputError(f"--voxel must be positive, found {voxel}")
+    if not VOXEL.holds(voxel):
+        raise InputError(f"--voxel must be {VOXEL.expected}, found {voxel}")
     if every < 1:
         raise InputError(f"--every must be at least 1, found {every}")
     if poses is None:
@@ -98,13 +117,11 @@ def export_map(run: Run, sequence: Sequence, trajectory: str, out: Path, voxel: 
     cloud = depth_cloud(sequence, [run.records[k].index for k in picked], poses[picked], voxel, progress=progress)
     errors = _landmark_errors(run, trajectory, landmarks, sequence.world)
     summary = _summary(run, trajectory, source, landmarks, errors, with_pose, len(cloud.points), len(picked), every, voxel)
-    lm_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
-        np.array([[*lm.position, lm.height] for lm in landmarks]).reshape(-1, 3)))
-    lm_cloud.colors = o3d.utility.Vector3dVector(np.array([label_colour(lm.label) for lm in landmarks]).reshape(-1, 3) / 255.0)
+    lm_points = np.array([[*lm.position, lm.height] for lm in landmarks], dtype=float).reshape(-1, 3)
+    lm_colours = np.array([label_colour(lm.label) for lm in landmarks], dtype=float).reshape(-1, 3) / 255.0
     with atomic_directory(out, MAP, [run.path, sequence.path]) as tmp:
-        for name, pc in (("map.ply", cloud), ("landmarks.ply", lm_cloud)):
-            if not o3d.io.write_point_cloud(str(tmp / name), pc):
-                raise InputError(f"{out / name}: open3d could not write the point cloud")
+        write_ply(tmp / "map.ply", np.asarray(cloud.points), np.asarray(cloud.colors))
+        write_ply(tmp / "landmarks.ply", lm_points, lm_colours)
         (tmp / "map.json").write_text(to_json(summary))
     return MapResult(trajectory, landmarks, len(cloud.points), len(picked), errors, summary)
 

@@ -138,11 +138,18 @@ def export_rerun(run: Run, sequence: Sequence, out: Path, every: int = 1, progre
         # The application id is what RECORDING recognises a recording of ours by.
         rec = rr.RecordingStream(RERUN_APPLICATION_ID, batcher_config=BATCHER)
         try:
-            rec.save(tmp, default_blueprint=blueprint(_trajectory_names(run)))
+            # Encoded in memory and written by Python, not by rerun's file sink: on a full disk that sink's
+            # thread died with lines of its own, and the flush raised or blocked, deaf to SIGTERM. The
+            # recording is read once, whole (a stream read in pieces holds a manifest per piece).
+            stream = rr.binary_stream(recording=rec)
+            rec.send_blueprint(blueprint(_trajectory_names(run)), make_active=False, make_default=True)
             logged = _Recorder(rec, run, sequence).log(every, progress)
             rec.flush()
+            data = stream.read() or b""
         finally:
             rec.disconnect()
+        with open(tmp, "wb") as f:
+            f.write(data)
     return {"frames_logged": logged, "frames": len(run.records), "bytes": out.stat().st_size}
 
 

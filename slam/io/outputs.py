@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import signal
 import tempfile
@@ -90,12 +91,18 @@ def output_kind_of(path: Path) -> tuple[str | None, str | None]:
             return None, None
         if not isinstance(kind, str) or not kind:
             return None, None
-        foreign = sorted(_files_under(path) - written - {OUTPUT_MARKER})
+        foreign = sorted(f for f in _files_under(path) - written - {OUTPUT_MARKER} if not _own_file(path / f))
         return kind, foreign[0] if foreign else None
     for kind in list(OUTPUT_KINDS.values()):
         if kind.legacy and all((path / name).exists() for name in kind.legacy):
             return kind.name, None
     return None, None
+
+
+def _own_file(path: Path) -> bool:
+    """A file slamscope wrote as an output of its own (e.g. a corrected.txt that `correct` put in a run
+    folder): recognised by its kind's start."""
+    return any(k.is_file and k.recognise is not None and k.recognise(path) for k in list(OUTPUT_KINDS.values()))
 
 
 def _resolved(path: str | Path) -> Path:
@@ -121,6 +128,9 @@ def check_output(path: str | Path, kind: OutputKind, inputs: Iterable[str | Path
             raise InputError(f"{given}: lies inside the input {inp}; expected an output path outside it")
     if given.is_symlink() and not given.exists():
         raise InputError(f"{given}: is a dangling link; expected a new path, an empty folder or {kind.what}")
+    if given.exists() and os.path.ismount(out):
+        raise InputError(f"{given}: is a mount point, which cannot be replaced; expected a new path inside it "
+                         f"(e.g. {given / 'out'})")
     if not given.exists():
         parent = out.parent
         while not parent.exists():
@@ -131,7 +141,10 @@ def check_output(path: str | Path, kind: OutputKind, inputs: Iterable[str | Path
     if kind.is_file:
         if given.is_dir():
             raise InputError(f"{given}: is a folder; expected a file path for {kind.what}")
-        if kind.recognise is None or not kind.recognise(given):
+        if kind.recognise is None:
+            raise InputError(f"{given}: already exists; slamscope never replaces {kind.what}, even one it wrote; "
+                             "expected a new path")
+        if not kind.recognise(given):
             raise InputError(f"{given}: already exists and is not {kind.what} written by slamscope; "
                              "expected a new path (slamscope replaces only its own earlier output)")
         return
@@ -166,12 +179,58 @@ def _interrupts_deferred() -> Iterator[None]:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True  # another user's process (or not a pid at all): not ours to judge
+    return True
+
+
+def clean_stale(path: Path) -> None:
+    """What a process that died while writing `path` left beside it (a SIGKILL gives it no chance to
+    clean up): its `.NAME.partial-PID-*` temporaries are removed, and a `.NAME.old-PID` (the earlier
+    output, moved aside for the swap) is put back where `path` is missing, else removed."""
+    prefix = f".{path.name}."
+    try:
+        siblings = [e for e in path.parent.iterdir() if e.name.startswith(prefix)]
+    except OSError:
+        return
+    for entry in siblings:
+        found = re.fullmatch(r"(partial|old)-(\d+)(-.*)?", entry.name[len(prefix):])
+        if found is None or int(found[2]) == os.getpid() or _alive(int(found[2])):
+            continue
+        with contextlib.suppress(OSError):
+            if found[1] == "old" and not os.path.lexists(path):
+                os.replace(entry, path)
+            elif entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+
+
+def _partial_prefix(path: Path, kind: str = "partial") -> str:
+    """A temporary sibling's name: hidden, after `path`, with this process's id (clean_stale reads it)."""
+    return f".{path.name}.{kind}-{os.getpid()}-"
+
+
+def write_error(error: BaseException, path: Path) -> BaseException:
+    """An OSError met while writing `path` (a full disk, a folder gone) as one InputError naming `path`,
+    not the temporary file it struck; anything else as it was."""
+    if not isinstance(error, OSError):
+        return error
+    return InputError(f"{path}: cannot be written ({error.strerror or error}); nothing was written there")
+
+
 def temporary_sibling(path: Path, kind: str = "partial") -> Path:
     """A new empty folder beside `path` (hidden, named after it) with the permissions an ordinary
     mkdir would give (mkdtemp's are owner-only); a folder that cannot be written is one InputError."""
     _writable_parent(path)
+    clean_stale(path)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{kind}-", dir=path.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=_partial_prefix(path, kind), dir=path.parent))
     except OSError as e:
         raise InputError(f"{path}: cannot write in {path.parent} ({e.strerror})") from None
     tmp.chmod(0o777 & ~_UMASK)
@@ -189,8 +248,9 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     """Write a file atomically: a temporary file beside it, then a rename."""
     path = Path(path)
     _writable_parent(path)
+    clean_stale(path)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=_partial_prefix(path), dir=path.parent)
     except OSError as e:
         raise InputError(f"{path}: cannot write in {path.parent} ({e.strerror})") from None
     try:
@@ -200,10 +260,10 @@ def atomic_write_text(path: str | Path, text: str) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        raise
+        raise write_error(e, path) from None
 
 
 @contextlib.contextmanager
@@ -212,9 +272,10 @@ def atomic_output_file(path: str | Path, kind: OutputKind, inputs: Iterable[str 
     the caller fills, and renamed into place only on success."""
     inputs = list(inputs)
     check_output(path, kind, inputs)
-    path = Path(path)
+    path = _resolved(path)  # a link to an earlier output: that output is replaced, the link stays
     _writable_parent(path)
-    tmp = path.parent / f".{path.name}.partial-{os.getpid()}"
+    clean_stale(path)
+    tmp = path.parent / f"{_partial_prefix(path)}file"
     try:
         tmp.touch()
     except OSError as e:
@@ -225,6 +286,8 @@ def atomic_output_file(path: str | Path, kind: OutputKind, inputs: Iterable[str 
             check_output(path, kind, inputs)
             os.replace(tmp, path)
             completed_outputs.append(path)
+    except OSError as e:
+        raise write_error(e, path) from None
     finally:
         tmp.unlink(missing_ok=True)
 
@@ -242,15 +305,15 @@ def atomic_directory(path: str | Path, kind: OutputKind, inputs: Iterable[str | 
     on any error the temporary folder is removed and an existing `path` is left untouched."""
     inputs = list(inputs)
     check_output(path, kind, inputs)
-    path = Path(path).absolute()
+    path = _resolved(path)  # a link to an earlier output or an empty folder: that is replaced, the link stays
     tmp = temporary_sibling(path)
     try:
         yield tmp
         marker = {"kind": "slamscope-output", "output": kind.name, "schema": 1, "files": sorted(_files_under(tmp))}
         (tmp / OUTPUT_MARKER).write_text(json.dumps(marker) + "\n")
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        raise write_error(e, path) from None
     with _interrupts_deferred():
         try:
             check_output(path, kind, inputs)  # again: something may have appeared there meanwhile
@@ -260,7 +323,7 @@ def atomic_directory(path: str | Path, kind: OutputKind, inputs: Iterable[str | 
         old = None
         if path.exists():
             old = path.parent / f".{path.name}.old-{os.getpid()}"
-            os.replace(path, old)
+            os.replace(path, old)  # a mount point refuses (EBUSY): check_output refused it already
         os.replace(tmp, path)
         completed_outputs.append(path)
     if old is not None:

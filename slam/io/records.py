@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from slam.core.types import Association, Cluster, Detection, FrameRecord, Observation
-from slam.io.outputs import temporary_sibling
+from slam.io.outputs import temporary_sibling, write_error
 
 
 def save_records(records: list[FrameRecord], folder: Path) -> None:
@@ -31,9 +31,9 @@ def save_records(records: list[FrameRecord], folder: Path) -> None:
         if folder.exists():
             shutil.rmtree(folder)
         os.replace(tmp, folder)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        raise write_error(e, folder) from None
 
 
 def load_records(folder: Path) -> list[FrameRecord]:

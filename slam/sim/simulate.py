@@ -121,8 +121,12 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: Progress =
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), image, PNG_FAST):
-        raise OSError(f"{path}: OpenCV could not write the image")
+    """Encoded in memory, written by Python: a full disk is one OSError, where cv2.imwrite's libpng
+    printed lines of its own and returned False."""
+    ok, data = cv2.imencode(".png", image, PNG_FAST)
+    if not ok:
+        raise OSError(f"{path}: OpenCV could not encode the image")
+    path.write_bytes(data.tobytes())
 
 
 class SimulatedSequence:
