@@ -40,8 +40,10 @@ def main(argv: list[str] | None = None) -> int:
             done = ", ".join(str(p) for p in completed_outputs)
             sys.stderr.write(f"slamscope: interrupted after the output was complete: {done} is complete\n")
             return 0
-        sys.stderr.write(f"slamscope: {'terminated' if isinstance(e, Terminated) else 'interrupted'}; nothing was written\n")
-        return 143 if isinstance(e, Terminated) else 130
+        # A library may catch the Terminated and raise an interrupt of its own (Ray Tune does): the flag tells.
+        terminated = isinstance(e, Terminated) or Terminated.received
+        sys.stderr.write(f"slamscope: {'terminated' if terminated else 'interrupted'}; nothing was written\n")
+        return 143 if terminated else 130
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
@@ -50,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C so that a half-built output is removed on the way out (the default
     action would end the process where it stands and leave the temporary folder behind)."""
+
+    received = False  # set by the handler, whatever becomes of the exception
 
 
 def _terminate_as_interrupt():
@@ -60,6 +64,7 @@ def _terminate_as_interrupt():
         return None
 
     def raise_terminated(signum, frame):
+        Terminated.received = True
         raise Terminated
 
     return signal.signal(signal.SIGTERM, raise_terminated)

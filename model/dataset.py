@@ -139,6 +139,8 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
             for pair in pool.imap(simulate_pair, jobs):
                 pairs.append(pair)
                 advance()
+            pool.close()  # and joined: a pool only terminated leaves semaphores the resource tracker warns of
+            pool.join()
     write_dataset(out, pairs, {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames,
                                "seed": seed, "trajectory_from": trajectory_from, "preset": preset,
                                "render_step": render_step}, inputs)
@@ -151,11 +153,9 @@ def ray_pairs(jobs: list[dict], address: str, progress: Progress = TERMINAL) -> 
     slamscope installed, and any world or trajectory file at the same path."""
     import ray
 
-    started = not ray.is_initialized()
-    if started:
-        # Only a new local Ray takes start-up options; an existing cluster refuses them.
-        ray.init(address=address, log_to_driver=progress.bar, **({"include_dashboard": False} if address == "local" else {}))
-    try:
+    from model.cluster import ray_session
+
+    with ray_session(address, log_to_driver=progress.bar, include_dashboard=False):
         task = ray.remote(num_cpus=1)(simulate_pair)
         refs = [task.remote(job) for job in jobs]
         order = {ref: k for k, ref in enumerate(refs)}
@@ -170,9 +170,6 @@ def ray_pairs(jobs: list[dict], address: str, progress: Progress = TERMINAL) -> 
                     raise (e.cause if isinstance(e.cause, InputError) else e) from None
                 advance()
         return [done[k] for k in range(len(jobs))]
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def write_dataset(out: Path, pairs: list[TrajectoryPair], meta: dict, inputs: list[str | Path] | None = None) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from model.cluster import checked_address, ray_session
 from model.dataset import TrajectoryPair
 from model.settings import Trained, TrainSettings
 from model.windows import ENCODINGS
@@ -192,6 +193,7 @@ def run_search(dataset: Path, out: Path, grid: Grid, s: SearchSettings, address:
     """Every configuration of `grid` as a Ray Tune trial; ranked tables written to `out`."""
     from model.dataset import load_dataset
 
+    checked_address(address)  # before the dataset is read
     pairs = load_dataset(dataset)
     if not pairs:
         raise InputError(f"{dataset}: the dataset has no trajectories")
@@ -207,14 +209,8 @@ def _run_search(dataset: Path, out: Path, pairs: list, split: tuple, grid: Grid,
     from ray import tune
 
     train_p, val_p, test_p = split
-    started = not ray.is_initialized()
-    if started:
-        if address:
-            ray.init(address=address)
-        else:
-            ray.init(num_cpus=_cpus(), include_dashboard=False, log_to_driver=verbose > 0)
-    wall = time.monotonic()
-    try:
+    with ray_session(address, num_cpus=_cpus(), include_dashboard=False, log_to_driver=verbose > 0):
+        wall = time.monotonic()
         space = {"kind": tune.grid_search(list(grid.kinds)), "units": tune.grid_search(list(grid.units)),
                  "window": tune.grid_search(list(grid.windows)), "head": tune.grid_search(list(grid.heads)),
                  "activation": tune.grid_search(list(grid.activations))}
@@ -225,9 +221,6 @@ def _run_search(dataset: Path, out: Path, pairs: list, split: tuple, grid: Grid,
                            run_config=tune.RunConfig(name=TRIALS_FOLDER, storage_path=str(out), verbose=verbose))
         grid_results = tuner.fit()
         cluster = {k: v for k, v in ray.cluster_resources().items() if k in ("CPU", "GPU")}
-    finally:
-        if started:
-            ray.shutdown()
     rows, failed = [], []
     for r in grid_results:
         cfg = {k: r.config[k] for k in ("kind", "units", "window", "head", "activation")}
