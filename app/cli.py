@@ -45,7 +45,13 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"slamscope: {'terminated' if terminated else 'interrupted'}; nothing was written\n")
         return 143 if terminated else 130
     finally:
-        if previous is not None:
+        if argv is None and previous is not None:
+            # The program's end: whatever the command did is done (an output complete, or removed), so a
+            # signal landing while the interpreter shuts down (seconds, with torch and open3d) changes
+            # nothing and must not end it with 130 or 143 and no word.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        elif previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
 

@@ -8,8 +8,9 @@ overwritten. The sequence is a path (relative paths are taken from the session f
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from app.state import AppState, Bookmark
@@ -18,6 +19,7 @@ from slam.core.checks import is_int, quoted
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
 from slam.io.outputs import atomic_write_text
+from slam.io.runfolder import stored_path
 from slam.limits import check_settings, is_schema, settings_error
 from slam.presets import PRESETS
 
@@ -90,7 +92,20 @@ def read_session(path: str | Path) -> Session:
     if not isinstance(session.layers, dict) or not all(isinstance(v, bool) for v in session.layers.values()):
         raise bad("layers", "an object of layer names and true or false", session.layers)
     _check_pin(session.pin, bad)
+    session.model = _model_from(path.parent, session.model)
     return session
+
+
+def _model_from(folder: Path, model: str) -> str:
+    """A session's model: a shipped model's name or "none" as it is; a checkpoint's path as the session
+    stores it (relative: from the session's folder where it is there, else, as sessions written before
+    paths were stored absolute, from the working folder)."""
+    return str(stored_path(folder, model)) if _is_checkpoint_path(model) else model
+
+
+def _is_checkpoint_path(model: str) -> bool:
+    """Whether a model names a checkpoint by its path (model.shipped.model_path's rule), not by a name."""
+    return model != "none" and bool(Path(model).suffix or "/" in model)
 
 
 def _check_pin(pin: object, bad: Callable[[str, str, object], InputError]) -> None:
@@ -144,8 +159,12 @@ def check_writable(path: Path) -> None:
 
 
 def write_session(session: Session, path: str | Path) -> None:
+    """The session as JSON at `path`, atomically; a checkpoint's path stored absolute (a path relative to
+    the working folder would not open from another)."""
     path = Path(path)
     check_writable(path)
+    if _is_checkpoint_path(session.model) and not Path(session.model).is_absolute():
+        session = replace(session, model=os.path.abspath(session.model))
     atomic_write_text(path, json.dumps(session.as_dict(), indent=1) + "\n")
 
 

@@ -23,10 +23,10 @@ from slam.core.types import FrontEnd, Landmark, Solution
 from slam.eval.metrics import aligned_poses, landmark_object_distances, mean_error, planar_alignment, position_errors
 from slam.eval.report import alignment_for
 from slam.io.cache import default_cache_dir
-from slam.io.runfolder import sequence_location
+from slam.io.runfolder import is_run_folder, sequence_location, stored_path
 from slam.live import LiveFrontEnd
 from slam.mapping import reproject_landmarks
-from slam.pipeline import RunSettings, frontend_for, open_run_sequence, run_settings_from_dict
+from slam.pipeline import RunSettings, frontend_for, open_run_sequence, run_settings_from_dict, stored_run_settings
 
 if TYPE_CHECKING:  # torch is imported only when a model is used
     from model.settings import Trained
@@ -123,15 +123,14 @@ class AppState:
         """A sequence (folder, archive or bag) or a run folder (its settings and sequence); `progress` hears
         the front-end's."""
         from slam.io.formats import read_json
-        from slam.pipeline import run_settings_from_dict
 
         path = Path(path)
-        if (path / "settings.json").exists() and (path / "estimate.txt").exists():
+        if is_run_folder(path):
             saved = read_json(path / "settings.json")
-            if "sequence" not in saved:
+            if not isinstance(saved.get("sequence"), str):
                 raise InputError(f"{path / 'settings.json'}: expected the run's 'sequence'")
-            settings = run_settings_from_dict(saved, path / "settings.json")
-            path = Path(saved["sequence"])
+            settings = stored_run_settings(path, saved)
+            path = stored_path(path, saved["sequence"])
             if not path.exists():
                 raise InputError(f"{path}: the run's sequence is not there any more")
         settings = settings or RunSettings()

@@ -20,6 +20,7 @@ import math
 import multiprocessing
 import os
 import threading
+import time
 from collections import deque
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import closing
@@ -56,8 +57,21 @@ def helper() -> ProcessPoolExecutor | None:
         return None
     with _helper_lock:
         if _helper is None:
-            _helper = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            _helper = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_ends_with,
+                                          initargs=(os.getpid(),))
         return _helper
+
+
+def _ends_with(parent: int) -> None:
+    """The helper's initializer: a thread that ends the helper once the process that started it is gone. A
+    SIGKILL of the app gives the app no way to say so, and the helper (some 260 MB) outlived it, holding
+    its terminal's pipes."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
 @dataclass

@@ -4,6 +4,7 @@ folder. The stages (slam.frontend, slam.backend) and the report (slam.eval) know
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from slam.frontend.frontend import run_frontend
 from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.frontend.yolo import YoloSettings
 from slam.io.cache import default_cache_dir
-from slam.io.runfolder import Run, write_run_folder
+from slam.io.runfolder import Run, stored_path, write_run_folder
 from slam.io.sources import open_sequence
 from slam.limits import check_settings, settings_error
 from slam.presets import PAPER_BACKEND, PAPER_DETECTOR, check_preset
@@ -135,22 +136,35 @@ def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out
     if why:
         warnings = [*(warnings or []), warn(why)]
     metrics = run_metrics(solution, sequence, align, timing, odometry_source, warnings)
-    write_run_folder(out, solution, sequence, {**asdict(settings), **solution.settings}, metrics)
+    stored = asdict(settings)
+    if settings.camera_file is not None:  # absolute, as the sequence: the run opens from any working folder
+        stored["camera_file"] = os.path.abspath(settings.camera_file)
+    write_run_folder(out, solution, sequence, {**stored, **solution.settings}, metrics)
     return metrics
 
 
 def run_sequence(run: Run, override: Path | None = None) -> Sequence:
     """The sequence a run folder was made from (its settings.json), or `override` where it has moved,
     read as the run's settings say and checked against the run's own data (Run.check_sequence)."""
+    folder = run.path or Path.cwd()
     if override is None:
         where = run.settings.get("sequence")
-        if not where or not Path(where).exists():
+        if not isinstance(where, str) or not where or not stored_path(folder, where).exists():
             raise InputError(f"{run.path}: its sequence {where!r} is not there (moved, or simulated in memory); "
                              "pass --sequence PATH")
-        override = Path(where)
-    sequence = open_run_sequence(override, run_settings_from_dict(run.settings, run.where + "/settings.json"))
+        override = stored_path(folder, where)
+    sequence = open_run_sequence(override, stored_run_settings(folder, run.settings))
     run.check_sequence(sequence, override)
     return sequence
+
+
+def stored_run_settings(folder: Path, saved: dict) -> RunSettings:
+    """The settings a run folder's settings.json holds (`saved`), checked, its camera file's path taken as
+    the file stores it (slam.io.runfolder.stored_path)."""
+    settings = run_settings_from_dict(saved, folder / "settings.json")
+    if settings.camera_file is not None:
+        settings.camera_file = stored_path(folder, str(settings.camera_file))
+    return settings
 
 
 def apply_run_preset(settings: RunSettings, name: str) -> RunSettings:

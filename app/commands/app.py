@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import errno
 from collections.abc import Callable
 from pathlib import Path
 
 from app.argtypes import PORT, ZERO_OR_MORE, integer
-from slam.core.errors import InputError
+from slam.core.errors import InputError, warn
 from slam.core.progress import Progress
 
 
@@ -15,8 +16,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("app", help="the debugger in the browser: step through a sequence, tune live, save sessions")
     p.add_argument("target", nargs="?", type=Path,
                    help="a sequence (folder, .tgz, bag), a run folder or a session .json; default: the built-in demo")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: loopback only)")
-    p.add_argument("--port", type=PORT, default=8080)
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default: loopback only; another "
+                   "needs --allow-remote)")
+    p.add_argument("--allow-remote", action="store_true", help="serve on a --host beyond loopback: the page has no "
+                   "access control (docs/safety.md: an SSH tunnel is the safe way to share it)")
+    p.add_argument("--port", type=PORT, default=8080, help="port to listen on (refused when busy; 0: any free one)")
+    p.add_argument("--exports", type=Path, metavar="DIR", help="the folder the page may save sessions and recordings in "
+                   "and open files from, beside the session's and the run's folders (default: this folder)")
     p.add_argument("--model", help="correction model: a shipped model's name or a checkpoint")
     p.add_argument("--compare", type=Path, metavar="RUN_B",
                    help="a run folder of the same sequence ('slamscope run --out'), shown as B beside the target (A)")
@@ -30,15 +36,10 @@ def run(args: argparse.Namespace) -> int:
     """Refuse bad input first (one line, before the server starts); then the server, whose page answers
     at once and shows the preparation (the demo's simulation on first use, the front-end) until the
     viewer takes the page over."""
-    import time
-
-    from model.correction import load_model
-
     from app.session import checked_session
-    from app.viewer import open_server, serve, server_url
-    from app.viewer.gui import PreparationGui
-    from slam.core.progress import Progress
+    from app.viewer import server_url
 
+    remote = _checked_host(args.host, args.allow_remote)
     if args.model:
         from model.correction import load_model
 
@@ -47,7 +48,6 @@ def run(args: argparse.Namespace) -> int:
         from slam.io.runfolder import open_run
 
         _compare(lambda: open_run(args.compare))  # not a run folder: refused before A's front-end runs
-    session_file, layers = None, None
     if args.target is None:
         kind, what, frames = "demo", f"the built-in paper-room demo ({args.demo_frames} frames)", args.demo_frames
     elif args.target.suffix == ".json" and args.target.is_file():
@@ -57,20 +57,39 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{args.target}: no such sequence, run folder or session")
     else:
         kind, what, frames = "path", str(args.target), None
-    try:
-        server = open_server(args.host, args.port)
-    except OSError as e:
-        raise InputError(f"cannot listen on {args.host}:{args.port} ({e.strerror or e})") from None
+    reach = _reach(args, session_file=args.target if kind == "session" else None)
+    server = _listening(args.host, args.port)
     url = server_url(server)
+    if remote:
+        shown = f"[{args.host}]" if ":" in args.host else args.host
+        warn(f"serving on {shown}:{server.get_port()}, open to anyone who can reach this machine: viser has no "
+             f"access control (no login, no TLS), and the page can save and open files under {reach.describe()}; "
+             f"the safe way to share it is loopback and an SSH tunnel (ssh -L {server.get_port()}:127.0.0.1:"
+             f"{server.get_port()} THIS_HOST; docs/safety.md)")
     print(f"slamscope app: open {url} in a browser (it shows the preparation until the debugger is ready; "
-          "Ctrl-C stops)", flush=True)
+          f"Ctrl-C stops); the page may save and open files under {reach.describe()}", flush=True)
+    try:
+        return _serve(args, kind, what, frames, server, url, reach)
+    except KeyboardInterrupt:  # Ctrl-C (or SIGTERM) is how the app stops: nothing it wrote is in question
+        _quiet_threads()
+        print("slamscope app: stopped", flush=True)
+        return 0
+
+
+def _serve(args: argparse.Namespace, kind: str, what: str, frames: int | None, server, url: str, reach) -> int:
+    import time
+
+    from app.viewer import serve
+    from app.viewer.gui import PreparationGui
+    from slam.core.progress import Progress
+
     viewer = None
     try:
         preparing = PreparationGui(server, what, frames)
         t0 = time.perf_counter()
         state, source, session_file, layers = _prepared(args, kind, Progress(preparing.show, bar=True))
         preparing.show("opening the viewer", 0.0)
-        viewer = serve(state, source, args.host, args.port, session_file, layers, server)
+        viewer = serve(state, source, args.host, args.port, session_file, layers, server, reach)
         took = preparing.timings()
         preparing.done()
         print(f"slamscope app: ready at {url} ({state.frames} frames, prepared in {time.perf_counter() - t0:.1f} s: "
@@ -84,6 +103,67 @@ def run(args: argparse.Namespace) -> int:
         else:
             server.stop()
     return 0
+
+
+def _reach(args: argparse.Namespace, session_file: Path | None):
+    """The folders the page may use: --exports (else the working folder), the session's, the run's."""
+    from app.viewer.reach import Reach
+    from slam.io.runfolder import is_run_folder
+
+    if args.exports is not None and not args.exports.is_dir():
+        raise InputError(f"--exports {args.exports}: no such folder; expected the folder the page may use")
+    run = args.target if args.target is not None and is_run_folder(args.target) else None
+    return Reach.of(args.exports or Path.cwd(), session_file.parent if session_file else None, run)
+
+
+def _checked_host(host: str, allow_remote: bool) -> bool:
+    """Whether `host` serves beyond this machine (refused without --allow-remote); '' (an unset $HOST,
+    say) would listen on every interface while looking like the default, so it is refused."""
+    import ipaddress
+
+    if not host.strip():
+        raise InputError("--host '': expected an address to listen on (default 127.0.0.1: this machine only)")
+    try:
+        loopback = ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback and not allow_remote:
+        raise InputError(f"--host {host}: serves beyond this machine, and the page has no access control; give "
+                         "--allow-remote to do so anyway, or share it through an SSH tunnel (docs/safety.md)")
+    return not loopback
+
+
+def _listening(host: str, port: int):
+    """The server on exactly `port` (viser moves to the next free port by itself: a busy one is refused)."""
+    import socket
+
+    from app.viewer import open_server
+
+    busy = InputError(f"--port {port}: already in use on {host}; expected a free port (or --port 0: any free one)")
+    if port:  # tried first, so that viser does not announce the port it would have moved to
+        try:
+            with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                probe.bind((host.strip("[]"), port))
+        except OSError as e:
+            if e.errno == errno.EADDRINUSE:
+                raise busy from None
+    try:
+        server = open_server(host.strip("[]"), port)
+    except OSError as e:
+        raise InputError(f"cannot listen on {host}:{port} ({e.strerror or e})") from None
+    if port and server.get_port() != port:  # taken between the probe and now
+        server.stop()
+        raise busy
+    return server
+
+
+def _quiet_threads() -> None:
+    """Background threads (the re-solve, the live front-end's pass) that a stop cuts short may fail as the
+    interpreter shuts down (RuntimeError: cannot schedule new futures): not worth a traceback."""
+    import threading
+
+    threading.excepthook = lambda args: None
 
 
 def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:

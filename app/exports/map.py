@@ -43,7 +43,6 @@ def _corrected_poses(run: Run, model: str | Path | None, world: str) -> tuple[np
     they came from."""
     from model.checkpoint import load_checkpoint
     from model.correction import correct_run
-
     from model.shipped import model_path
 
     try:

@@ -25,6 +25,7 @@ from app.state import AppState, Bookmark
 from app.tuning import Tuning
 from app.viewer.gui import NAVIGATION, ViewerGui
 from app.viewer.panels import correction_line
+from app.viewer.reach import Reach
 from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
 from app.viewer.workers import LatestWorker, Player
 from slam.core.errors import InputError
@@ -35,10 +36,12 @@ from slam.io.runfolder import Run
 class Viewer:
     def __init__(self, state: AppState, source: str | dict, host: str = "127.0.0.1", port: int = 8080,
                  session_file: Path | None = None, layers: dict | None = None,
-                 server: viser.ViserServer | None = None) -> None:
+                 server: viser.ViserServer | None = None, reach: Reach | None = None) -> None:
         self.state = state
         self.source = source  # what was opened (a path, or the demo's spec), saved in sessions
         self.session_file = session_file
+        # Every path the page types goes through it (by default: the working folder and the session's).
+        self.reach = reach or Reach.of(Path.cwd(), session_file.parent if session_file else None)
         self.lock = threading.RLock()
         self.layers = {k: k not in OFF_BY_DEFAULT for k in LAYERS} | (layers or {})
         self.server = server or open_server(host, port)
@@ -128,7 +131,7 @@ class Viewer:
             return False
         try:
             with self.lock:
-                self.state.compare_run(path)
+                self.state.compare_run(self.reach.path(path, "run folder"))
                 self._show_ab()
         except InputError as e:
             self.gui.ab_status.content = f"**not compared:** {e}"
@@ -157,7 +160,11 @@ class Viewer:
         self._update_correction()
 
     def choose_model(self, name: str) -> None:
+        from model.shipped import shipped_models
+
         try:
+            if name not in ("none", *shipped_models()):  # a checkpoint's path: only under the page's folders
+                name = str(self.reach.path(name, "checkpoint"))
             with self.lock:
                 self.state.set_model(name)
             self._update_correction()
@@ -167,6 +174,7 @@ class Viewer:
 
     def save_session(self, path: Path) -> Session | None:
         try:
+            path = self.reach.path(path, "session file")
             with self.lock:
                 session = session_of(self.state, self.source, self.layers)
                 write_session(session, path)
@@ -182,6 +190,7 @@ class Viewer:
 
         self.gui.file_status.content = f"_opening {path}…_"
         try:
+            path = self.reach.path(path, "session file")
             state, session = open_session(path, cache_dir=self.state.cache_dir)
         except (InputError, OSError) as e:
             self.gui.file_status.content = f"**not opened:** {e}"
@@ -203,6 +212,7 @@ class Viewer:
 
     def export_rerun(self, path: Path) -> dict | None:
         try:
+            path = self.reach.path(path, "rerun file")
             with self.lock:
                 info = export_state_rerun(self.state, path)
             self.gui.file_status.content = f"wrote {path} ({info['frames_logged']} frames, {info['bytes'] / 1e6:.1f} MB)"
@@ -268,14 +278,15 @@ def open_server(host: str, port: int) -> viser.ViserServer:
 
 
 def server_url(server: viser.ViserServer) -> str:
-    """The address to open (loopback for a server on every interface)."""
-    host = server.get_host()
-    return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{server.get_port()}"
+    """The address to open on this machine (loopback for a server on every interface; an IPv6 address
+    in brackets)."""
+    host = {"0.0.0.0": "127.0.0.1", "": "127.0.0.1", "::": "::1"}.get(server.get_host(), server.get_host())
+    return f"http://{f'[{host}]' if ':' in host else host}:{server.get_port()}"
 
 
 def serve(state: AppState, source: str | dict, host: str, port: int, session_file: Path | None = None,
-          layers: dict | None = None, server: viser.ViserServer | None = None) -> Viewer:
-    viewer = Viewer(state, source, host, port, session_file, layers, server)
+          layers: dict | None = None, server: viser.ViserServer | None = None, reach: Reach | None = None) -> Viewer:
+    viewer = Viewer(state, source, host, port, session_file, layers, server, reach)
     viewer.gui.show_ate(state)
     viewer.gui.show_bookmarks(state)
     viewer._update_correction()

@@ -4,6 +4,7 @@ pose_covariances.npy, settings.json and metrics.json."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -125,6 +126,11 @@ def _pose(p: np.ndarray) -> str:
     return f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})"
 
 
+def is_run_folder(path: str | Path) -> bool:
+    """Whether `path` looks like a run folder (what the app opens as one; open_run checks the rest)."""
+    return (Path(path) / "settings.json").is_file() and (Path(path) / "estimate.txt").is_file()
+
+
 def open_run(path: str | Path) -> Run:
     path = Path(path)
     if not path.is_dir():
@@ -162,8 +168,19 @@ def poses_at_frames(traj: TumTrajectory, stamps: np.ndarray) -> np.ndarray:
 
 
 def sequence_location(sequence: Sequence) -> str:
-    """What a run folder records as its sequence: where it was read from, else its name."""
-    return str(sequence.path if sequence.path is not None else sequence.name)
+    """What a run folder records as its sequence: where it was read from (absolute, so that the run opens
+    from any working folder), else its name."""
+    return os.path.abspath(sequence.path) if sequence.path is not None else sequence.name
+
+
+def stored_path(folder: Path, value: str) -> Path:
+    """A path a file in `folder` holds (a run's settings.json, a session): absolute as it is; a relative
+    one from `folder` where it is there, else from the working folder (what runs wrote before they
+    stored absolute paths: they open from where they were made, as they always did)."""
+    path = Path(value).expanduser()
+    if path.is_absolute() or not (folder / path).exists():
+        return path
+    return folder / path
 
 
 def solution_trajectories(solution: Solution) -> dict[str, TumTrajectory]:
