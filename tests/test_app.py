@@ -18,6 +18,7 @@ from app.navigator import changed_association_frames, next_frame, unclustered_fr
 from app.session import open_session, read_session, session_of, write_session
 from app.state import AppState, Bookmark
 from app.tuning import Tuning
+from app.viewer.reach import Reach
 from slam.core.errors import InputError
 from slam.core.progress import SILENT
 
@@ -135,7 +136,7 @@ def test_session_round_trip_and_refusals(state: AppState, drift_sequence: Path, 
 def test_viewer_steps_tunes_and_saves(state: AppState, drift_sequence: Path, tmp_path: Path) -> None:
     from app.viewer import serve
 
-    viewer = serve(state, str(drift_sequence), "127.0.0.1", free_port())
+    viewer = serve(state, str(drift_sequence), "127.0.0.1", free_port(), reach=Reach.of(tmp_path))
     try:
         assert viewer.url.startswith("http://127.0.0.1:")
         first = viewer.gui.rgb_image.image.copy()
@@ -376,7 +377,7 @@ def test_the_viewer_pins_compares_and_unpins(state: AppState, drift_sequence: Pa
                                              tmp_path: Path) -> None:
     from app.viewer import serve
 
-    viewer = serve(state, str(drift_sequence), "127.0.0.1", free_port())
+    viewer = serve(state, str(drift_sequence), "127.0.0.1", free_port(), reach=Reach.of(tmp_path, drift_run[0]))
     try:
         assert not viewer.scene.nodes["pinned"][0].visible and "nothing pinned" in viewer.gui.ab_status.content
         assert not viewer.compare_run("") and "give a run folder" in viewer.gui.ab_status.content

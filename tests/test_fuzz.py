@@ -3,17 +3,21 @@ InputError (one line naming the file) or a result, never another exception.
 
 Readers: rgb.txt / depth.txt (slam.fileio.read_file_list), groundtruth.txt / odometry.txt
 (slam.fileio.read_tum_trajectory), a whole TUM folder's lists as slam.sources opens them (the
-rgb/depth association, the ground truth and odometry at the frames), world JSON (slam.sim.world),
-session JSON (app.session) and a checkpoint's JSON (model.checkpoint). Derandomised and bounded, so that
+rgb/depth association, the ground truth and odometry at the frames), ORB-SLAM2's associations.txt,
+world JSON (slam.sim.world), session JSON (app.session), a checkpoint's JSON (model.checkpoint),
+camera files (JSON, ORB-SLAM2 YAML, TUM's line), run folders' and sessions' settings (slam.limits)
+and the odometry `correct` reads beside an estimate. Derandomised and bounded, so that
 CI sees the same examples every run and the whole file takes well under a minute.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -26,8 +30,11 @@ from model.checkpoint import load_checkpoint
 from slam.core.errors import InputError
 from slam.core.geometry import camera_poses_from_base, yaw_quat
 from slam.core.trajectory import TumTrajectory
+from slam.io.camera_file import load_camera_file
 from slam.io.formats import format_file_list, format_tum_trajectory, read_file_list, read_tum_trajectory
 from slam.io.sources import open_sequence
+from slam.limits import LIMITS
+from slam.pipeline import RunSettings, run_settings_from_dict
 from slam.sim.world import load_world
 
 REPO = Path(__file__).resolve().parent.parent
@@ -209,3 +216,96 @@ def test_checkpoint_json(scratch: Path, data: st.DataObject) -> None:
     pt.with_suffix(".json").write_bytes(data.draw(hostile(CHECKPOINT.with_suffix(".json").read_bytes(), is_json=True)))
     only_input_errors(lambda: load_checkpoint(pt))
 
+
+
+# -- issue 21: camera files, run folders' and sessions' settings, associations.txt, correct's odometry ----
+
+CAMERA_JSON = json.dumps({"width": 640, "height": 480, "fx": 520.9, "fy": 521.0, "cx": 325.1, "cy": 249.7,
+                          "distortion": [0.23, -0.78, -0.003, 0.0, 0.91], "depth_scale": 5000}).encode()
+CAMERA_YAML = (b"%YAML:1.0\nCamera.fx: 520.9\nCamera.fy: 521.0\nCamera.cx: 325.1\nCamera.cy: 249.7\nCamera.k1: 0.23\n"
+               b"Camera.k2: -0.78\nCamera.p1: -0.003\nCamera.p2: 0.0\nCamera.k3: 0.91\nCamera.width: 640\n"
+               b"Camera.height: 480\nDepthMapFactor: 5000.0\n")
+CAMERA_LINE = b"520.9 521.0 325.1 249.7 0.23 -0.78 -0.003 0.0 0.91\n"
+RUN_SETTINGS = json.dumps(json.loads(json.dumps(asdict(RunSettings()), default=str))).encode()
+
+
+@FUZZ
+@given(data=st.data())
+def test_camera_files(scratch: Path, data: st.DataObject) -> None:
+    name, valid = data.draw(st.sampled_from([("camera.json", CAMERA_JSON), ("camera.yaml", CAMERA_YAML),
+                                             ("camera.txt", CAMERA_LINE)]))
+    path = scratch / name
+    path.write_bytes(data.draw(hostile(valid, is_json=name.endswith(".json"))))
+    try:
+        camera = load_camera_file(path).camera
+    except InputError as e:
+        assert str(e).strip()
+        return
+    # What is accepted is a camera OpenCV and the back-projection can use.
+    assert camera.fx > 0 and camera.fy > 0 and 0 <= camera.cx <= camera.width and 0 <= camera.cy <= camera.height
+    assert len(camera.distortion) in (0, 4, 5, 8, 12, 14) and all(math.isfinite(d) for d in camera.distortion)
+
+
+@FUZZ
+@given(data=st.data())
+def test_run_folder_and_session_settings(scratch: Path, data: st.DataObject) -> None:
+    """settings.json (and a session's "settings", read by the same function): a bad value is one InputError
+    naming the file and the key; what passes makes RunSettings whose every value is within its rule."""
+    path = scratch / "settings.json"
+    path.write_bytes(data.draw(hostile(RUN_SETTINGS, is_json=True)))
+    try:
+        d = json.loads(path.read_text())
+        settings = run_settings_from_dict(d, path)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return  # not JSON: the readers' JSON errors are tested elsewhere
+    except InputError as e:
+        assert str(path) in str(e)
+        return
+    flat = json.loads(json.dumps(asdict(settings), default=str))
+    for key, rule in LIMITS.items():
+        group, _, name = key.partition(".")
+        value = flat[group][name] if name else flat[group]
+        assert rule.holds(value), (key, value)
+
+
+def _associations() -> bytes:
+    rgb = [ln.split() for ln in LISTS["rgb.txt"].decode().splitlines() if not ln.startswith("#")]
+    depth = [ln.split() for ln in LISTS["depth.txt"].decode().splitlines() if not ln.startswith("#")]
+    return "".join(f"{a[0]} {a[1]} {b[0]} {b[1]}\n" for a, b in zip(rgb, depth, strict=True)).encode()
+
+
+ASSOCIATIONS = _associations()
+
+
+@FUZZ
+@given(data=st.data())
+def test_associations_txt(scratch: Path, data: st.DataObject) -> None:
+    folder = scratch / "orbslam"
+    folder.mkdir(exist_ok=True)
+    (folder / "associations.txt").write_bytes(data.draw(hostile(ASSOCIATIONS)))
+    (folder / "groundtruth.txt").write_bytes(LISTS["groundtruth.txt"])
+    try:
+        sequence = open_sequence(folder)
+    except InputError as e:
+        assert str(e).strip()
+        return
+    stamps = np.asarray(sequence.stamps)
+    assert len(stamps) and np.isfinite(stamps).all() and (np.diff(stamps) >= 1e-3).all()  # each frame its own time
+
+
+@settings(FUZZ, max_examples=40)
+@given(data=st.data())
+def test_the_odometry_of_correct(scratch: Path, data: st.DataObject) -> None:
+    from model.correction import correct_file
+
+    estimate, odometry, out = scratch / "estimate.txt", scratch / "odometry.txt", scratch / "corrected.txt"
+    estimate.write_bytes(LISTS["odometry.txt"])
+    odometry.write_bytes(data.draw(hostile(LISTS["odometry.txt"])))
+    out.unlink(missing_ok=True)
+    try:
+        correct_file(estimate, out, "paper-room", odometry)
+    except InputError as e:
+        assert str(e).strip()
+        assert not out.exists()
+        return
+    assert np.isfinite(read_tum_trajectory(out).xyz).all()

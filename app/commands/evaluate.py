@@ -22,14 +22,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from slam.eval.metrics import ate, rpe
     from slam.io.formats import read_tum_trajectory
 
     gt, est = read_tum_trajectory(args.ground_truth), read_tum_trajectory(args.estimate)
     try:
-        a = ate(gt.stamps, gt.xyz, est.stamps, est.xyz, args.align, args.t_max_diff)
-        r = rpe(gt.stamps, gt.xyz, gt.quat, est.stamps, est.xyz, est.quat, args.rpe_delta, args.t_max_diff)
-    except ValueError as e:
+        # Positions so large that their squares overflow give numpy's warnings and inf or nan statistics:
+        # one line instead.
+        with np.errstate(over="raise", invalid="raise"):
+            a = ate(gt.stamps, gt.xyz, est.stamps, est.xyz, args.align, args.t_max_diff)
+            r = rpe(gt.stamps, gt.xyz, gt.quat, est.stamps, est.xyz, est.quat, args.rpe_delta, args.t_max_diff)
+    except FloatingPointError as e:
+        raise InputError(f"{args.ground_truth} vs {args.estimate}: positions too large to compute with ({e}); "
+                         "expected metres") from None
+    except (ValueError, np.linalg.LinAlgError) as e:
         raise InputError(f"{args.ground_truth} vs {args.estimate}: {e}") from None
     if args.json:
         print(json.dumps({"ate": a.summary(), "rpe": {"delta_frames": args.rpe_delta, **r.summary()},

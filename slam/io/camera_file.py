@@ -69,7 +69,7 @@ def load_camera_file(path: Path) -> CameraFile:
 
 # The distortion models OpenCV takes: k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]].
 DISTORTION_COUNTS = (0, 4, 5, 8, 12, 14)
-_SIZE = Range(1, 100_000, whole=True, what="a whole number of pixels from 1 to 100000")
+_SIZE = Range(1, 10_000, whole=True, what="a whole number of pixels from 1 to 10000")
 _FOCAL = Range(0.0, 1e5, lo_open=True, what="a focal length in pixels above 0 (at most 100000)")
 
 
