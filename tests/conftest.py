@@ -138,3 +138,16 @@ def drift_run(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactory) ->
     cache = tmp_path_factory.mktemp("cache")
     metrics, _ = run(drift_sequence, out, RunSettings(), cache_dir=cache, progress=SILENT)
     return out, metrics
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A 30-frame paper-room sequence (objects in view from the start), a run of it and the run's cache,
+    made once per test module (the hostile tests change copies of them, never them)."""
+    from app.cli import main
+
+    root = tmp_path_factory.mktemp("small")
+    seq = simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=30, seed=3), root / "seq",
+                   progress=SILENT)
+    assert main(["run", str(seq), "--out", str(root / "run"), "--quiet", "--cache-dir", str(root / "cache")]) == 0
+    return {"seq": seq, "run": root / "run", "cache": root / "cache", "root": root}

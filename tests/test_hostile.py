@@ -23,27 +23,15 @@ from app.session import read_session
 from slam.core.camera import Camera
 from slam.core.errors import InputError
 from slam.core.geometry import yaw_quat
-from slam.core.progress import SILENT
 from slam.core.trajectory import TumTrajectory
 from slam.io.camera_file import load_camera_file
 from slam.io.formats import format_tum_trajectory, read_tum_trajectory
 from slam.limits import ALIGNMENTS, LIMITS, PRESET_NAMES
 from slam.pipeline import RunSettings, run_settings_from_dict
-from slam.sim.simulate import SimulationSettings, simulate
 
 REPO = Path(__file__).resolve().parent.parent
 SESSION = REPO / "sessions" / "threshold-tuning.json"
 CAMERA = {"width": 640, "height": 480, "fx": 520.9, "fy": 521.0, "cx": 325.1, "cy": 249.7}
-
-
-@pytest.fixture(scope="module")
-def sims(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """A 30-frame paper-room sequence (objects in view from the start) and a run of it."""
-    root = tmp_path_factory.mktemp("hostile")
-    seq = simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=30, seed=3), root / "seq",
-                   progress=SILENT)
-    assert main(["run", str(seq), "--out", str(root / "run"), "--quiet", "--cache-dir", str(root / "cache")]) == 0
-    return {"seq": seq, "run": root / "run", "cache": root / "cache", "root": root}
 
 
 def _copy(seq: Path, out: Path, odometry: bool = True, truth: bool = True) -> Path:
@@ -129,11 +117,11 @@ def test_a_session_with_a_value_the_cli_refuses_is_refused(tmp_path: Path, capfd
 
 
 @pytest.mark.parametrize("key,value,expected", BAD_SETTINGS, ids=[f"{k}={v}" for k, v, _ in BAD_SETTINGS])
-def test_a_run_folder_with_a_value_the_cli_refuses_is_refused(sims: dict[str, Path], tmp_path: Path,
+def test_a_run_folder_with_a_value_the_cli_refuses_is_refused(small_run: dict[str, Path], tmp_path: Path,
                                                               capfd: pytest.CaptureFixture, key: str, value: object,
                                                               expected: str) -> None:
     rundir = tmp_path / "run"
-    shutil.copytree(sims["run"], rundir)
+    shutil.copytree(small_run["run"], rundir)
     settings = json.loads((rundir / "settings.json").read_text())
     (rundir / "settings.json").write_text(json.dumps(_with(settings, key, value)))
     refused(capfd, ["export-map", str(rundir), "--out", str(tmp_path / "map"), "--quiet"],
@@ -192,11 +180,11 @@ BAD_CAMERAS = [
 
 
 @pytest.mark.parametrize("change,needle", BAD_CAMERAS, ids=[json.dumps(c) for c, _ in BAD_CAMERAS])
-def test_a_bad_camera_json_is_one_line_before_the_run(sims: dict[str, Path], tmp_path: Path,
+def test_a_bad_camera_json_is_one_line_before_the_run(small_run: dict[str, Path], tmp_path: Path,
                                                       capfd: pytest.CaptureFixture, change: dict, needle: str) -> None:
     camera = tmp_path / "camera.json"
     camera.write_text(json.dumps({**CAMERA, **change}))
-    refused(capfd, ["run", str(sims["seq"]), "--camera", str(camera), "--out", str(tmp_path / "run"), "--quiet",
+    refused(capfd, ["run", str(small_run["seq"]), "--camera", str(camera), "--out", str(tmp_path / "run"), "--quiet",
                     "--no-cache"], str(camera), needle)
     assert not (tmp_path / "run").exists()
 
@@ -232,12 +220,12 @@ def test_an_orbslam_yaml_without_its_header_line_is_read_as_with_it(tmp_path: Pa
     (ORBSLAM + "Camera.width: 640.5\n", ["width must be a whole number"]),
     ("\x00\xff\xfe", ["c.yaml"]),
 ])
-def test_a_broken_camera_yaml_is_one_line_and_no_opencv_lines(sims: dict[str, Path], tmp_path: Path,
+def test_a_broken_camera_yaml_is_one_line_and_no_opencv_lines(small_run: dict[str, Path], tmp_path: Path,
                                                               capfd: pytest.CaptureFixture, text: str,
                                                               needles: list[str]) -> None:
     camera = tmp_path / "c.yaml"
     camera.write_bytes(text.encode("latin-1"))
-    refused(capfd, ["run", str(sims["seq"]), "--camera", str(camera), "--out", str(tmp_path / "run"), "--quiet",
+    refused(capfd, ["run", str(small_run["seq"]), "--camera", str(camera), "--out", str(tmp_path / "run"), "--quiet",
                     "--no-cache"], *needles)
 
 
@@ -256,9 +244,9 @@ def test_a_bad_tum_camera_line_is_one_line(tmp_path: Path, line: str, needle: st
 # -- 3. depth ------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("frame,detected", [(5, True), (0, False)])
-def test_a_depth_png_of_another_size_is_named(sims: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture,
+def test_a_depth_png_of_another_size_is_named(small_run: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture,
                                               frame: int, detected: bool) -> None:
-    seq = _copy(sims["seq"], tmp_path / "seq")
+    seq = _copy(small_run["seq"], tmp_path / "seq")
     if not detected:  # a frame without a detection: its instances are blank, so nothing is detected there
         inst = seq / "instances" / Path(_frames(seq)[frame]).name
         cv2.imwrite(str(inst), np.zeros((480, 640), np.uint16))
@@ -268,8 +256,8 @@ def test_a_depth_png_of_another_size_is_named(sims: dict[str, Path], tmp_path: P
             "the depth image is 320x240; expected 640x480")
 
 
-def test_a_one_frame_sequence_is_refused(sims: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture) -> None:
-    seq = _copy(sims["seq"], tmp_path / "seq", odometry=False)
+def test_a_one_frame_sequence_is_refused(small_run: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture) -> None:
+    seq = _copy(small_run["seq"], tmp_path / "seq", odometry=False)
     for listing in ("rgb.txt", "depth.txt"):
         lines = (seq / listing).read_text().splitlines()
         (seq / listing).write_text("\n".join([ln for ln in lines if ln.startswith("#")] + [lines[3]]) + "\n")
@@ -278,9 +266,9 @@ def test_a_one_frame_sequence_is_refused(sims: dict[str, Path], tmp_path: Path, 
 
 
 @pytest.fixture(scope="module")
-def blank(sims: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+def blank(small_run: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The sequence without wheel odometry (so visual odometry runs) and with every depth PNG zero."""
-    seq = _copy(sims["seq"], tmp_path_factory.mktemp("blank") / "blank", odometry=False)
+    seq = _copy(small_run["seq"], tmp_path_factory.mktemp("blank") / "blank", odometry=False)
     for name in _frames(seq):
         cv2.imwrite(str(seq / name), np.zeros((480, 640), np.uint16))
     return seq
@@ -304,13 +292,13 @@ def test_all_zero_depth_says_so_and_counts_every_failure(blank: Path, tmp_path: 
         assert np.isfinite(metrics["slam"]["ate_mean"])
 
 
-def test_a_wrong_depth_scale_is_warned_from_the_depths_distribution(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_a_wrong_depth_scale_is_warned_from_the_depths_distribution(small_run: dict[str, Path], tmp_path: Path) -> None:
     # A simulated sequence (5000 per metre) read at 1000: a median of ~12 m, most of it beyond any RGB-D camera.
-    r = slamscope("run", str(sims["seq"]), "--out", str(tmp_path / "run"), "--depth-scale", "1000", "--quiet",
+    r = slamscope("run", str(small_run["seq"]), "--out", str(tmp_path / "run"), "--depth-scale", "1000", "--quiet",
                   "--no-cache")
     assert r.returncode == 0 and "depth looks like TUM's 5000 per metre: try --depth-scale 5000" in r.stderr, r.stderr
     # The same depth in millimetres (a RealSense's) read at 200 per metre: a median of ~10 m.
-    mm = _copy(sims["seq"], tmp_path / "realsense")
+    mm = _copy(small_run["seq"], tmp_path / "realsense")
     for name in _frames(mm):
         metres = cv2.imread(str(mm / name), cv2.IMREAD_UNCHANGED).astype(np.float64) / 5000.0
         cv2.imwrite(str(mm / name), np.rint(metres * 1000.0).astype(np.uint16))
@@ -319,13 +307,13 @@ def test_a_wrong_depth_scale_is_warned_from_the_depths_distribution(sims: dict[s
     hint = depth_scale_hint(open_sequence(mm, depth_scale=200))
     assert hint is not None and "depth looks like millimetres: try --depth-scale 1000" in hint
     assert depth_scale_hint(open_sequence(mm, depth_scale=1000)) is None
-    assert depth_scale_hint(open_sequence(sims["seq"])) is None
+    assert depth_scale_hint(open_sequence(small_run["seq"])) is None
 
 
 # -- 4. the front-end cache's key covers the images ---------------------------------------------------------
 
-def test_a_depth_image_changed_in_place_is_not_served_from_the_cache(sims: dict[str, Path], tmp_path: Path) -> None:
-    seq, cache = _copy(sims["seq"], tmp_path / "seq"), tmp_path / "cache"
+def test_a_depth_image_changed_in_place_is_not_served_from_the_cache(small_run: dict[str, Path], tmp_path: Path) -> None:
+    seq, cache = _copy(small_run["seq"], tmp_path / "seq"), tmp_path / "cache"
     assert main(["run", str(seq), "--out", str(tmp_path / "a"), "--quiet", "--cache-dir", str(cache)]) == 0
     before = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert before["landmarks"] > 0
@@ -339,9 +327,9 @@ def test_a_depth_image_changed_in_place_is_not_served_from_the_cache(sims: dict[
 
 # -- 5. timestamps ----------------------------------------------------------------------------------------
 
-def test_restamp_beyond_a_kilohertz_is_refused(sims: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
+def test_restamp_beyond_a_kilohertz_is_refused(small_run: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit):
-        main(["run", str(sims["seq"]), "--out", "R", "--restamp", "1e12"])
+        main(["run", str(small_run["seq"]), "--out", "R", "--restamp", "1e12"])
     assert "--restamp" in capsys.readouterr().err
     from slam.io.reading import checked_rate
 
@@ -351,9 +339,9 @@ def test_restamp_beyond_a_kilohertz_is_refused(sims: dict[str, Path], capsys: py
 
 
 @pytest.mark.parametrize("listing", ["associations.txt", "rgb.txt", "depth.txt"])
-def test_a_line_listed_twice_is_refused(sims: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture,
+def test_a_line_listed_twice_is_refused(small_run: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture,
                                         listing: str) -> None:
-    seq = _copy(sims["seq"], tmp_path / "seq")
+    seq = _copy(small_run["seq"], tmp_path / "seq")
     if listing == "associations.txt":
         rgb, depth = [ln.split() for ln in (seq / "rgb.txt").read_text().splitlines() if not ln.startswith("#")], \
             [ln.split() for ln in (seq / "depth.txt").read_text().splitlines() if not ln.startswith("#")]
@@ -393,24 +381,24 @@ def test_correct_refuses_a_trajectory_no_robot_drives(tmp_path: Path, capfd: pyt
     assert not out.exists()
 
 
-def test_correct_never_writes_nan_rows(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_correct_never_writes_nan_rows(small_run: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "c.txt"
-    assert main(["correct", str(sims["run"] / "estimate.txt"), "--odometry", str(sims["run"] / "odometry.txt"),
+    assert main(["correct", str(small_run["run"] / "estimate.txt"), "--odometry", str(small_run["run"] / "odometry.txt"),
                  "--model", "paper-room", "--out", str(out)]) == 0
     assert np.isfinite(read_tum_trajectory(out).xyz).all() and "nan" not in out.read_text()
 
 
-def test_correct_of_a_run_folder_refuses_an_odometry_it_would_ignore(sims: dict[str, Path], tmp_path: Path,
+def test_correct_of_a_run_folder_refuses_an_odometry_it_would_ignore(small_run: dict[str, Path], tmp_path: Path,
                                                                       capfd: pytest.CaptureFixture) -> None:
     odo = _trajectory(tmp_path / "odo.txt", np.zeros(60))
-    refused(capfd, ["correct", str(sims["run"]), "--odometry", str(odo), "--out", str(tmp_path / "c.txt")],
+    refused(capfd, ["correct", str(small_run["run"]), "--odometry", str(odo), "--out", str(tmp_path / "c.txt")],
             f"--odometry {odo}", "a run folder brings its own wheel odometry")
 
 
-def test_an_odometry_a_model_does_not_read_is_said_to_be_unused(sims: dict[str, Path], tmp_path: Path,
+def test_an_odometry_a_model_does_not_read_is_said_to_be_unused(small_run: dict[str, Path], tmp_path: Path,
                                                                 capfd: pytest.CaptureFixture) -> None:
     capfd.readouterr()
-    assert main(["correct", str(sims["run"] / "estimate.txt"), "--odometry", str(sims["run"] / "odometry.txt"),
+    assert main(["correct", str(small_run["run"] / "estimate.txt"), "--odometry", str(small_run["run"] / "odometry.txt"),
                  "--model", "pioneer", "--out", str(tmp_path / "c.txt")]) == 0
     assert "not used: pioneer.pt reads no odometry" in capfd.readouterr().err
 
@@ -436,7 +424,8 @@ def test_score_warns_of_the_models_own_training_trajectories(tmp_path: Path, cap
         pair.name = name
     write_dataset(tmp_path / "ds", pairs, {"generator": "test"})
     capfd.readouterr()
-    assert main(["score", str(tmp_path / "ds"), "--model", "pioneer=pioneer", "--out", str(tmp_path / "s")]) == 0
+    assert main(["score", str(tmp_path / "ds"), "--model", f"pioneer={shipped.with_suffix('.pt')}", "--out",
+                 str(tmp_path / "s")]) == 0
     err = capfd.readouterr().err
     assert "trained or validated on 2 of these 3 trajectories" in err and trained_on[0] in err
     assert "not held out" in (tmp_path / "s" / "scores.md").read_text()
@@ -444,12 +433,12 @@ def test_score_warns_of_the_models_own_training_trajectories(tmp_path: Path, cap
 
 # -- 8. evaluate ------------------------------------------------------------------------------------------
 
-def test_evaluate_lets_no_numpy_warning_through(sims: dict[str, Path], tmp_path: Path,
+def test_evaluate_lets_no_numpy_warning_through(small_run: dict[str, Path], tmp_path: Path,
                                                 capfd: pytest.CaptureFixture) -> None:
-    est = read_tum_trajectory(sims["run"] / "estimate.txt")
+    est = read_tum_trajectory(small_run["run"] / "estimate.txt")
     big = tmp_path / "big.txt"
     big.write_text(format_tum_trajectory(TumTrajectory(est.stamps, est.xyz * 1e200, est.quat)))
-    refused(capfd, ["evaluate", str(sims["run"] / "groundtruth.txt"), str(big)], "positions too large to compute with")
+    refused(capfd, ["evaluate", str(small_run["run"] / "groundtruth.txt"), str(big)], "positions too large to compute with")
 
 
 def test_a_camera_is_what_its_file_says(tmp_path: Path) -> None:

@@ -23,20 +23,9 @@ from conftest import assert_clean_error, free_port, refused, slamscope, wait_unt
 
 from app.cli import main
 from slam.core.errors import InputError
-from slam.core.progress import SILENT
 from slam.io.outputs import OUTPUT_MARKER
-from slam.sim.simulate import SimulationSettings, simulate
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-@pytest.fixture(scope="module")
-def sims(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("hostile-out")
-    seq = simulate(SimulationSettings(world="paper-room", trajectory="loop", frames=30, seed=3), root / "seq",
-                   progress=SILENT)
-    assert main(["run", str(seq), "--out", str(root / "run"), "--quiet", "--cache-dir", str(root / "cache")]) == 0
-    return {"seq": seq, "run": root / "run", "cache": root / "cache", "root": root}
 
 
 def _run(seq: Path, out: Path, cache: Path) -> list[str]:
@@ -61,15 +50,15 @@ def _popen(*args: str, cwd: Path = REPO) -> subprocess.Popen:
 # -- 1. what an --out may replace ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("target", ["an earlier run", "an empty folder"])
-def test_an_out_that_is_a_link_replaces_what_it_points_to(sims: dict[str, Path], tmp_path: Path, target: str) -> None:
+def test_an_out_that_is_a_link_replaces_what_it_points_to(small_run: dict[str, Path], tmp_path: Path, target: str) -> None:
     real = tmp_path / "real"
     if target == "an earlier run":
-        shutil.copytree(sims["run"], real)
+        shutil.copytree(small_run["run"], real)
     else:
         real.mkdir()
     link = tmp_path / "link"
     link.symlink_to(real)
-    assert main(_run(sims["seq"], link, sims["cache"])) == 0
+    assert main(_run(small_run["seq"], link, small_run["cache"])) == 0
     assert link.is_symlink() and link.resolve() == real.resolve()
     assert json.loads((real / OUTPUT_MARKER).read_text())["output"] == "run" and (real / "estimate.txt").is_file()
     assert _hidden(tmp_path) == []  # no .link.old-PID, no .real.partial-*
@@ -97,12 +86,12 @@ def tmpfs(tmp_path: Path) -> Iterator[Path]:
     subprocess.run(["umount", "-l", str(mount)], capture_output=True)
 
 
-def test_an_out_on_a_mount_point_is_refused(sims: dict[str, Path], tmpfs: Path, capsys: pytest.CaptureFixture) -> None:
-    refused(capsys, _run(sims["seq"], tmpfs, sims["cache"]), str(tmpfs), "is a mount point", "a new path inside it")
-    assert main(_run(sims["seq"], tmpfs / "run", sims["cache"])) == 0  # inside it: fine
+def test_an_out_on_a_mount_point_is_refused(small_run: dict[str, Path], tmpfs: Path, capsys: pytest.CaptureFixture) -> None:
+    refused(capsys, _run(small_run["seq"], tmpfs, small_run["cache"]), str(tmpfs), "is a mount point", "a new path inside it")
+    assert main(_run(small_run["seq"], tmpfs / "run", small_run["cache"])) == 0  # inside it: fine
 
 
-def test_stale_partials_of_dead_processes_are_cleaned_on_the_next_write(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_stale_partials_of_dead_processes_are_cleaned_on_the_next_write(small_run: dict[str, Path], tmp_path: Path) -> None:
     dead, out = _dead_pid(), tmp_path / "run"
     stale = tmp_path / f".run.partial-{dead}-abc123"
     (stale / "records").mkdir(parents=True)
@@ -110,35 +99,35 @@ def test_stale_partials_of_dead_processes_are_cleaned_on_the_next_write(sims: di
     (tmp_path / f".run.partial-{dead}-file").write_text("half a file\n")
     live = tmp_path / f".run.partial-{os.getpid()}-mine"  # this process's: alive, left alone
     live.mkdir()
-    assert main(_run(sims["seq"], out, sims["cache"])) == 0
+    assert main(_run(small_run["seq"], out, small_run["cache"])) == 0
     assert _hidden(tmp_path) == [live.name]
 
 
-def test_an_earlier_output_moved_aside_by_a_killed_swap_is_put_back(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_an_earlier_output_moved_aside_by_a_killed_swap_is_put_back(small_run: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "run"
     aside = tmp_path / f".run.old-{_dead_pid()}"
-    shutil.copytree(sims["run"], aside)  # killed between moving the old run aside and moving the new one in
+    shutil.copytree(small_run["run"], aside)  # killed between moving the old run aside and moving the new one in
     from slam.io.outputs import clean_stale
 
     clean_stale(out)
     assert (out / "estimate.txt").is_file() and not aside.exists()
 
 
-def test_run_over_a_run_folder_holding_its_corrected_trajectory(sims: dict[str, Path], tmp_path: Path,
+def test_run_over_a_run_folder_holding_its_corrected_trajectory(small_run: dict[str, Path], tmp_path: Path,
                                                                 capsys: pytest.CaptureFixture) -> None:
     rundir = tmp_path / "run"
-    shutil.copytree(sims["run"], rundir)
+    shutil.copytree(small_run["run"], rundir)
     assert main(["correct", str(rundir), "--out", str(rundir / "corrected.txt")]) == 0
-    assert main(_run(sims["seq"], rundir, sims["cache"])) == 0  # corrected.txt is slamscope's own: no "did not write"
+    assert main(_run(small_run["seq"], rundir, small_run["cache"])) == 0  # corrected.txt is slamscope's own: no "did not write"
     (rundir / "notes.md").write_text("mine\n")
-    refused(capsys, _run(sims["seq"], rundir, sims["cache"]), "notes.md", "did not write")
+    refused(capsys, _run(small_run["seq"], rundir, small_run["cache"]), "notes.md", "did not write")
 
 
-def test_to_bag_over_its_own_bag_says_what_it_does(sims: dict[str, Path], tmp_path: Path,
+def test_to_bag_over_its_own_bag_says_what_it_does(small_run: dict[str, Path], tmp_path: Path,
                                                    capsys: pytest.CaptureFixture) -> None:
     bag = tmp_path / "seq.bag"
-    assert main(["to-bag", str(sims["seq"]), str(bag)]) == 0
-    line = refused(capsys, ["to-bag", str(sims["seq"]), str(bag)], str(bag), "never replaces a ROS bag, even one it wrote")
+    assert main(["to-bag", str(small_run["seq"]), str(bag)]) == 0
+    line = refused(capsys, ["to-bag", str(small_run["seq"]), str(bag)], str(bag), "never replaces a ROS bag, even one it wrote")
     assert "not a ROS bag written by slamscope" not in line
 
 
@@ -150,11 +139,11 @@ def test_export_map_refuses_a_voxel_no_map_has(voxel: str, capsys: pytest.Captur
     assert len(err) == 1 and "--voxel" in err[0] and "from 0.001 to 1" in err[0], err
 
 
-def test_export_map_of_a_run_without_landmarks(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_export_map_of_a_run_without_landmarks(small_run: dict[str, Path], tmp_path: Path) -> None:
     import open3d as o3d
 
     rundir = tmp_path / "none"
-    assert main(["run", str(sims["seq"]), "--out", str(rundir), "--miss-rate", "1", "--quiet", "--no-cache"]) == 0
+    assert main(["run", str(small_run["seq"]), "--out", str(rundir), "--miss-rate", "1", "--quiet", "--no-cache"]) == 0
     assert json.loads((rundir / "metrics.json").read_text())["landmarks"] == 0
     assert main(["export-map", str(rundir), "--out", str(tmp_path / "map"), "--every", "10", "--quiet"]) == 0
     assert len(o3d.io.read_point_cloud(str(tmp_path / "map" / "landmarks.ply")).points) == 0
@@ -169,13 +158,13 @@ def _filled(mount: Path, leave: int) -> None:
 
 
 @pytest.mark.parametrize("case", ["export-rerun", "simulate", "export-map", "run --cache-dir"])
-def test_a_full_disk_is_one_line_naming_the_output(sims: dict[str, Path], tmpfs: Path, case: str) -> None:
+def test_a_full_disk_is_one_line_naming_the_output(small_run: dict[str, Path], tmpfs: Path, case: str) -> None:
     out = {"export-rerun": tmpfs / "x.rrd", "simulate": tmpfs / "sim", "export-map": tmpfs / "map",
            "run --cache-dir": tmpfs / "cache"}[case]
-    argv = {"export-rerun": ["export-rerun", str(sims["run"]), "--out", str(out), "--quiet"],
+    argv = {"export-rerun": ["export-rerun", str(small_run["run"]), "--out", str(out), "--quiet"],
             "simulate": ["simulate", "--frames", "30", "--out", str(out)],
-            "export-map": ["export-map", str(sims["run"]), "--out", str(out), "--every", "1", "--voxel", "0.005", "--quiet"],
-            "run --cache-dir": ["run", str(sims["seq"]), "--out", str(sims["root"] / "run-full-cache"), "--quiet",
+            "export-map": ["export-map", str(small_run["run"]), "--out", str(out), "--every", "1", "--voxel", "0.005", "--quiet"],
+            "run --cache-dir": ["run", str(small_run["seq"]), "--out", str(small_run["root"] / "run-full-cache"), "--quiet",
                                 "--cache-dir", str(out)]}[case]
     _filled(tmpfs, 64 * 1024 if case != "export-map" else 0)
     t0 = time.monotonic()
@@ -190,10 +179,10 @@ def test_a_full_disk_is_one_line_naming_the_output(sims: dict[str, Path], tmpfs:
 
 # -- 3. signals ------------------------------------------------------------------------------------------
 
-def test_a_signal_after_wrote_leaves_rc_0(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_a_signal_after_wrote_leaves_rc_0(small_run: dict[str, Path], tmp_path: Path) -> None:
     for sig in (signal.SIGTERM, signal.SIGINT):
         out = tmp_path / f"run-{sig.name}"
-        p = _popen("run", str(sims["seq"]), "--out", str(out), "--cache-dir", str(sims["cache"]))
+        p = _popen("run", str(small_run["seq"]), "--out", str(out), "--cache-dir", str(small_run["cache"]))
         for line in p.stdout:
             if line.startswith("wrote "):
                 p.send_signal(sig)
@@ -238,8 +227,8 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=lambda s: s.name)
-def test_the_app_stops_on_a_signal_and_leaves_no_process(sims: dict[str, Path], sig: signal.Signals) -> None:
-    p = _popen("app", str(sims["run"]), "--port", str(free_port()))
+def test_the_app_stops_on_a_signal_and_leaves_no_process(small_run: dict[str, Path], sig: signal.Signals) -> None:
+    p = _popen("app", str(small_run["run"]), "--port", str(free_port()))
     _ready(p)
     time.sleep(1.0)  # the live front-end's pass (and its helper process) start just after "ready"
     children = _children(p.pid)
@@ -251,31 +240,31 @@ def test_the_app_stops_on_a_signal_and_leaves_no_process(sims: dict[str, Path], 
     assert wait_until(lambda: not any(os.path.exists(f"/proc/{c}") for c in children), timeout=15), children
 
 
-def test_the_app_refuses_an_empty_host_and_a_busy_port(sims: dict[str, Path]) -> None:
-    assert_clean_error(slamscope("app", str(sims["run"]), "--host", ""), "--host ''", "expected an address")
+def test_the_app_refuses_an_empty_host_and_a_busy_port(small_run: dict[str, Path]) -> None:
+    assert_clean_error(slamscope("app", str(small_run["run"]), "--host", ""), "--host ''", "expected an address")
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        r = slamscope("app", str(sims["run"]), "--port", str(port), "--exit-after", "1")
+        r = slamscope("app", str(small_run["run"]), "--port", str(port), "--exit-after", "1")
         assert_clean_error(r, f"--port {port}", "already in use")
         assert "viser" not in r.stdout  # it did not announce another port
 
 
-def test_serving_beyond_loopback_needs_a_flag_and_warns(sims: dict[str, Path]) -> None:
-    assert_clean_error(slamscope("app", str(sims["run"]), "--host", "0.0.0.0"), "--allow-remote", "no access control")
+def test_serving_beyond_loopback_needs_a_flag_and_warns(small_run: dict[str, Path]) -> None:
+    assert_clean_error(slamscope("app", str(small_run["run"]), "--host", "0.0.0.0"), "--allow-remote", "no access control")
     port = free_port()
-    r = slamscope("app", str(sims["run"]), "--host", "0.0.0.0", "--allow-remote", "--port", str(port), "--exit-after", "1")
+    r = slamscope("app", str(small_run["run"]), "--host", "0.0.0.0", "--allow-remote", "--port", str(port), "--exit-after", "1")
     assert r.returncode == 0, r.stderr
     warning = [ln for ln in r.stderr.splitlines() if ln.startswith("slamscope: warning: serving on 0.0.0.0")]
     assert len(warning) == 1 and "no access control" in warning[0] and f"ssh -L {port}:127.0.0.1:{port}" in warning[0]
 
 
 @pytest.mark.parametrize("host,url", [("::", "http://[::1]:"), ("::1", "http://[::1]:"), ("127.0.0.1", "http://127.0.0.1:")])
-def test_the_printed_url_is_one_a_browser_opens(sims: dict[str, Path], host: str, url: str) -> None:
+def test_the_printed_url_is_one_a_browser_opens(small_run: dict[str, Path], host: str, url: str) -> None:
     if not socket.has_ipv6 and ":" in host:
         pytest.skip("no IPv6 here")
-    r = slamscope("app", str(sims["run"]), "--host", host, "--allow-remote", "--port", str(free_port()), "--exit-after", "1")
+    r = slamscope("app", str(small_run["run"]), "--host", host, "--allow-remote", "--port", str(free_port()), "--exit-after", "1")
     assert r.returncode == 0, r.stderr
     assert re.search(re.escape(url) + r"\d+ in a browser", r.stdout), r.stdout
 
@@ -299,6 +288,12 @@ def test_a_ray_client_address_without_ray_client_says_so(monkeypatch: pytest.Mon
     monkeypatch.setitem(sys.modules, "grpc", None)  # as where ray[client] is not installed
     with pytest.raises(InputError, match=r"needs ray\[client\], which is not installed"):
         checked_address("ray://127.0.0.1:10001")
+
+
+def test_dataset_ends_without_a_word_of_leaked_semaphores(tmp_path: Path) -> None:
+    r = slamscope("dataset", "--count", "2", "--frames", "20", "--out", str(tmp_path / "ds"))
+    assert r.returncode == 0, r.stderr
+    assert "leaked semaphore" not in r.stderr and "resource_tracker" not in r.stderr, r.stderr
 
 
 def _ray_processes(driver: int) -> list[int]:
@@ -343,8 +338,8 @@ def test_a_signalled_search_leaves_no_ray_process_and_no_partial(dataset: Path, 
 
 # -- 6. paths a run folder or a session stores ---------------------------------------------------------------
 
-def test_a_run_made_with_relative_paths_opens_from_anywhere(sims: dict[str, Path], tmp_path: Path) -> None:
-    shutil.copytree(sims["seq"], tmp_path / "seq")
+def test_a_run_made_with_relative_paths_opens_from_anywhere(small_run: dict[str, Path], tmp_path: Path) -> None:
+    shutil.copytree(small_run["seq"], tmp_path / "seq")
     made = subprocess.run([sys.executable, "-m", "app.cli", "run", "seq", "--out", "run", "--quiet", "--no-cache"],
                           cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert made.returncode == 0, made.stderr
@@ -355,27 +350,27 @@ def test_a_run_made_with_relative_paths_opens_from_anywhere(sims: dict[str, Path
     assert moved.returncode == 0, moved.stderr
 
 
-def test_an_old_run_with_a_relative_sequence_still_opens(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_an_old_run_with_a_relative_sequence_still_opens(small_run: dict[str, Path], tmp_path: Path) -> None:
     from app.state import AppState
 
     rundir = tmp_path / "runs" / "old"
-    shutil.copytree(sims["run"], rundir)
-    shutil.copytree(sims["seq"], tmp_path / "seq")
+    shutil.copytree(small_run["run"], rundir)
+    shutil.copytree(small_run["seq"], tmp_path / "seq")
     settings = json.loads((rundir / "settings.json").read_text())
     settings["sequence"] = "seq"  # as runs before this issue wrote it: from the working folder they ran in
     (rundir / "settings.json").write_text(json.dumps(settings))
     cwd = os.getcwd()
     os.chdir(tmp_path)
     try:
-        assert AppState.open(rundir, cache_dir=sims["cache"]).frames == 30
+        assert AppState.open(rundir, cache_dir=small_run["cache"]).frames == 30
     finally:
         os.chdir(cwd)
     settings["sequence"] = "../../seq"  # relative to the run folder itself: found from anywhere
     (rundir / "settings.json").write_text(json.dumps(settings))
-    assert AppState.open(rundir, cache_dir=sims["cache"]).frames == 30
+    assert AppState.open(rundir, cache_dir=small_run["cache"]).frames == 30
 
 
-def test_a_sessions_model_path_is_taken_from_the_session_file(sims: dict[str, Path], tmp_path: Path) -> None:
+def test_a_sessions_model_path_is_taken_from_the_session_file(small_run: dict[str, Path], tmp_path: Path) -> None:
     from app.session import Session, checked_session, read_session, write_session
 
     folder = tmp_path / "sessions"
@@ -383,13 +378,13 @@ def test_a_sessions_model_path_is_taken_from_the_session_file(sims: dict[str, Pa
     shipped = REPO / "model" / "shipped" / "pioneer.pt"
     for suffix in (".pt", ".json"):
         shutil.copy(shipped.with_suffix(suffix), folder / f"m{suffix}")
-    (folder / "s.json").write_text(json.dumps({**Session(str(sims["seq"]), model="m.pt").as_dict()}))
+    (folder / "s.json").write_text(json.dumps({**Session(str(small_run["seq"]), model="m.pt").as_dict()}))
     cwd = os.getcwd()
     os.chdir("/")
     try:
         assert read_session(folder / "s.json").model == str(folder / "m.pt")
         checked_session(folder / "s.json")  # loads the model: no "checkpoint not found"
-        write_session(Session(str(sims["seq"]), model="tmp/elsewhere.pt"), folder / "t.json")
+        write_session(Session(str(small_run["seq"]), model="tmp/elsewhere.pt"), folder / "t.json")
     finally:
         os.chdir(cwd)
     assert json.loads((folder / "t.json").read_text())["model"] == "/tmp/elsewhere.pt"  # absolute, as saved from /
@@ -398,7 +393,7 @@ def test_a_sessions_model_path_is_taken_from_the_session_file(sims: dict[str, Pa
 # -- 7. the page's reach ----------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def page(sims: dict[str, Path], tmp_path_factory: pytest.TempPathFactory):
+def page(small_run: dict[str, Path], tmp_path_factory: pytest.TempPathFactory):
     from app.state import AppState
     from app.viewer import serve
     from app.viewer.reach import Reach
@@ -408,8 +403,8 @@ def page(sims: dict[str, Path], tmp_path_factory: pytest.TempPathFactory):
     allowed.mkdir()
     outside.mkdir()
     (allowed / "escape").symlink_to(outside)  # a link inside the root that leads out of it
-    state = AppState.open(sims["seq"], cache_dir=sims["cache"])
-    viewer = serve(state, str(sims["seq"]), "127.0.0.1", free_port(), reach=Reach.of(allowed))
+    state = AppState.open(small_run["seq"], cache_dir=small_run["cache"])
+    viewer = serve(state, str(small_run["seq"]), "127.0.0.1", free_port(), reach=Reach.of(allowed))
     yield viewer, allowed, outside
     viewer.close()
 
@@ -447,8 +442,9 @@ def test_the_page_saves_and_exports_inside_its_folder(page) -> None:
     viewer.choose_model("none")
 
 
-def test_a_slamscope_app_page_uses_its_exports_folder(sims: dict[str, Path], tmp_path: Path) -> None:
-    r = slamscope("app", str(sims["run"]), "--port", str(free_port()), "--exports", str(tmp_path), "--exit-after", "1")
+def test_a_slamscope_app_page_uses_its_exports_folder(small_run: dict[str, Path], tmp_path: Path) -> None:
+    r = slamscope("app", str(small_run["run"]), "--port", str(free_port()), "--exports", str(tmp_path), "--exit-after", "1")
     assert r.returncode == 0, r.stderr
-    assert f"the page may save and open files under {tmp_path.resolve()}, {sims['run'].resolve()}" in r.stdout
-    assert_clean_error(slamscope("app", str(sims["run"]), "--exports", str(tmp_path / "none")), "--exports", "no such folder")
+    assert f"the page may save and open files under {tmp_path.resolve()}, {small_run['run'].resolve()}" in r.stdout
+    missing = slamscope("app", str(small_run["run"]), "--exports", str(tmp_path / "none"))
+    assert_clean_error(missing, "--exports", "no such folder")

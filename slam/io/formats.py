@@ -4,6 +4,7 @@ association of two lists of stamps, and JSON. Each writes what it is handed and 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -83,9 +84,12 @@ def read_file_list(path: str | Path, text: str | None = None) -> tuple[np.ndarra
         if len(fields) < 2:
             raise InputError(f"{path}:{number}: expected 'timestamp filename', found {' '.join(fields)!r}")
         try:
-            stamps.append(float(fields[0]))
+            stamp = float(fields[0])
         except ValueError:
-            raise InputError(f"{path}:{number}: expected a timestamp, found {fields[0]!r}") from None
+            stamp = math.nan
+        if not math.isfinite(stamp):  # float() reads "nan" and "inf" too
+            raise InputError(f"{path}:{number}: expected a timestamp, found {fields[0]!r}")
+        stamps.append(stamp)
         names.append(fields[1])
         numbers.append(number)
     if not stamps:

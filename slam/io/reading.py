@@ -5,6 +5,7 @@ imports it and slam.sources picks among them."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,7 +119,9 @@ def _stamped_lines(path: Path, text: str | None, fields: str) -> tuple[list[floa
                 try:
                     value = float(row[k])
                 except ValueError:
-                    raise InputError(f"{path}:{number}: expected a timestamp, found {row[k]!r}") from None
+                    value = math.nan
+                if not math.isfinite(value):  # float() reads "nan" and "inf" too
+                    raise InputError(f"{path}:{number}: expected a timestamp, found {row[k]!r}")
                 if k == 0:
                     stamps.append(value)
         rows.append(row)
