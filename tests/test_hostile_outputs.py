@@ -170,7 +170,8 @@ def test_a_full_disk_is_one_line_naming_the_output(small_run: dict[str, Path], t
     t0 = time.monotonic()
     result = slamscope(*argv)
     assert time.monotonic() - t0 < 300  # no hang
-    assert_clean_error(result, str(out))
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip() and "%|" not in ln]  # simulate's progress bar aside
+    assert result.returncode == 2 and len(lines) == 1 and str(out) in lines[0] and "No space left" in lines[0], lines
     assert "libpng" not in result.stderr and "RPly" not in result.stderr
     assert [p.name for p in tmpfs.iterdir() if p.name != "filler" and p != out] == []  # no .partial left
     if case != "run --cache-dir":
@@ -179,17 +180,42 @@ def test_a_full_disk_is_one_line_naming_the_output(small_run: dict[str, Path], t
 
 # -- 3. signals ------------------------------------------------------------------------------------------
 
-def test_a_signal_after_wrote_leaves_rc_0(small_run: dict[str, Path], tmp_path: Path) -> None:
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        out = tmp_path / f"run-{sig.name}"
-        p = _popen("run", str(small_run["seq"]), "--out", str(out), "--cache-dir", str(small_run["cache"]))
-        for line in p.stdout:
-            if line.startswith("wrote "):
-                p.send_signal(sig)
-                break
-        _, err = p.communicate(timeout=120)
-        assert p.returncode == 0, err
-        assert "Traceback" not in err and (out / "estimate.txt").is_file()
+@pytest.mark.parametrize("command", ["run", "correct"])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_a_signal_after_wrote_leaves_rc_0(small_run: dict[str, Path], tmp_path: Path, command: str,
+                                         sig: signal.Signals) -> None:
+    """The output is complete once "wrote" is said: a signal then (the interpreter's shutdown takes a
+    while, with torch and open3d loaded) must not end the command with 130 or 143 and no word."""
+    out = tmp_path / ("run" if command == "run" else "corrected.txt")
+    argv = (["run", str(small_run["seq"]), "--out", str(out), "--cache-dir", str(small_run["cache"])] if command == "run"
+            else ["correct", str(small_run["run"]), "--out", str(out)])
+    p = _popen(*argv)
+    for line in p.stdout:
+        if "wrote " in line:
+            p.send_signal(sig)
+            break
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert "Traceback" not in err and out.exists()
+
+
+def test_stopping_the_app_after_an_export_says_it_stopped(small_run: dict[str, Path], tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    """A page's export puts its file among the outputs the command completed; Ctrl-C then is the app's
+    stop, not "interrupted after the output was complete: ... is complete"."""
+    import app.commands.app as command
+    from slam.io import outputs
+
+    def exported_then_stopped(args, kind, what, frames, server, url, reach) -> int:
+        server.stop()
+        monkeypatch.setattr(outputs, "completed_outputs", [tmp_path / "export.rrd"])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(command, "_serve", exported_then_stopped)
+    assert main(["app", str(small_run["run"]), "--port", str(free_port())]) == 0
+    captured = capsys.readouterr()
+    assert "slamscope app: stopped" in captured.out and "is complete" not in captured.out + captured.err
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=lambda s: s.name)
