@@ -22,8 +22,10 @@ from slam.core.errors import InputError
 # ray://HOST:PORT (Ray Client); a host is a name, an IPv4 address or an IPv6 one in brackets.
 ADDRESS = re.compile(r"(?P<client>ray://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(?P<port>\d{1,5})")
 CONNECT_TIMEOUT_S = 5.0
-EXPECTED = ("expected auto, local, HOST:PORT (a running Ray head, e.g. 10.0.0.5:6379) or ray://HOST:PORT (Ray Client, "
-            "e.g. ray://10.0.0.5:10001)")
+EXPECTED = (
+    "expected auto, local, HOST:PORT (a running Ray head, e.g. 10.0.0.5:6379) or ray://HOST:PORT (Ray Client, "
+    "e.g. ray://10.0.0.5:10001)"
+)
 
 
 def checked_address(address: str | None) -> str | None:
@@ -37,8 +39,10 @@ def checked_address(address: str | None) -> str | None:
         try:
             import grpc  # noqa: F401  (what ray[client] adds to ray)
         except ImportError:
-            raise InputError(f"--address {address}: a Ray Client address needs ray[client], which is not installed "
-                             "(pip install 'ray[client]'); or give the head's HOST:PORT") from None
+            raise InputError(
+                f"--address {address}: a Ray Client address needs ray[client], which is not installed "
+                "(pip install 'ray[client]'); or give the head's HOST:PORT"
+            ) from None
     host, port = found["host"].strip("[]"), int(found["port"])
     try:
         with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
@@ -47,8 +51,10 @@ def checked_address(address: str | None) -> str | None:
         raise InputError(f"--address {address}: no such host {host!r}; {EXPECTED}") from None
     except OSError as e:
         why = f"no answer in {CONNECT_TIMEOUT_S:g} s" if isinstance(e, TimeoutError) else (e.strerror or str(e)).lower()
-        raise InputError(f"--address {address}: nothing answers at {host}:{port} ({why}); "
-                         "expected a running Ray cluster there ('ray start --head')") from None
+        raise InputError(
+            f"--address {address}: nothing answers at {host}:{port} ({why}); "
+            "expected a running Ray cluster there ('ray start --head')"
+        ) from None
     return address
 
 
@@ -56,40 +62,45 @@ def checked_address(address: str | None) -> str | None:
 def ray_session(address: str | None, **local: object) -> Iterator[None]:
     """Ray joined at `address` (checked_address; None or "local": a new Ray on this machine, started with
     the options `local`, which an existing cluster refuses), slamscope's signal handlers kept, and Ray
-    shut down on the way out, if this started it."""
+    shut down on the way out, if this started it (and its processes reaped, if this started them)."""
     import ray
 
     address = checked_address(address)
-    started, reaper = not ray.is_initialized(), None
-    if started:
-        # Ray Tune's own SIGINT handler stops the trials and returns what they made, so that a Ctrl-C
-        # would write partial results as if complete: slamscope's interrupt is an interrupt.
-        os.environ.setdefault("TUNE_DISABLE_SIGINT_HANDLER", "1")
-        kept = _handlers()
-        reaper = _start_reaper() if address in (None, "local") else None
-        try:
-            if address in (None, "local"):
-                ray.init(address="local" if address else None, **local)
-            else:
-                ray.init(address=address, **{k: v for k, v in local.items() if k == "log_to_driver"})
-        except (ConnectionError, ValueError, RuntimeError) as e:
-            raise InputError(f"--address {address}: Ray could not join it ({' '.join(str(e).split())[:300]})") from None
-        except SystemExit as e:  # a SIGTERM during ray.init met Ray's handler (sys.exit(15)): say it as slamscope's
-            _restore(kept)
-            handler = kept.get(signal.SIGTERM)
-            if e.code == signal.SIGTERM and callable(handler):
-                handler(signal.SIGTERM, None)
-            raise
-        finally:
-            _restore(kept)
+    started = not ray.is_initialized()
+    reaper = _start_reaper() if started and address in (None, "local") else None
     try:
+        if started:
+            _init(ray, address, local)
         yield
     finally:
-        if started:
+        if started and ray.is_initialized():
             ray.shutdown()
         if reaper is not None:
             reaper.stdin.close()  # type: ignore[union-attr]
             reaper.wait(30)
+
+
+def _init(ray, address: str | None, local: dict) -> None:
+    """ray.init at `address`, with slamscope's SIGINT and SIGTERM handlers as they were before it."""
+    # Ray Tune's own SIGINT handler stops the trials and returns what they made, so that a Ctrl-C
+    # would write partial results as if complete: slamscope's interrupt is an interrupt.
+    os.environ.setdefault("TUNE_DISABLE_SIGINT_HANDLER", "1")
+    kept = _handlers()
+    try:
+        if address in (None, "local"):
+            ray.init(address="local" if address else None, **local)
+        else:
+            ray.init(address=address, **{k: v for k, v in local.items() if k == "log_to_driver"})
+    except (ConnectionError, ValueError, RuntimeError) as e:
+        raise InputError(f"--address {address}: Ray could not join it ({' '.join(str(e).split())[:300]})") from None
+    except SystemExit as e:  # a SIGTERM during ray.init met Ray's handler (sys.exit(15)): said as slamscope's
+        _restore(kept)
+        handler = kept.get(signal.SIGTERM)
+        if e.code == signal.SIGTERM and callable(handler):
+            handler(signal.SIGTERM, None)
+        raise
+    finally:
+        _restore(kept)
 
 
 # Run by a process of its own beside a local Ray this process starts: when this process ends, however
@@ -122,8 +133,9 @@ def _start_reaper() -> subprocess.Popen | None:
     """The reaper of the local Ray this process is about to start (Linux: it reads /proc), or None."""
     if not os.path.isdir("/proc/self/fd"):
         return None
-    return subprocess.Popen([sys.executable, "-c", _REAPER, str(os.getpid())], stdin=subprocess.PIPE,
-                            start_new_session=True)  # not in the terminal's group: a Ctrl-C reaches Ray first
+    return subprocess.Popen(
+        [sys.executable, "-c", _REAPER, str(os.getpid())], stdin=subprocess.PIPE, start_new_session=True
+    )  # not in the terminal's group: a Ctrl-C reaches Ray first
 
 
 def _handlers() -> dict[int, object]:
