@@ -4,6 +4,7 @@ folder. The stages (slam.frontend, slam.backend) and the report (slam.eval) know
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -16,14 +17,22 @@ from slam.core.progress import SILENT, TERMINAL, Progress
 from slam.core.sequence import Sequence
 from slam.core.types import FrontEnd, Solution
 from slam.eval.metrics import TrajectoryError
-from slam.eval.report import alignment_for, reading_warnings, run_metrics, solution_warnings, trajectory_errors
+from slam.eval.report import (
+    alignment_for,
+    feasible_alignment,
+    reading_warnings,
+    run_metrics,
+    solution_warnings,
+    trajectory_errors,
+)
 from slam.frontend.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
 from slam.frontend.frontend import run_frontend
 from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.frontend.yolo import YoloSettings
 from slam.io.cache import default_cache_dir
-from slam.io.runfolder import Run, write_run_folder
+from slam.io.runfolder import Run, stored_path, write_run_folder
 from slam.io.sources import open_sequence
+from slam.limits import check_settings, settings_error
 from slam.presets import PAPER_BACKEND, PAPER_DETECTOR, check_preset
 
 
@@ -48,7 +57,10 @@ class RunSettings:
 def open_run_sequence(path: str | Path, settings: RunSettings) -> Sequence:
     """The sequence read the way the run settings say (camera file, bag topics, depth scale,
     re-stamping): the one way a run, the app and the exports open a run's sequence."""
-    return open_sequence(path, settings.camera_file, settings.topics, settings.depth_scale, settings.restamp)
+    sequence = open_sequence(path, settings.camera_file, settings.topics, settings.depth_scale, settings.restamp)
+    if len(sequence) < 2:  # one pose is no trajectory: nothing to solve, align or score
+        raise InputError(f"{path}: has {len(sequence)} frame; expected a sequence of at least 2 frames")
+    return sequence
 
 
 def detector_name(sequence: Sequence, settings: RunSettings) -> str:
@@ -125,24 +137,39 @@ def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None
 def write_run(solution: Solution, sequence: Sequence, settings: RunSettings, out: Path, timing: dict,
               odometry_source: str = "wheel", warnings: list[str] | None = None) -> dict:
     """A run folder of `solution` (slam.io.runfolder) with its report (slam.eval.report); the metrics."""
-    align = alignment_for(sequence, settings.align, odometry_source)
+    align, why = feasible_alignment(solution, alignment_for(sequence, settings.align, odometry_source))
+    if why:
+        warnings = [*(warnings or []), warn(why)]
     metrics = run_metrics(solution, sequence, align, timing, odometry_source, warnings)
-    write_run_folder(out, solution, sequence, {**asdict(settings), **solution.settings}, metrics)
+    stored = asdict(settings)
+    if settings.camera_file is not None:  # absolute, as the sequence: the run opens from any working folder
+        stored["camera_file"] = os.path.abspath(settings.camera_file)
+    write_run_folder(out, solution, sequence, {**stored, **solution.settings}, metrics)
     return metrics
 
 
 def run_sequence(run: Run, override: Path | None = None) -> Sequence:
     """The sequence a run folder was made from (its settings.json), or `override` where it has moved,
     read as the run's settings say and checked against the run's own data (Run.check_sequence)."""
+    folder = run.path or Path.cwd()
     if override is None:
         where = run.settings.get("sequence")
-        if not where or not Path(where).exists():
+        if not isinstance(where, str) or not where or not stored_path(folder, where).exists():
             raise InputError(f"{run.path}: its sequence {where!r} is not there (moved, or simulated in memory); "
                              "pass --sequence PATH")
-        override = Path(where)
-    sequence = open_run_sequence(override, run_settings_from_dict(run.settings))
+        override = stored_path(folder, where)
+    sequence = open_run_sequence(override, stored_run_settings(folder, run.settings))
     run.check_sequence(sequence, override)
     return sequence
+
+
+def stored_run_settings(folder: Path, saved: dict) -> RunSettings:
+    """The settings a run folder's settings.json holds (`saved`), checked, its camera file's path taken as
+    the file stores it (slam.io.runfolder.stored_path)."""
+    settings = run_settings_from_dict(saved, folder / "settings.json")
+    if settings.camera_file is not None:
+        settings.camera_file = stored_path(folder, str(settings.camera_file))
+    return settings
 
 
 def apply_run_preset(settings: RunSettings, name: str) -> RunSettings:
@@ -156,9 +183,12 @@ def apply_run_preset(settings: RunSettings, name: str) -> RunSettings:
     return settings
 
 
-def run_settings_from_dict(d: dict) -> RunSettings:
-    """The inverse of `asdict(RunSettings)`, as kept in a run's settings.json or a session; keys it
-    does not know (a newer writer's) are left out."""
+def run_settings_from_dict(d: dict, where: object = "the run settings", prefix: str = "") -> RunSettings:
+    """The inverse of `asdict(RunSettings)`, as kept in a run's settings.json or a session, every value
+    checked against slam.limits (a bad one is one InputError naming `where` and the key: the same
+    rules as the command line's flags); keys it does not know (a newer writer's) are left out."""
+    bad = settings_error(where)
+    check_settings(d, bad, prefix)
     settings = RunSettings()
     for name in RunSettings.__dataclass_fields__:
         if name not in d:
@@ -172,4 +202,6 @@ def run_settings_from_dict(d: dict) -> RunSettings:
             settings.camera_file = Path(value) if value else None
         else:
             setattr(settings, name, value)
+    # The ranges across keys, of the values given with the defaults of those not given.
+    check_settings({"observation": asdict(settings.observation)}, bad, prefix)
     return settings
