@@ -13,6 +13,7 @@ import numpy as np
 
 from model.checkpoint import load_checkpoint
 from model.dataset import run_context, run_folder_context
+from model.robot import robot_check, run_folder_robot
 from model.settings import Trained
 from model.shipped import model_path
 from model.stream import correct_stream
@@ -96,6 +97,7 @@ class CorrectedFile:
     trajectory: TumTrajectory
     checkpoint: Path
     trained: Trained
+    note: str | None = None  # model.robot.robot_check's line: the run's robot unknown, or forced
 
     @property
     def corrected(self) -> int:
@@ -103,11 +105,21 @@ class CorrectedFile:
         return max(0, len(self.trajectory) - self.trained.first_corrected)
 
 
+def run_robot_check(name: str, trained: Trained, run: Run, force: bool = False,
+                    sequence: Path | None = None) -> str | None:
+    """model.robot.robot_check of a model against a run folder's robot (its settings.json's sequence,
+    or `sequence` where it has moved, and preset): refused where the robot differs (unless `force`),
+    else the line to say, if any."""
+    robot, unknown = run_folder_robot(run.settings, sequence)
+    return robot_check(name, trained.metadata, robot, run.where, unknown, force)
+
+
 def correct_file(estimate: Path, out: Path, model: str | Path, odometry: Path | None = None,
-                 bf16: bool = False) -> CorrectedFile:
+                 bf16: bool = False, force: bool = False) -> CorrectedFile:
     """`slamscope correct`: a TUM estimate (with the wheel odometry of `odometry`, for a model that
     reads it) or a run folder's (with the run's context) corrected by `model` (a shipped model's name
-    or a checkpoint) into the file `out`, checked before the model is loaded."""
+    or a checkpoint) into the file `out`, checked before the model is loaded; the model is refused
+    for a run of another robot than the one it learned, unless `force` (model.robot)."""
     checkpoint = model_path(model)
     run_folder = estimate.is_dir()
     # A run folder's files, not the folder: its corrected.txt (what export-map reads) is an output.
@@ -115,9 +127,14 @@ def correct_file(estimate: Path, out: Path, model: str | Path, odometry: Path | 
     inputs = [*read, checkpoint, checkpoint.with_suffix(".json")]
     check_output(out, CORRECTED, inputs)
     trained = load_checkpoint(checkpoint)
+    label = str(model) if checkpoint.name != Path(str(model)).name else checkpoint.name  # a shipped one by its name
     if run_folder:
-        traj = correct_run(trained, open_run(estimate), bf16)
+        run = open_run(estimate)
+        note = run_robot_check(label, trained, run, force)
+        traj = correct_run(trained, run, bf16)
     else:
+        note = robot_check(label, trained.metadata, None, str(estimate),
+                           "a TUM trajectory does not say which robot made it", force)
         est = read_tum_trajectory(estimate)
         context = _odometry_context(odometry, est.stamps, estimate) if trained.settings.context else None
         try:
@@ -126,7 +143,7 @@ def correct_file(estimate: Path, out: Path, model: str | Path, odometry: Path | 
             hint = "" if odometry else " (pass a run folder, or --odometry)"
             raise InputError(f"{estimate}: {e}{hint}") from None
     write_corrected(out, traj, corrected_header(checkpoint.name, trained), inputs)
-    return CorrectedFile(traj, checkpoint, trained)
+    return CorrectedFile(traj, checkpoint, trained, note)
 
 
 def _odometry_context(odometry: Path | None, stamps: np.ndarray, estimate: Path) -> dict:

@@ -1,6 +1,6 @@
 """`slamscope experiment`: the paper's Tables III and IV on our data, with honest splits (model.splits:
 by whole trajectories for the headline; the paper's leaky random windows only labelled so); and
-`slamscope score`: trained models on trajectories none of them saw.
+`slamscope score` (model.scoring): trained models on trajectories none of them saw.
 """
 
 from __future__ import annotations
@@ -19,16 +19,17 @@ from model.checkpoint import load_checkpoint, save_checkpoint
 from model.correction import correct_poses
 from model.dataset import TrajectoryPair, load_dataset
 from model.gain import mean_ate
+from model.paired import experiment_margins, same_inputs
+from model.robot import model_robot
 from model.settings import Trained, TrainSettings
 from model.splits import RANDOM_WINDOWS, by_source, random_window_split, source_of, split_by_trajectory, split_named
 from model.training import train
 from model.windows import check_context
 from slam.core.errors import InputError
 from slam.core.progress import TERMINAL, Progress
-from slam.io.outputs import OutputKind, atomic_directory, check_output, register_output
+from slam.io.outputs import OutputKind, atomic_directory, register_output
 
 EXPERIMENT = register_output(OutputKind("experiment", "an experiment", ("results.json", "table3.md")))
-SCORES = register_output(OutputKind("scores", "a score table", ("scores.md", "scores.csv")))
 
 METHODS = {"stacked": "Stacked LSTM", "vanilla": "Vanilla LSTM", "bidirectional": "Bidirectional LSTM",
            "shallow": "SNN", "deep": "DNN", "svr": "SVM",
@@ -158,8 +159,13 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
     # So does the simplest model of a systematic error (model.calibration.MotionCalibration).
     calibration = train_calibration(train_p)
     corrected["calibration"] = {p.name: correct_calibration(calibration, p.slam) for p in scored}
-    names = {"nearest": NEAREST, "calibration": CALIBRATION, **{m: method_label(m) for m in methods}}
+    # And beside every method that reads context, the calibration of the same inputs: what the method's
+    # paired margin (model.paired) is measured against.
+    references = [c for c in dict.fromkeys(same_inputs(m) for m in methods) if c != "calibration" and c not in methods]
+    names = {"nearest": NEAREST, "calibration": CALIBRATION, **{m: method_label(m) for m in [*references, *methods]}}
     checkpoint_meta = {k: results[k] for k in ("split", "train", "validation", "test", "trajectories") if k in results}
+    # The robot the checkpoints learn (model.robot): what correct, export-map, score and the app check a run against.
+    checkpoint_meta["robot"] = model_robot(pairs if per_window else train_p)
     for method in methods:
         fix, meta, raw, trained = _method(method, base, minutes.get(method), train_p, val_p, progress)
         if raw is not None:  # a network: its own output (gain 1) too, and the stacked LSTMs' checkpoints
@@ -168,11 +174,22 @@ def _run_experiment(pairs: list[TrajectoryPair], out: Path, methods: list[str], 
                 save_checkpoint(trained, out / f"{method}.pt", checkpoint_meta)
         corrected[method] = {p.name: fix(p) for p in scored}
         results["methods"][method] = {"meta": {k: v for k, v in meta.items() if k != "history"}}
-    results["table3"], results["table4"] = _tables(methods, names, corrected, (scored_train, val_p, test_p), start, paper)
+    for method in references:
+        fix = _method(method, base, None, train_p, val_p, progress)[0]
+        corrected[method] = {p.name: fix(p) for p in scored}
+    results["table3"], results["table4"] = _tables([*references, *methods], names, corrected,
+                                                   (scored_train, val_p, test_p), start, paper)
+    results["paired"], paired_rows = experiment_margins(methods, names, results["table3"], base.seed)
     gains = {names[m]: results["methods"][m]["meta"]["gain"] for m in methods if "gain" in results["methods"][m]["meta"]}
-    _write_table(out / "table3", results["table3"], f"Table III: mean ATE (m) per test trajectory (split: {split}; "
+    write_table(out / "table3", results["table3"], f"Table III: mean ATE (m) per test trajectory (split: {split}; "
                  f"networks apply the share of their correction fitted on validation: {gains}; '(gain 1)': all of it)")
-    _write_table(out / "table4", results["table4"], f"Table IV: mean ATE (m) per set (split: {split})")
+    write_table(out / "table4", results["table4"], f"Table IV: mean ATE (m) per set (split: {split})")
+    if paired_rows:
+        write_table(out / "paired", paired_rows, f"What each method adds to the calibration of its inputs on the "
+                     f"{len(results['table3'])} test trajectories: mean ATE minus the calibration's, per trajectory "
+                     f"(below 0: better), bootstrap 95 % interval (seed {base.seed})")
+        with open(out / "table4.md", "a") as f:
+            f.write("\n" + (out / "paired.md").read_text())
     plotted = next((m for m in ("stacked-calibrated", "stacked-stream", "stacked") if m in methods), None)
     if plotted:
         # The plots show the network's own output (gain 1), which the fitted gain may scale down to nothing.
@@ -263,34 +280,7 @@ def _mean(group: list[TrajectoryPair], fixed: dict[str, np.ndarray] | None, star
     return float(np.mean([mean_ate(p.slam if fixed is None else fixed[p.name], p.ground_truth, start) for p in group]))
 
 
-def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out: Path,
-                 inputs: list[Path | str | None] | None = None) -> list[dict]:
-    """Trained models on trajectories none of them saw (another world, another system): mean ATE
-    per trajectory of the SLAM input and of each model's correction, as Markdown and CSV in `out`."""
-    loaded = {name: load_checkpoint(path) for name, path in checkpoints.items()}
-    start = max(t.settings.window for t in loaded.values()) - 1
-    rows = []
-    for p in pairs:
-        row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
-        for name, t in loaded.items():
-            row[f"{name} (gain {t.settings.gain:g})"] = mean_ate(correct_poses(t, p.slam), p.ground_truth, start)
-            if t.settings.gain != 1.0:
-                row[f"{name} (gain 1)"] = mean_ate(correct_poses(t, p.slam, gain=1.0), p.ground_truth, start)
-        rows.append(row)
-    rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
-    with atomic_directory(out, SCORES, [*(inputs or []), *checkpoints.values()]) as tmp:
-        _write_table(tmp / "scores", rows, "Mean ATE (m) per trajectory: each model with the gain fitted on its own "
-                     "validation set, and with all of its correction (gain 1)")
-    return rows
-
-
-def score_dataset(dataset: Path, checkpoints: dict[str, Path], out: Path) -> list[dict]:
-    """`slamscope score`: score_models on a dataset folder, `out` checked before anything is loaded."""
-    check_output(out, SCORES, [dataset, *checkpoints.values()])
-    return score_models(load_dataset(dataset), checkpoints, out, [dataset])
-
-
-def _write_table(stem: Path, rows: list[dict], title: str) -> None:
+def write_table(stem: Path, rows: list[dict], title: str) -> None:
     keys = list(rows[0])
     with open(stem.with_suffix(".csv"), "w", newline="") as f:
         w = csv.DictWriter(f, keys)

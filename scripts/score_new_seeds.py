@@ -22,8 +22,9 @@ def main(dataset: Path, out: Path) -> None:
     from model.checkpoint import load_checkpoint
     from model.correction import correct_poses
     from model.dataset import load_dataset
-    from model.experiment import CALIBRATION, SCORES, _write_table
+    from model.experiment import CALIBRATION, write_table
     from model.gain import mean_ate
+    from model.scoring import SCORES
     from model.shipped import shipped_model
     from slam.io.outputs import atomic_directory
 
@@ -50,7 +51,7 @@ def main(dataset: Path, out: Path) -> None:
         rows.append(row)
     rows.append({"trajectory": "mean", **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "trajectory"}})
     with atomic_directory(out, SCORES, [dataset]) as tmp:
-        _write_table(tmp / "scores", rows, f"Mean ATE (m) on {len(pairs)} paper-preset trajectories of new seeds "
+        write_table(tmp / "scores", rows, f"Mean ATE (m) on {len(pairs)} paper-preset trajectories of new seeds "
                      f"({', '.join(str(p.params['simulation']['seed']) for p in pairs)}); calibrations fitted on the "
                      "shipped model's own training trajectories")
     print((out / "scores.md").read_text())

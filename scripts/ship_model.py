@@ -6,6 +6,11 @@ Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME [M
 (METHOD: which of the experiment's checkpoints, e.g. stacked-calibrated; default "best": of the
 stacked LSTMs it saved, the one with the lowest mean ATE on the validation trajectories, never the
 test ones.)
+
+       .venv/bin/python scripts/ship_model.py --record-robot NAME
+re-records model/shipped/NAME.json's "robot" (model.robot.model_robot: the worlds, preset, odometry,
+camera and SLAM error range of the training trajectories it names, read from the dataset it names),
+every other key as it was: how the models shipped before models recorded their robot got theirs.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ def main(experiment: Path, dataset: Path, name: str, method: str = "best") -> No
                              "trajectories": [t["name"] for t in data["trajectories"]],
                              "seeds": [t["params"].get("simulation", {}).get("seed") for t in data["trajectories"]]}
     meta["experiment_method"] = method
+    meta["robot"] = training_robot(meta, dataset)
     meta["scores"] = {"split": results["split"], **{k: results[k] for k in ("train", "validation", "test") if k in results},
                       "table4_mean_ate_m": results["table4"], "table3_mean_ate_m": results["table3"]}
     size = (experiment / f"{method}.pt").stat().st_size
@@ -61,5 +67,28 @@ def main(experiment: Path, dataset: Path, name: str, method: str = "best") -> No
           f"validation mean ATE at gain 0 / 1: {by_gain['0.0']:.3f} / {by_gain['1.0']:.3f} m")
 
 
+def training_robot(meta: dict, dataset: Path) -> dict:
+    """model.robot.model_robot of the model's training trajectories (its scores' "train" names) in `dataset`."""
+    from model.dataset import load_dataset
+    from model.robot import model_robot
+
+    train = set(meta["scores"]["train"])
+    pairs = [p for p in load_dataset(dataset) if p.name in train]
+    if len(pairs) != len(train):
+        raise SystemExit(f"{dataset}: holds {len(pairs)} of the model's {len(train)} training trajectories")
+    return {**model_robot(pairs), "recorded_by": "scripts/ship_model.py"}
+
+
+def record_robot(name: str) -> None:
+    path = SHIPPED / f"{name}.json"
+    meta = json.loads(path.read_text())
+    meta["robot"] = training_robot(meta, REPO / meta["training_data"]["folder"])
+    atomic_write_text(path, json.dumps(meta, indent=1) + "\n")
+    print(f"{path}: robot recorded: {json.dumps(meta['robot'])}")
+
+
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:5])
+    if sys.argv[1] == "--record-robot":
+        record_robot(sys.argv[2])
+    else:
+        main(Path(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:5])

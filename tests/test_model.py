@@ -114,6 +114,13 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
     assert "linear motion calibration" in results["table3"][0]
     assert results["theta_pearson_r"] > 0.5  # headings along circles: even 3 epochs follow them
     assert "1-NN (memorisation ceiling)" in results["table3"][0]
+    # Every network's paired margin over the calibration of its inputs, per test trajectory (model.paired).
+    assert set(results["paired"]) == {"Stacked LSTM", "SNN", "SVM"}
+    margin = results["paired"]["Stacked LSTM"]
+    row = results["table3"][0]
+    assert margin["minus"] == "linear motion calibration" and margin["trajectories"] == 1
+    assert margin["mean_m"] == pytest.approx(row["Stacked LSTM"] - row["linear motion calibration"])
+    assert "Stacked LSTM" in (tmp_path / "paired.md").read_text() and "bootstrap" in (tmp_path / "table4.md").read_text()
     fewer = run_experiment(pairs, tmp_path / "fewer", ["stacked-stream"], base, progress=SILENT, train_count=2, paper=None,
                            minutes={"stacked-stream": 0.05})
     assert len(fewer["train"]) == 2 and fewer["test"] == results["test"] and len(fewer["table4"]) == 3
@@ -122,6 +129,24 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
     assert "LEAKY" in labelled["split"] and "LEAKY" in (tmp_path / "random" / "table3.md").read_text()
     # One row per source trajectory, not per window.
     assert sorted(r["trajectory"] for r in labelled["table3"]) == sorted(p.name for p in pairs)
+
+
+def test_the_paired_margin_says_what_a_network_adds_to_the_calibration() -> None:
+    from model.paired import paired_margin
+
+    rng = np.random.default_rng(0)
+    calibration = rng.uniform(0.04, 0.06, 24)
+    network = calibration - 0.003 + rng.normal(0, 0.001, 24)
+    better = paired_margin(network, calibration)
+    assert better["better"] == 24 and better["ci95_m"][1] < 0 and better["mean_m"] == pytest.approx(-0.003, abs=5e-4)
+    assert better["verdict"].startswith(f"the LSTM is better than the calibration of its inputs by {-1000 * better['mean_m']:.1f} mm")
+    assert paired_margin(network, calibration) == better  # seeded: the same interval every time
+    assert paired_margin(network, calibration, seed=1)["ci95_m"] != better["ci95_m"]
+    noise = paired_margin(calibration + rng.normal(0, 0.002, 24), calibration)
+    assert noise["ci95_m"][0] < 0 < noise["ci95_m"][1]
+    assert noise["verdict"] == "the calibration does it; the LSTM adds nothing measurable here"
+    worse = paired_margin(calibration + 0.01, calibration, name="the SNN")
+    assert worse["better"] == 0 and worse["verdict"].startswith("the SNN is worse")
 
 
 def test_random_window_split_deals_single_windows_and_rewards_memorising() -> None:
@@ -189,14 +214,14 @@ def test_dataset_pairs_come_from_the_real_pipeline(tmp_path: Path) -> None:
 
 
 def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> None:
-    from model.experiment import score_models
+    from model.scoring import score_models
 
     settings = TrainSettings(architecture="shallow", window=10, stride=2, epochs=30, batch=50, learning_rate=3e-3,
                              patience=30, seed=0)
     trained = train(circle_pairs(0, 3), circle_pairs(1, 1), settings, progress=SILENT)
     save_checkpoint(trained, tmp_path / "snn.pt")
     unseen = circle_pairs(5, 2)
-    rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores")
+    rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores").rows
     assert [r["trajectory"] for r in rows] == ["t0", "t1", "mean"]
     gain = load_checkpoint(tmp_path / "snn.pt").settings.gain
     assert rows[-1][f"SNN (gain {gain:g})"] < rows[-1]["SLAM input"]  # the bias is learnable, and learnt
@@ -501,8 +526,12 @@ def test_a_context_model_corrects_a_run_folder_and_a_tum_estimate_with_its_odome
 
 
 def test_a_shipped_model_is_picked_only_for_the_world_and_preset_it_was_made_at() -> None:
+    from model.robot import simulation_robot
     from model.shipped import model_for
+    from slam.sim.simulate import SimulationSettings, apply_simulation_preset
 
-    assert model_for("paper-room", "paper") == "paper-room"  # what sessions/lstm-correction.json's drive is
-    assert model_for("paper-room", None) is None  # the default demo: another robot's errors
-    assert model_for("office", "paper") is None and model_for(None, None) is None
+    preset = apply_simulation_preset(SimulationSettings(world="paper-room"), "paper").as_dict()
+    assert model_for(simulation_robot(preset, "paper")) == "paper-room"  # what sessions/lstm-correction.json's drive is
+    default = SimulationSettings(world="paper-room").as_dict()
+    assert model_for(simulation_robot(default, None)) is None  # the default demo: another robot's errors
+    assert model_for(simulation_robot({**preset, "world": "office"}, "paper")) is None and model_for(None) is None

@@ -110,11 +110,11 @@ def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
     if args.model:
         state.set_model(args.model)
     elif session_file is None:
+        from model.robot import sequence_robot
         from model.shipped import model_for
 
-        # The shipped model made in the world and at the preset the sequence was simulated with, if any.
-        world = (state.sequence.world or {}).get("name")
-        shipped = model_for(world, _simulation_preset(state.sequence))
+        # The shipped model made for the sequence's robot (world, preset, wheels, camera), if any.
+        shipped = model_for(sequence_robot(state.sequence, state.settings.preset))
         if shipped:
             state.set_model(shipped)
     return state, source, session_file, layers
@@ -126,13 +126,3 @@ def _compare(check: Callable[[], object]) -> None:
         check()
     except InputError as e:
         raise InputError(f"--compare: {e}") from None
-
-
-def _simulation_preset(sequence) -> str | None:
-    """The preset (slam.presets) a simulated sequence was made at, from its simulation.json."""
-    from slam.io.formats import read_json
-
-    path = sequence.path
-    if path is None or not (path / "simulation.json").is_file():
-        return None
-    return read_json(path / "simulation.json").get("preset")

@@ -17,6 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
     p.add_argument("--bf16", action="store_true", help="run a windowed network in bfloat16 (faster on CPUs with AMX; ~mm "
                    "changes); models that integrate their motions (the shipped ones) run in float32")
+    p.add_argument("--force", action="store_true", help="apply the model even to a run of another robot than the one it "
+                   "learned (its JSON records it; without --force such a run is refused)")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=run)
 
@@ -24,8 +26,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from model.correction import correct_file
 
-    done = correct_file(args.estimate, args.out, args.model or args.world, args.odometry, args.bf16)
+    done = correct_file(args.estimate, args.out, args.model or args.world, args.odometry, args.bf16, args.force)
     name, gain = done.checkpoint.name, done.trained.settings.gain
+    if done.note:
+        print(done.note)
     print(f"corrected {done.corrected} of {len(done.trajectory)} poses; wrote {args.out}")
     if gain < 1.0:
         tail = "; so it leaves the poses as they are)" if gain == 0 else ")"

@@ -19,6 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, help="--trajectory corrected without RUNDIR/corrected.txt: correct "
                    "estimate.txt with this checkpoint (default: the shipped model for --world)")
     p.add_argument("--world", default="paper-room", help="which shipped model: paper-room or pioneer")
+    p.add_argument("--force", action="store_true", help="with --model: apply it even to a run of another robot than the "
+                   "one it learned (refused otherwise)")
     p.add_argument("--sequence", type=Path, help="where the run's sequence is now, if it has moved")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -29,7 +31,9 @@ def run(args: argparse.Namespace) -> int:
     from slam.core.progress import SILENT, TERMINAL
 
     result = export_run_map(args.run, args.trajectory, args.out, args.voxel, args.every, args.model, args.world,
-                            args.sequence, SILENT if args.quiet else TERMINAL)
+                            args.sequence, SILENT if args.quiet else TERMINAL, args.force)
+    if result.note:
+        print(result.note)
     observations = sum(lm.observations for lm in result.landmarks)
     print(f"{len(result.landmarks)} landmarks re-estimated along {args.trajectory} from {observations} observations; "
           f"cloud of {result.cloud_points} points from {result.cloud_frames} depth frames (voxel {args.voxel} m)")

@@ -13,12 +13,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dataset", type=Path)
     p.add_argument("--model", action="append", required=True, metavar="NAME=CKPT",
                    help="a checkpoint, optionally named (repeatable)")
+    p.add_argument("--force", action="store_true", help="score a model even on trajectories of another robot than the "
+                   "one it learned (refused otherwise)")
     p.add_argument("--out", type=Path, required=True)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from model.experiment import score_dataset
+    from model.scoring import score_dataset
 
     checkpoints = {}
     for item in args.model:
@@ -26,7 +28,11 @@ def run(args: argparse.Namespace) -> int:
         if not path:
             raise InputError(f"--model {item!r}: expected NAME=CKPT or CKPT, a checkpoint path")
         checkpoints[name or Path(path).stem] = Path(path)
-    score_dataset(args.dataset, checkpoints, args.out)
+    scores = score_dataset(args.dataset, checkpoints, args.out, args.force)
+    for note in scores.notes:
+        print(note)
     print((args.out / "scores.md").read_text())
+    if scores.paired:
+        print((args.out / "paired.md").read_text())
     print(f"wrote {args.out}")
     return 0

@@ -27,23 +27,26 @@ MAP = register_output(OutputKind("map", "a map export", ("map.json",)))
 
 def export_run_map(rundir: Path, trajectory: str, out: Path, voxel: float = 0.05, every: int = 10,
                    model: str | Path | None = None, world: str = "paper-room", sequence_path: Path | None = None,
-                   progress: Progress = SILENT) -> MapResult:
+                   progress: Progress = SILENT, force: bool = False) -> MapResult:
     """`slamscope export-map`: a run folder's map along `trajectory`; "corrected" without the run's own
-    corrected.txt corrects its estimate with `model` (default: the shipped model for `world`)."""
+    corrected.txt corrects its estimate with `model` (default: the shipped model for `world`), refused
+    for a run of another robot than the model learned unless `force` (model.robot)."""
     check_output(out, MAP, [rundir, sequence_path])
     run = open_run(rundir)
-    poses, source = None, None
+    poses, source, note = None, None, None
     if trajectory == "corrected" and not run.has("corrected"):
-        poses, source = _corrected_poses(run, model, world)
-    return export_map(run, run_sequence(run, sequence_path), trajectory, out, voxel, every, poses, source, progress)
+        poses, source, note = _corrected_poses(run, model, world, force, sequence_path)
+    result = export_map(run, run_sequence(run, sequence_path), trajectory, out, voxel, every, poses, source, progress)
+    result.note = note
+    return result
 
 
-def _corrected_poses(run: Run, model: str | Path | None, world: str) -> tuple[np.ndarray, str]:
-    """The run's estimate corrected by a model (model.correction.correct_run), at its frames, and where
-    they came from."""
+def _corrected_poses(run: Run, model: str | Path | None, world: str, force: bool,
+                     sequence: Path | None) -> tuple[np.ndarray, str, str | None]:
+    """The run's estimate corrected by a model (model.correction.correct_run), at its frames, where
+    they came from, and the robot check's line (model.correction.run_robot_check)."""
     from model.checkpoint import load_checkpoint
-    from model.correction import correct_run
-
+    from model.correction import correct_run, run_robot_check
     from model.shipped import model_path
 
     try:
@@ -51,8 +54,11 @@ def _corrected_poses(run: Run, model: str | Path | None, world: str) -> tuple[np
     except InputError as e:
         raise InputError(f"{run.where}: no corrected.txt to map along, and {e} (or write corrected.txt with "
                          "'slamscope correct')") from None
-    fixed = correct_run(load_checkpoint(path), run)
-    return poses_at_frames(fixed, run.stamps), f"estimate.txt corrected by {path}"
+    trained = load_checkpoint(path)
+    note = run_robot_check(str(model or world) if path.name != Path(str(model or world)).name else path.name, trained, run,
+                           force, sequence)
+    fixed = correct_run(trained, run)
+    return poses_at_frames(fixed, run.stamps), f"estimate.txt corrected by {path}", note
 
 
 def map_entry(lm: Landmark) -> dict:
@@ -74,6 +80,7 @@ class MapResult:
     cloud_frames: int
     errors: dict  # "estimate" and "reprojected": landmark_position_errors, where the world is known
     summary: dict  # what map.json holds
+    note: str | None = None  # the correction model's robot check (model.robot), where a model corrected it
 
 
 def export_map(run: Run, sequence: Sequence, trajectory: str, out: Path, voxel: float = 0.05, every: int = 10,

@@ -154,7 +154,8 @@ def correction_line(s: AppState, fixed: np.ndarray | None, took: float) -> str:
     if fixed is None:
         return "_no correction model_"
     shift = np.linalg.norm(fixed[:, :2] - s.solution.trajectory[:, :2], axis=1)
-    return f"{s.model_name}: mean correction {shift.mean():.3f} m, largest {shift.max():.3f} m ({took:.2f} s)"
+    line = f"{s.model_name}: mean correction {shift.mean():.3f} m, largest {shift.max():.3f} m ({took:.2f} s)"
+    return line if s.model_note is None else f"{line}\n\n**{s.model_note}**"
 
 
 def bookmark_list(bookmarks: list[Bookmark]) -> str:

@@ -32,17 +32,22 @@ def shipped_model(name: str) -> Path:
     return path
 
 
-def model_for(world: str | None, preset: str | None) -> str | None:
-    """The shipped model trained in `world` at the simulation `preset` (None: the defaults), if any. A
-    correction learns one robot's errors (the paper-room model, made at --preset paper, is mostly its
-    wheels' miscalibration), and on another robot it adds them: on the default demo, made without the
-    preset, it takes iSAM2's 0.040 m to 0.288 m. So a model is picked for a sequence only where both match."""
+def model_for(robot: dict | None) -> str | None:
+    """The shipped model made for exactly this robot (model.robot: its world, back-end preset, wheel
+    odometry and camera; `robot` from model.robot.sequence_robot), if any. A correction learns one
+    robot's errors (the paper-room model, made at --preset paper, is mostly its wheels'
+    miscalibration), and on another robot it adds them: on the default demo, made without the
+    preset, it takes iSAM2's 0.040 m to 0.288 m. So a model is picked for a sequence only where the
+    robot is the one it learned, in a world it learned it in."""
     import json
 
-    if world not in shipped_models():
-        return None
-    try:
-        trained_on = json.loads(shipped_model(world).with_suffix(".json").read_text()).get("training_data", {})
-    except (OSError, ValueError):
-        return None
-    return world if (trained_on.get("world"), trained_on.get("preset")) == (world, preset) else None
+    from model.robot import same_robot
+
+    for name in shipped_models():
+        try:
+            meta = json.loads(shipped_model(name).with_suffix(".json").read_text())
+        except (OSError, ValueError):
+            continue
+        if same_robot(meta, robot):
+            return name
+    return None

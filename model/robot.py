@@ -1,0 +1,196 @@
+"""Which robot a model learned, and whether a run's robot is that one.
+
+A correction learns one robot's errors: the shipped paper-room model is mostly a calibration of the
+paper preset's miscalibrated wheels, and applied to a robot with other wheels it adds its errors
+(model/results/robot-mismatch). So a model's JSON records the robot it was made from ("robot":
+`model_robot`), each run's own record (a simulated sequence's simulation.json, a run folder's
+settings.json, a dataset's parameters) gives the run's robot (`simulation_robot`), and
+`robot_check` compares the two: where they differ the model is refused, in one line naming what
+differs (unless forced); where the run's robot is unknown (a real recording), one line says that the
+model is a calibration of a simulated robot."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import numpy as np
+
+from slam.core.camera import SIMULATED
+from slam.core.errors import InputError
+from slam.eval.metrics import position_errors
+from slam.io.formats import read_json
+from slam.sim.odometry import OdometryNoise
+
+# The odometry's parameters as OdometryNoise has them (a record without one of them, an older one,
+# has that parameter's default: the error sources added since are off by default).
+ODOMETRY_KEYS = ("wheelbase_error", "wheel_radius_error", *(f.name for f in fields(OdometryNoise)
+                                                             if f.name not in ("wheelbase_error", "wheel_radius_error")))
+CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy")
+# How the robot's parameters are said in a line: percentages for the systematic errors.
+PERCENT = {"wheelbase_error": "wheelbase error", "wheel_radius_error": "wheel radius error"}
+FORCE_HINT = "pass --force to apply it anyway"
+
+
+def simulation_robot(simulation: dict, preset: str | None, camera: dict | None = None) -> dict:
+    """The robot of one simulated run: its world, the back-end preset it ran at (slam.presets: the
+    SLAM error regime), its wheel odometry's parameters and its camera (`camera`, else the
+    simulation's own record of it, else the simulator's camera, which `slamscope dataset` renders with)."""
+    odometry = {**asdict(OdometryNoise()), **(simulation.get("odometry_noise") or {})}
+    camera = camera or simulation.get("camera") or SIMULATED.as_dict()
+    return {"source": "simulated", "worlds": [simulation.get("world")], "preset": preset,
+            "odometry": [{"source": "wheel", **{k: odometry[k] for k in ODOMETRY_KEYS}}],
+            "camera": {k: camera[k] for k in CAMERA_KEYS}}
+
+
+def pair_robot(pair) -> dict | None:
+    """A dataset pair's robot (model.dataset.TrajectoryPair: its params), None for another system's
+    real output (`slamscope dataset --tum`: no simulation recorded)."""
+    simulation = pair.params.get("simulation")
+    if not isinstance(simulation, dict):
+        return None
+    return simulation_robot(simulation, simulation.get("preset"))
+
+
+def model_robot(pairs) -> dict:
+    """What a model made from these training pairs records of its robot: the worlds, preset, every
+    distinct odometry and the camera of the pairs, and the range of SLAM's mean ATE it saw; a
+    model of real data (no simulation recorded) says its robot is unknown."""
+    robots = [pair_robot(p) for p in pairs]
+    slam_errors = [float(position_errors(p.slam[:, :2], p.ground_truth[:, :2]).mean()) for p in pairs]
+    seen = {"min": round(min(slam_errors), 4), "median": round(float(np.median(slam_errors)), 4),
+            "max": round(max(slam_errors), 4)} if slam_errors else None
+    if not robots or any(r is None for r in robots):
+        return {"source": "recorded", "slam_error_m": seen}
+    odometries = []
+    for r in robots:
+        if r["odometry"][0] not in odometries:
+            odometries.append(r["odometry"][0])
+    presets = {r["preset"] for r in robots}
+    return {"source": "simulated", "worlds": sorted({r["worlds"][0] for r in robots}),
+            "preset": presets.pop() if len(presets) == 1 else sorted(presets, key=str),
+            "odometry": odometries, "camera": robots[0]["camera"], "slam_error_m": seen}
+
+
+def run_folder_robot(settings: dict, sequence: Path | None = None) -> tuple[dict | None, str]:
+    """A run folder's robot from its settings.json (the sequence it names, or `sequence` where it
+    has moved, and the preset it ran at) and, where it is unknown, why (its sequence is a real
+    recording, or not there)."""
+    where = sequence or settings.get("sequence")
+    folder = Path(where) if where else None
+    if folder is None or not folder.exists():
+        return None, f"its sequence {where!r} is not there, so its robot is unknown"
+    if not (folder / "simulation.json").is_file():
+        return None, "it is a recording, whose robot is unknown"
+    return simulation_robot(read_json(folder / "simulation.json"), settings.get("preset")), ""
+
+
+def differences(model: dict, run: dict) -> list[str]:
+    """What differs between a model's robot and a run's, each as words ("wheelbase error +5 % here,
+    +10 % in its training"); empty where the run's robot is one the model learned."""
+    found = []
+    if model.get("preset") != run.get("preset"):
+        found.append(f"back-end preset {_preset(run.get('preset'))} here, {_preset(model.get('preset'))} in its training")
+    known = model.get("odometry") or []
+    mine = run["odometry"][0]
+    if known and not any(_same(o, mine, ODOMETRY_KEYS) for o in known):
+        theirs = known[0]
+        for key in ODOMETRY_KEYS:
+            if not _close(theirs.get(key), mine.get(key)):
+                found.append(f"{_name(key)} {_value(key, mine.get(key))} here, {_value(key, theirs.get(key))} in its training")
+    camera = model.get("camera")
+    if camera and not _same(camera, run["camera"], CAMERA_KEYS):
+        found.append("another camera (" + ", ".join(f"{k} {run['camera'][k]} here, {camera[k]} in its training"
+                                                   for k in CAMERA_KEYS if not _close(camera[k], run["camera"][k])) + ")")
+    return found
+
+
+def describe(robot: dict) -> str:
+    """A model's robot in a few words: its worlds, preset and wheel errors."""
+    if robot.get("source") != "simulated":
+        return "a recorded system's"
+    odometry = robot.get("odometry") or [{}]
+    wheels = "; ".join(", ".join(f"{PERCENT[k]} {_value(k, o.get(k))}" for k in PERCENT) for o in odometry)
+    worlds = ", ".join(str(w) for w in robot.get("worlds", []))
+    return f"{worlds} at back-end preset {_preset(robot.get('preset'))}, {wheels}"
+
+
+def robot_check(name: str, meta: dict, run: dict | None, where: str, unknown: str, force: bool = False) -> str | None:
+    """The one check before a model corrects a run: `meta` the model's JSON, `run` the run's robot
+    (None: unknown, `unknown` says why), `where` names the run. A robot the model did not learn is
+    one InputError naming what differs, unless `force`; otherwise robot_note's line, if any."""
+    robot = meta.get("robot")
+    if isinstance(robot, dict) and robot.get("source") == "simulated" and run is not None and not force:
+        found = differences(robot, run)
+        if found:
+            raise InputError(f"{where}: {name} was made for another robot ({'; '.join(found)}); {FORCE_HINT}")
+    return robot_note(name, meta, run, where, unknown)
+
+
+def robot_note(name: str, meta: dict, run: dict | None, where: str, unknown: str) -> str | None:
+    """The line to say before a model corrects a run, if any: that the run's robot is another than the
+    model learned (what differs), that the model is a calibration of a simulated robot where the run's
+    robot is unknown (`unknown` says why), that the model records no robot (made before models
+    recorded theirs), or that the run's world is new to it."""
+    robot = meta.get("robot")
+    if not isinstance(robot, dict):
+        return f"note: {name} records no robot (made before models recorded theirs), so nothing checks that it fits {where}"
+    if robot.get("source") != "simulated":
+        return None if run is None else f"note: {name} was made from a recorded system's output, not this simulated robot's"
+    if run is None:
+        return (f"note: {name} is a calibration of a simulated robot ({describe(robot)}); {where}: {unknown}, so "
+                "nothing says the model fits it")
+    found = differences(robot, run)
+    if found:
+        return f"note: {name} was made for another robot than {where}'s ({'; '.join(found)}): it may add that robot's errors"
+    new_world = [w for w in run["worlds"] if w not in robot.get("worlds", [])]
+    if new_world:
+        return (f"note: {name} learned this robot in {', '.join(robot.get('worlds', []))}; {where} is in "
+                f"{', '.join(str(w) for w in new_world)}, a world it never saw")
+    return None
+
+
+def sequence_robot(sequence, preset: str | None) -> dict | None:
+    """The robot of a sequence the app opened (slam.core.sequence.Sequence) run at the back-end
+    `preset`: a simulation's, from its settings (in memory) or its simulation.json; None for a
+    recording (or a simulated one that kept no simulation.json)."""
+    from slam.sim.simulate import SimulatedSequence
+
+    if isinstance(sequence, SimulatedSequence):
+        return simulation_robot(sequence.settings.as_dict(), preset, sequence.camera.as_dict())
+    if sequence.path is not None and (sequence.path / "simulation.json").is_file():
+        return simulation_robot(read_json(sequence.path / "simulation.json"), preset)
+    return None
+
+
+def same_robot(meta: dict, run: dict | None) -> bool:
+    """Whether a model (its JSON) learned exactly the run's robot, in the run's world: the app's test
+    before it picks a model by itself."""
+    robot = meta.get("robot")
+    if run is None or not isinstance(robot, dict) or robot.get("source") != "simulated":
+        return False
+    return not differences(robot, run) and all(w in robot.get("worlds", []) for w in run["worlds"])
+
+
+def _same(a: dict, b: dict, keys: tuple[str, ...]) -> bool:
+    return all(_close(a.get(k), b.get(k)) for k in keys)
+
+
+def _close(a: object, b: object) -> bool:
+    if isinstance(a, int | float) and isinstance(b, int | float) and not isinstance(a, bool) and not isinstance(b, bool):
+        return abs(float(a) - float(b)) <= 1e-9
+    return a == b
+
+
+def _name(key: str) -> str:
+    return PERCENT.get(key, key.replace("_", " "))
+
+
+def _value(key: str, value: object) -> str:
+    if key in PERCENT and isinstance(value, int | float):
+        return f"{100 * value:+g} %"
+    return str(value)
+
+
+def _preset(preset: object) -> str:
+    return str(preset) if preset else "none (the defaults)"
