@@ -25,8 +25,10 @@ class Tuning:
     miss_rate: float  # simulated detector
     box_jitter: float  # simulated detector, pixels
     gate: float  # chi-square gate of Mahalanobis association (runs with --mahalanobis)
+    self_calibrate: bool = False  # the wheels' calibration solved with the graph (slam.backend.calibration)
 
     SETTING = {"threshold": ("association", "threshold"), "gate": ("association", "gate"),
+               "self_calibrate": ("backend", "self_calibrate"),
                "odometry_noise": ("backend", "odometry_scale"), "measurement_noise": ("backend", "measurement_scale"),
                "min_confidence": ("association", "min_confidence"), "cluster_tolerance": ("segmentation", "cluster_tolerance"),
                "miss_rate": ("detector", "miss_rate"), "box_jitter": ("detector", "box_jitter")}
@@ -39,7 +41,8 @@ class Tuning:
 
     @classmethod
     def from_settings(cls, s: RunSettings) -> Tuning:
-        values = {k: float(getattr(getattr(s, stage), name)) for k, (stage, name) in cls.SETTING.items()}
+        values = {k: getattr(getattr(s, stage), name) for k, (stage, name) in cls.SETTING.items()}
+        values = {k: v if isinstance(v, bool) else float(v) for k, v in values.items()}  # the toggle stays a bool
         # The confidence filter starts at the detector's own threshold (below it there is nothing to keep).
         detected = s.detector.min_confidence if s.detector_name in ("auto", "simulated") else s.yolo.confidence
         values["min_confidence"] = max(values["min_confidence"], detected)
@@ -47,7 +50,7 @@ class Tuning:
 
     def applied(self, base: RunSettings) -> RunSettings:
         """`base` with this tuning's values in their homes."""
-        stages: dict[str, dict[str, float]] = {}
+        stages: dict[str, dict[str, float | bool]] = {}
         for k, (stage, name) in self.SETTING.items():
             stages.setdefault(stage, {})[name] = getattr(self, k)
         return replace(base, **{stage: replace(getattr(base, stage), **values) for stage, values in stages.items()})

@@ -3,7 +3,7 @@ ground truth) pairs with the parameters that made them."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -56,8 +56,10 @@ class TrajectoryPair:
             raise InputError(f"{path}: not a trajectory pair ({e})") from None
 
 
-def simulate_pair(job: dict) -> TrajectoryPair:
-    """Simulate in memory (no images written), run the front-end and iSAM2, return the pair."""
+def simulate_pairs(job: dict) -> list[TrajectoryPair]:
+    """Simulate in memory (no images written), run the front-end and iSAM2, return the pair; with
+    job["self_calibrate"] its SLAM self-calibrates the wheels (slam.backend.calibration), and with
+    job["plain"] too the plain SLAM's pair of the same front-end follows it."""
     from slam.backend.solve import solve
     from slam.pipeline import RunSettings, apply_run_preset, frontend_for
     from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
@@ -71,16 +73,26 @@ def simulate_pair(job: dict) -> TrajectoryPair:
     for key in ("wheelbase_error", "wheel_radius_error"):
         if job.get(key) is not None:
             setattr(settings.odometry_noise, key, job[key])
+    for key, value in job.get("error_sources", {}).items():  # slam.sim.odometry's stateful and non-linear ones
+        setattr(settings.odometry_noise, key, value)
     # One ray-casting thread: each trajectory is one process's (or Ray task's) work, and they fill the cores.
     sequence = SimulatedSequence(settings, job.get("render_step", 1), threads=1)
     run_settings.detector.seed = job["seed"]
-    frontend = frontend_for(sequence, run_settings, cache_dir=None)
-    solution = solve(frontend, run_settings.association, run_settings.backend)
-    params = {"simulation": settings.as_dict(), "detector": frontend.settings["detector"],
-              "association": solution.settings["associator"], "landmarks": len(solution.landmarks),
-              "render_step": sequence.render_step}
-    return TrajectoryPair(job["name"], sequence.stamps, solution.trajectory, sequence.ground_truth, params,
-                          run_context(solution.records, solution.pose_covariances))
+    frontend = frontend_for(sequence, run_settings, cache_dir=Path(job["cache_dir"]) if job.get("cache_dir") else None)
+    backends = [replace(run_settings.backend, self_calibrate=True)] if job.get("self_calibrate") else []
+    if not backends or job.get("plain"):
+        backends.append(run_settings.backend)
+    pairs = []
+    for backend in backends:
+        solution = solve(frontend, run_settings.association, backend)
+        params = {"simulation": settings.as_dict(), "detector": frontend.settings["detector"],
+                  "association": solution.settings["associator"], "landmarks": len(solution.landmarks),
+                  "render_step": sequence.render_step}
+        if backend.self_calibrate:
+            params["backend"] = {k: solution.settings["backend"][k] for k in ("self_calibrate", "calibration_estimate")}
+        pairs.append(TrajectoryPair(job["name"], sequence.stamps, solution.trajectory, sequence.ground_truth, params,
+                                    run_context(solution.records, solution.pose_covariances)))
+    return pairs
 
 
 def run_context(records, pose_covariances: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -111,42 +123,57 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
                   workers: int = 2, progress: Progress = TERMINAL, trajectory_from: list[str] | None = None,
                   odometry_errors: tuple[float | None, float | None] = (None, None),
                   preset: str | None = None, render_step: int | None = None,
-                  address: str | None = None) -> list[TrajectoryPair]:
+                  address: str | None = None, self_calibrate: bool = False,
+                  plain_out: Path | None = None, cache_dir: Path | None = None,
+                  error_sources: dict[str, float] | None = None) -> list[TrajectoryPair]:
     """`count` trajectories with seeds seed, seed+1, ... ("mixed": loop and random in turn), run on
     `workers` processes, or as Ray tasks on the cluster at `address`; written atomically to `out`.
-    `render_step`: a ray per k x k pixels (default slam.sim.render.FAST_RENDER_STEP; 1: the full render)."""
+    `render_step`: a ray per k x k pixels (default slam.sim.render.FAST_RENDER_STEP; 1: the full render);
+    `self_calibrate`: SLAM self-calibrates the wheels, and `plain_out` gets the plain SLAM of the same
+    front-ends (a dataset of its own); `cache_dir`: the front-ends are cached there (slam.io.cache);
+    `error_sources`: OdometryNoise's error sources beyond the calibration, by field."""
     from slam.sim.render import FAST_RENDER_STEP
 
     render_step = FAST_RENDER_STEP if render_step is None else render_step
 
     inputs = [*(trajectory_from or []), world if world.endswith(".json") else None]
     check_output(out, DATASET, inputs)  # before the minutes of simulation, not after
+    if plain_out is not None:
+        check_output(plain_out, DATASET, [*inputs, out])
     kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
     jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
              "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
              "wheel_radius_error": odometry_errors[1], "preset": preset, "render_step": render_step}
             for k in range(count)]
+    for job in jobs if self_calibrate else []:  # only where asked: the jobs of every other dataset as they were
+        job.update({"self_calibrate": True, **({"plain": True} if plain_out is not None else {})})
+    for job in jobs if cache_dir is not None else []:
+        job["cache_dir"] = str(Path(cache_dir).resolve())
+    for job in jobs if error_sources else []:
+        job["error_sources"] = dict(error_sources or {})
     if trajectory_from:  # real paths (e.g. TUM ground truths) in turn, each with its own seeds
         for k, job in enumerate(jobs):
             source = trajectory_from[k % len(trajectory_from)]
             job["trajectory_from"] = source
             job["name"] = f"{world}-{Path(source).stem.split('-')[0]}-seed{job['seed']}"
-    pairs: list[TrajectoryPair] = []
+    made: list[list[TrajectoryPair]] = []
     if address:
-        pairs = ray_pairs(jobs, address, progress)
+        made = ray_pairs(jobs, address, progress)
     else:
         with get_context("spawn").Pool(max(1, workers)) as pool, progress.step("dataset", len(jobs), "trajectory") as advance:
-            for pair in pool.imap(simulate_pair, jobs):
-                pairs.append(pair)
+            for pairs in pool.imap(simulate_pairs, jobs):
+                made.append(pairs)
                 advance()
-    write_dataset(out, pairs, {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames,
-                               "seed": seed, "trajectory_from": trajectory_from, "preset": preset,
-                               "render_step": render_step}, inputs)
-    return pairs
+    meta = {"generator": "slamscope dataset", "world": world, "trajectory": trajectory, "frames": frames, "seed": seed,
+            "trajectory_from": trajectory_from, "preset": preset, "render_step": render_step}
+    write_dataset(out, [m[0] for m in made], {**meta, **({"self_calibrate": True} if self_calibrate else {})}, inputs)
+    if plain_out is not None:
+        write_dataset(plain_out, [m[1] for m in made], meta, inputs)
+    return [m[0] for m in made]
 
 
-def ray_pairs(jobs: list[dict], address: str, progress: Progress = TERMINAL) -> list[TrajectoryPair]:
-    """simulate_pair of each job as a Ray task (one CPU each) on the cluster at `address` (e.g. auto,
+def ray_pairs(jobs: list[dict], address: str, progress: Progress = TERMINAL) -> list[list[TrajectoryPair]]:
+    """simulate_pairs of each job as a Ray task (one CPU each) on the cluster at `address` (e.g. auto,
     ray://host:10001, or local: a new Ray on this machine), in the jobs' order. The nodes need
     slamscope installed, and any world or trajectory file at the same path."""
     import ray
@@ -156,10 +183,10 @@ def ray_pairs(jobs: list[dict], address: str, progress: Progress = TERMINAL) -> 
         # Only a new local Ray takes start-up options; an existing cluster refuses them.
         ray.init(address=address, log_to_driver=progress.bar, **({"include_dashboard": False} if address == "local" else {}))
     try:
-        task = ray.remote(num_cpus=1)(simulate_pair)
+        task = ray.remote(num_cpus=1)(simulate_pairs)
         refs = [task.remote(job) for job in jobs]
         order = {ref: k for k, ref in enumerate(refs)}
-        done: dict[int, TrajectoryPair] = {}
+        done: dict[int, list[TrajectoryPair]] = {}
         pending = list(refs)
         with progress.step("dataset", len(jobs), "trajectory") as advance:
             while pending:

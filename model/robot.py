@@ -36,10 +36,11 @@ def simulation_robot(simulation: dict, preset: str | None, camera: dict | None =
     """The robot of one simulated run: its world, the back-end preset it ran at (slam.presets: the
     SLAM error regime), its wheel odometry's parameters and its camera (`camera`, else the
     simulation's own record of it, else the simulator's camera, which `slamscope dataset` renders with)."""
-    odometry = {**asdict(OdometryNoise()), **(simulation.get("odometry_noise") or {})}
+    recorded = _odometry(simulation.get("odometry_noise") or {})
+    odometry = OdometryNoise(**{k: recorded[k] for k in ODOMETRY_KEYS}).as_dict()  # the error sources that are on
     camera = camera or simulation.get("camera") or SIMULATED.as_dict()
     return {"source": "simulated", "worlds": [simulation.get("world")], "preset": preset,
-            "odometry": [{"source": "wheel", **{k: odometry[k] for k in ODOMETRY_KEYS}}],
+            "odometry": [{"source": "wheel", **{k: odometry[k] for k in ODOMETRY_KEYS if k in odometry}}],
             "camera": {k: camera[k] for k in CAMERA_KEYS}}
 
 
@@ -91,8 +92,8 @@ def differences(model: dict, run: dict) -> list[str]:
     found = []
     if model.get("preset") != run.get("preset"):
         found.append(f"back-end preset {_preset(run.get('preset'))} here, {_preset(model.get('preset'))} in its training")
-    known = model.get("odometry") or []
-    mine = run["odometry"][0]
+    known = [_odometry(o) for o in model.get("odometry") or []]
+    mine = _odometry(run["odometry"][0])
     if known and not any(_same(o, mine, ODOMETRY_KEYS) for o in known):
         theirs = known[0]
         for key in ODOMETRY_KEYS:
@@ -109,7 +110,7 @@ def describe(robot: dict) -> str:
     """A model's robot in a few words: its worlds, preset and wheel errors."""
     if robot.get("source") != "simulated":
         return "a recorded system's"
-    odometry = robot.get("odometry") or [{}]
+    odometry = [_odometry(o) for o in robot.get("odometry") or [{}]]
     wheels = "; ".join(", ".join(f"{PERCENT[k]} {_value(k, o.get(k))}" for k in PERCENT) for o in odometry)
     worlds = ", ".join(str(w) for w in robot.get("worlds", []))
     return f"{worlds} at back-end preset {_preset(robot.get('preset'))}, {wheels}"
@@ -170,6 +171,12 @@ def same_robot(meta: dict, run: dict | None) -> bool:
     if run is None or not isinstance(robot, dict) or robot.get("source") != "simulated":
         return False
     return not differences(robot, run) and all(w in robot.get("worlds", []) for w in run["worlds"])
+
+
+def _odometry(record: dict) -> dict:
+    """An odometry record with every parameter: those it leaves out (an error source that is off, or
+    one added since it was made) at OdometryNoise's defaults."""
+    return {**asdict(OdometryNoise()), **record}
 
 
 def _same(a: dict, b: dict, keys: tuple[str, ...]) -> bool:

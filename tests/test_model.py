@@ -139,7 +139,8 @@ def test_the_paired_margin_says_what_a_network_adds_to_the_calibration() -> None
     network = calibration - 0.003 + rng.normal(0, 0.001, 24)
     better = paired_margin(network, calibration)
     assert better["better"] == 24 and better["ci95_m"][1] < 0 and better["mean_m"] == pytest.approx(-0.003, abs=5e-4)
-    assert better["verdict"].startswith(f"the LSTM is better than the calibration of its inputs by {-1000 * better['mean_m']:.1f} mm")
+    by = f"{-1000 * better['mean_m']:.1f} mm"
+    assert better["verdict"].startswith(f"the LSTM is better than the calibration of its inputs by {by}")
     assert paired_margin(network, calibration) == better  # seeded: the same interval every time
     assert paired_margin(network, calibration, seed=1)["ci95_m"] != better["ci95_m"]
     noise = paired_margin(calibration + rng.normal(0, 0.002, 24), calibration)

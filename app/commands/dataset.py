@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.argtypes import COUNT, SYSTEMATIC_ERROR, ZERO_OR_MORE, integer
+from app.commands.common import add_error_sources, error_sources
 from slam.core.errors import InputError
 from slam.presets import PRESETS
 
@@ -23,6 +24,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wheelbase-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.03)")
     p.add_argument("--wheel-radius-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (default 0.01)")
     p.add_argument("--preset", choices=PRESETS, help="simulate and run each trajectory with this preset (see simulate, run)")
+    add_error_sources(p)
+    p.add_argument("--self-calibrate", action="store_true", help="SLAM with the wheels' self-calibration "
+                   "(run --self-calibrate) on every trajectory")
+    p.add_argument("--plain-out", type=Path, help="with --self-calibrate: also write the plain SLAM of the same "
+                   "simulations and front-ends (without self-calibration) as a dataset here")
+    p.add_argument("--cache-dir", type=Path, help="keep each trajectory's front-end in this cache (as run's), so that a "
+                   "dataset of the same simulations with other back-end settings re-solves without re-rendering")
     p.add_argument("--full-render", action="store_true", help="a ray per pixel, as simulate renders (about 10x the CPU time); "
                    "default: a ray per 3 x 3 pixels, which keeps the observations' errors (README)")
     p.add_argument("--address", help="make the trajectories as tasks on an existing Ray cluster (e.g. auto or "
@@ -45,10 +53,14 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.count < 1:
         raise InputError(f"--count must be at least 1, found {args.count}")
+    if args.plain_out is not None and not args.self_calibrate:
+        raise InputError("--plain-out is the plain SLAM beside --self-calibrate's; give --self-calibrate too")
     pairs = build_dataset(args.out, args.world, args.count, args.frames, args.seed, args.trajectory, args.workers,
                           trajectory_from=args.trajectory_from or None,
                           odometry_errors=(args.wheelbase_error, args.wheel_radius_error), preset=args.preset,
-                          render_step=1 if args.full_render else None, address=args.address)
+                          render_step=1 if args.full_render else None, address=args.address,
+                          self_calibrate=args.self_calibrate, plain_out=args.plain_out, cache_dir=args.cache_dir,
+                          error_sources=error_sources(args))
     print(summary(pairs))
     print(f"wrote {args.out}")
     return 0

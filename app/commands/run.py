@@ -33,6 +33,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
     p.add_argument("--gate", type=POSITIVE, help="chi-square gate of --mahalanobis (default 9.21: 99 %% for 2 dof)")
     p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
+    p.add_argument("--self-calibrate", action="store_true", default=None,
+                   help="estimate the wheel odometry's distance and turn scales from the landmarks, jointly with the "
+                   "trajectory (a calibration variable in the factor graph; beyond the paper)")
+    p.add_argument("--calibration-sigma", type=POSITIVE, help="with --self-calibrate: the prior's sigma on each scale "
+                   "(default 0.1: about 10 %% of a wheel error)")
     p.add_argument("--miss-rate", type=PROBABILITY, help="simulated detector: probability of missing an object")
     p.add_argument("--box-jitter", type=NON_NEGATIVE, help="simulated detector: box edge sigma, pixels")
     p.add_argument("--false-positives", type=NON_NEGATIVE, help="simulated detector: expected false boxes per frame")
@@ -67,7 +72,9 @@ def run(args: argparse.Namespace) -> int:
         apply_run_preset(s, args.preset)
     override(s, args, {"yolo_size": "yolo.input_size", "confidence": ("yolo.confidence", "detector.min_confidence"),
                        "assoc_threshold": "association.threshold", "gate": "association.gate",
-                       "robust": "backend.robust", "miss_rate": "detector.miss_rate", "box_jitter": "detector.box_jitter",
+                       "robust": "backend.robust", "self_calibrate": "backend.self_calibrate",
+                       "calibration_sigma": "backend.calibration_sigma", "miss_rate": "detector.miss_rate",
+                       "box_jitter": "detector.box_jitter",
                        "false_positives": "detector.false_positive_rate", "label_confusion": "detector.label_confusion",
                        "detector_seed": "detector.seed", "cluster_tolerance": "segmentation.cluster_tolerance"})
     s.association.mahalanobis = args.mahalanobis
@@ -79,6 +86,11 @@ def run(args: argparse.Namespace) -> int:
               f"{failures} of {metrics['frames']} frames (a weak motion prior there)")
     print(f"{metrics['frames']} frames, {metrics['landmarks']} landmarks, {metrics['observations']} observations "
           f"(front-end {metrics['timing']['frontend_s']} s, back-end {metrics['timing']['backend_s']} s)")
+    if s.backend.self_calibrate:
+        from slam.io.formats import read_json
+
+        k = read_json(args.out / "settings.json")["backend"]["calibration_estimate"]
+        print(f"self-calibration: the wheels' distances x {k['distance_scale']:.4f}, turns x {k['turn_scale']:.4f}")
     for name, err in errors.items():
         print(f"\n[{name}]\n{err.table()}")
     if "landmark_error" in metrics:

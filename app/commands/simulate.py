@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.argtypes import COUNT, SYSTEMATIC_ERROR, ZERO_OR_MORE
-from app.commands.common import override
+from app.commands.common import add_error_sources, error_sources, override
 from slam.presets import PRESETS
 
 
@@ -22,6 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wheelbase-error", type=SYSTEMATIC_ERROR, help="systematic odometry error (fraction)")
     p.add_argument("--preset", choices=PRESETS, help="paper: the paper's odometry error (wheelbase 10 %%, wheel radius "
                    "5 %%); flags given with it override its values")
+    add_error_sources(p)
     p.add_argument("--out", required=True, type=Path)
     p.set_defaults(func=run)
 
@@ -35,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
         apply_simulation_preset(settings, args.preset)
     override(settings, args, {"wheel_radius_error": "odometry_noise.wheel_radius_error",
                               "wheelbase_error": "odometry_noise.wheelbase_error"})
+    for key, value in error_sources(args).items():
+        setattr(settings.odometry_noise, key, value)
     out = simulate(settings, args.out)
     print(f"wrote {out}")
     return 0

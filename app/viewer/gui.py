@@ -83,7 +83,7 @@ class Actions(Protocol):
     def pin(self) -> None: ...
     def unpin(self) -> None: ...
     def compare_run(self, path: str | Path) -> bool: ...
-    def retune(self, values: dict[str, float]) -> None: ...
+    def retune(self, values: dict[str, float | bool]) -> None: ...
     def choose_model(self, name: str) -> None: ...
     def set_layer(self, layer: str, on: bool) -> None: ...
     def save_session(self, path: Path) -> object: ...
@@ -158,6 +158,9 @@ class ViewerGui:
             self.sliders = self._tuning_sliders(s)
             for slider in self.sliders.values():
                 slider.on_update(self._unless_syncing(lambda: act.retune(self.slider_values())))
+            self.self_calibrate = self.gui.add_checkbox("self-calibrate wheels", s.tuning.self_calibrate,
+                                                        hint="solve the odometry's distance and turn scales from the landmarks")
+            self.self_calibrate.on_update(self._unless_syncing(lambda: act.retune(self.slider_values())))
             self.tuning_status = self.gui.add_markdown("")
 
     def _ab_folder(self, s: AppState, act: Actions) -> None:
@@ -237,9 +240,9 @@ class ViewerGui:
             sliders["box_jitter"] = slider("box_jitter", "sim. box jitter (px)", 0.5)
         return sliders
 
-    def slider_values(self) -> dict[str, float]:
-        """The live values the sliders show."""
-        return {k: float(h.value) for k, h in self.sliders.items()}
+    def slider_values(self) -> dict[str, float | bool]:
+        """The live values the sliders (and the self-calibration's checkbox) show."""
+        return {**{k: float(h.value) for k, h in self.sliders.items()}, "self_calibrate": bool(self.self_calibrate.value)}
 
     @contextmanager
     def _syncing(self) -> Iterator[None]:
@@ -255,6 +258,7 @@ class ViewerGui:
             self.frame_slider.max = max(1, s.frames - 1)
             for k, handle in self.sliders.items():
                 handle.value = getattr(s.tuning, k)
+            self.self_calibrate.value = s.tuning.self_calibrate
             options = list(self.model_dropdown.options)
             self.model_dropdown.value = s.model_name if s.model_name in options else "none"
             self.model_path.value = "" if s.model_name in options else s.model_name

@@ -138,7 +138,7 @@ class Viewer:
     def set_playing(self, on: bool) -> None:
         self.player.playing = on
 
-    def retune(self, values: dict[str, float]) -> None:
+    def retune(self, values: dict[str, float | bool]) -> None:
         """Re-solve with these live values (the sliders'), the others as they are."""
         self.request_tuning(replace(self.state.tuning, **values))
 

@@ -4,7 +4,7 @@ solved in one Levenberg-Marquardt batch at the end (`batch_solve`)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -12,7 +12,8 @@ from gtsam.symbol_shorthand import L, X
 
 from slam.backend.associate import observation_covariance
 from slam.backend.base import AddedFrame, BackendResult
-from slam.backend.factors import BackendSettings, FactorEntry, FactorLog, landmark_factor, odometry_factor
+from slam.backend.calibration import CALIBRATION, NO_CORRECTION, calibration_estimate, calibration_prior
+from slam.backend.factors import BackendSettings, FactorEntry, FactorLog, landmark_factor, motion_factor, settings_record
 from slam.core.geometry import between
 from slam.core.types import Association, FrameRecord, Observation, Repair
 
@@ -23,6 +24,7 @@ class BatchResult:
     landmarks: dict[int, np.ndarray]  # positions of the landmarks still observed
     covariances: dict[int, np.ndarray]  # when asked for
     repairs: list[Repair]
+    calibration: dict | None = None  # with self-calibration: what it solved for (calibration_estimate)
 
 
 def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, observations: list[list[Observation]],
@@ -45,7 +47,10 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
     for i, d in enumerate(deltas):
         bad = not np.isfinite(d).all()
         d = np.zeros(3) if bad else d
-        log.entries.append(FactorEntry(i + 1, None, odometry_factor(s, i + 1, d, bad or bool(weak is not None and weak[i])), d))
+        log.entries.append(FactorEntry(i + 1, None, motion_factor(s, i + 1, d, bad or bool(weak is not None and weak[i])), d))
+    if s.self_calibrate:  # the calibration variable, from no correction (slam.backend.calibration)
+        log.entries.append(FactorEntry(0, None, calibration_prior(s.calibration_sigma)))
+        values.insert(CALIBRATION, gtsam.Point2(*NO_CORRECTION))
     for i, (obs, assocs) in enumerate(zip(observations, associations, strict=True)):
         for a in assocs:
             log.entries.append(FactorEntry(i, a.landmark, landmark_factor(s, i, obs[a.observation], a.landmark)))
@@ -78,7 +83,8 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
     if covariances and kept:
         marginals = gtsam.Marginals(graph, result)
         covs = {k: marginals.marginalCovariance(L(k)) for k in kept}
-    return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs)
+    return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs,
+                       calibration_estimate(result) if s.self_calibrate else None)
 
 
 class BatchBackend:
@@ -101,9 +107,12 @@ class BatchBackend:
         self._weak: list[bool] = []
         self._observations: list[list[Observation]] = []
         self._associations: list[list[Association]] = []
+        self.calibration: dict | None = None  # what self-calibration solved for, after finish
 
     def settings_dict(self) -> dict:
-        return {"name": "batch-lm", **asdict(self.settings)}
+        """The settings as the run records them, with self-calibration the calibration it solved for."""
+        record = {"name": "batch-lm", **settings_record(self.settings)}
+        return record if self.calibration is None else {**record, "calibration_estimate": self.calibration}
 
     def predict(self, record: FrameRecord) -> np.ndarray:
         """The seed trajectory's pose of the next frame."""
@@ -153,4 +162,5 @@ class BatchBackend:
         batch = batch_solve(between(odometry[:-1], odometry[1:]), odometry[0], self.poses, self._observations,
                             self._associations, guess, self.settings, covariances=self.covariances,
                             weak=np.array(self._weak[1:], dtype=bool))
+        self.calibration = batch.calibration
         return BackendResult(batch.poses, batch.landmarks, batch.covariances, batch.repairs)

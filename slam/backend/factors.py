@@ -7,12 +7,13 @@ warning line) says which frame and what was done, so that a degenerate frame nev
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
 
+from slam.backend.calibration import calibrated_odometry_factor
 from slam.core.errors import warn
 from slam.core.types import Observation, Repair
 
@@ -38,6 +39,24 @@ class BackendSettings:
     weak_sigma_xy: float = 0.5  # metres
     weak_sigma_theta: float = 0.5  # radians
     max_repairs: int = 20  # per solve: beyond, an indeterminate system is an error after all
+    # Self-calibration (slam.backend.calibration, issue 19): the wheel motions' distance and turn scales
+    # as one variable of the graph, solved with it, held at 1 by a prior of `calibration_sigma` on each.
+    # Off (the default), the graph and every result are what they were.
+    self_calibrate: bool = False
+    calibration_sigma: float = 0.1
+
+
+SELF_CALIBRATION = ("self_calibrate", "calibration_sigma")
+
+
+def settings_record(s: BackendSettings) -> dict:
+    """The back-end settings as a run records them (settings.json): the self-calibration's only where
+    it is on, so that a run without it records what it always has."""
+    record = asdict(s)
+    if not s.self_calibrate:
+        for key in SELF_CALIBRATION:
+            del record[key]
+    return record
 
 
 def odometry_noise(s: BackendSettings, delta: np.ndarray, weak: bool = False) -> gtsam.noiseModel.Base:
@@ -62,6 +81,14 @@ def measurement_noise(s: BackendSettings, obs: Observation) -> gtsam.noiseModel.
 def odometry_factor(s: BackendSettings, i: int, delta: np.ndarray, weak: bool = False) -> gtsam.NonlinearFactor:
     """The between factor from pose i - 1 to pose i."""
     return gtsam.BetweenFactorPose2(X(i - 1), X(i), gtsam.Pose2(*delta), odometry_noise(s, delta, weak))
+
+
+def motion_factor(s: BackendSettings, i: int, delta: np.ndarray, weak: bool = False) -> gtsam.NonlinearFactor:
+    """The factor of the wheel motion from pose i - 1 to pose i: odometry_factor, or with self-calibration
+    the same motion corrected by the calibration variable (a failed odometry's weak prior stays as it is)."""
+    if s.self_calibrate and not weak:
+        return calibrated_odometry_factor(i, delta, odometry_noise(s, delta))
+    return odometry_factor(s, i, delta, weak)
 
 
 def landmark_factor(s: BackendSettings, i: int, obs: Observation, landmark: int) -> gtsam.NonlinearFactor:

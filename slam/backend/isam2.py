@@ -4,14 +4,13 @@ prediction from the last estimate, against iSAM2's landmark estimates (the full 
 
 from __future__ import annotations
 
-from dataclasses import asdict
-
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from slam.backend.base import AddedFrame, BackendResult
-from slam.backend.factors import BackendSettings, FactorEntry, FactorLog, landmark_factor, odometry_factor
+from slam.backend.calibration import CALIBRATION, NO_CORRECTION, calibration_estimate, calibration_prior
+from slam.backend.factors import BackendSettings, FactorEntry, FactorLog, landmark_factor, motion_factor, settings_record
 from slam.core.geometry import between, compose
 from slam.core.types import Association, FrameRecord, Observation, Repair
 
@@ -46,7 +45,13 @@ class ISAM2Backend:
         return self.log.repairs
 
     def settings_dict(self) -> dict:
-        return {"name": "isam2", **asdict(self.settings)}
+        """The settings as the run records them, with self-calibration the calibration it solved for."""
+        record = {"name": "isam2", **settings_record(self.settings)}
+        if self.settings.self_calibrate and self.frames:
+            values = gtsam.Values()
+            values.insert(CALIBRATION, self.isam.calculateEstimatePoint2(CALIBRATION))
+            record["calibration_estimate"] = calibration_estimate(values)
+        return record
 
     def add_frame(self, delta: np.ndarray | None, guess: np.ndarray, observations: list[Observation],
                   associations: list[Association], weak: bool = False) -> np.ndarray:
@@ -65,8 +70,11 @@ class ISAM2Backend:
             prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([s.prior_sigma_xy, s.prior_sigma_xy, s.prior_sigma_theta]))
             entry = FactorEntry(i, None, gtsam.PriorFactorPose2(X(i), gtsam.Pose2(*guess), prior))
         else:
-            entry = FactorEntry(i, None, odometry_factor(s, i, delta, weak), np.asarray(delta, float))
+            entry = FactorEntry(i, None, motion_factor(s, i, delta, weak), np.asarray(delta, float))
         new = [entry]
+        if delta is None and s.self_calibrate:  # the calibration variable comes with the first pose
+            values.insert(CALIBRATION, gtsam.Point2(*NO_CORRECTION))
+            new.append(FactorEntry(i, None, calibration_prior(s.calibration_sigma)))
         for assoc in associations:
             obs = observations[assoc.observation]
             if assoc.new:

@@ -43,7 +43,9 @@ class SimulationSettings:
     preset: str | None = None  # slam.presets: the bundle the noise settings started from
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        """The settings as simulation.json and a dataset record them (OdometryNoise.as_dict: the error
+        sources that are off left out)."""
+        return {**asdict(self), "odometry_noise": self.odometry_noise.as_dict()}
 
 
 def apply_simulation_preset(settings: SimulationSettings, name: str) -> SimulationSettings:

@@ -1,0 +1,77 @@
+"""Self-calibration of the wheel odometry in the factor graph (issue 19, beyond the paper): the
+odometry's systematic error as one variable of the graph, solved jointly with the poses and the
+landmarks by iSAM2 and by the batch back-end, so that any robot is calibrated from its own
+landmarks, without ground truth.
+
+The variable is c = (k_trans, k_rot): a scale of the distance and of the turns of every wheel
+motion, the inverse of a differential drive's systematic errors (a wheel radius error scales the
+distance, a wheelbase error the turns: slam.sim.odometry's s_trans and s_rot). A measured motion
+(rot1, trans, rot2) is taken as (k_rot rot1, k_trans trans, k_rot rot2); a prior holds c at (1, 1)
+with `calibration_sigma` until the landmarks say otherwise. With `self_calibrate` off (the default)
+nothing here is used, and every solve is what it was."""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import C, X
+
+from slam.core.errors import InputError
+
+CALIBRATION = C(0)  # the graph's one calibration variable, a Point2 (k_trans, k_rot)
+NO_CORRECTION = np.array([1.0, 1.0])
+
+
+def calibrated_odometry_factor(i: int, delta: np.ndarray, noise: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
+    """The between factor from pose i - 1 to pose i of the wheel motion `delta` (dx, dy, dtheta in the
+    frame it starts from) corrected by the calibration variable c = (k_trans, k_rot): the motion M(c)
+    is (k_trans trans cos(k_rot rot1), k_trans trans sin(k_rot rot1), k_rot dtheta), and the error is
+    where pose i lies from pose i - 1 moved by M(c), in M(c)'s frame, and the heading left over
+    (BetweenFactorPose2's Logmap error to first order). In plain floats: gtsam calls it back at every
+    linearisation, thousands of times a solve."""
+    dx, dy, dtheta = (float(v) for v in delta)
+    trans = math.hypot(dx, dy)
+    rot1 = math.atan2(dy, dx) if trans > 1e-12 else 0.0
+
+    def error(factor: gtsam.CustomFactor, values: gtsam.Values, jacobians: list | None) -> np.ndarray:
+        keys = factor.keys()
+        a, b, (kt, kr) = values.atPose2(keys[0]), values.atPose2(keys[1]), values.atPoint2(keys[2])
+        ta, wx, wy = a.theta(), b.x() - a.x(), b.y() - a.y()
+        ca, sa = math.cos(ta), math.sin(ta)
+        tx, ty, tt = ca * wx + sa * wy, -sa * wx + ca * wy, b.theta() - ta  # pose i in pose i - 1's frame
+        heading = kr * rot1
+        ch, sh = math.cos(heading), math.sin(heading)
+        mx, my, mt = kt * trans * ch, kt * trans * sh, kr * dtheta  # the corrected motion M(c)
+        cm, sm = math.cos(mt), math.sin(mt)
+        ux, uy = tx - mx, ty - my
+        e = np.array([cm * ux + sm * uy, -sm * ux + cm * uy, math.remainder(tt - mt, 2 * math.pi)])
+        if jacobians is not None:
+            # The chain rule written out (gtsam calls this thousands of times): d e / d (pose i - 1, pose i)
+            # in their tangent spaces (a perturbation d moves a pose to pose * Exp(d)), and d e / d c
+            # through the corrected motion's d (mx, my, mt) / d (k_trans, k_rot).
+            cr, sr = math.cos(tt - mt), math.sin(tt - mt)
+            jacobians[0] = np.array([[-cm, -sm, cm * ty - sm * tx], [sm, -cm, -sm * ty - cm * tx], [0.0, 0.0, -1.0]])
+            jacobians[1] = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
+            gx, gy = -sm * ux + cm * uy, -cm * ux - sm * uy  # d e / d mt
+            d00, d10, d01, d11 = trans * ch, trans * sh, -kt * trans * rot1 * sh, kt * trans * rot1 * ch
+            jacobians[2] = np.array([[-cm * d00 - sm * d10, -cm * d01 - sm * d11 + gx * dtheta],
+                                     [sm * d00 - cm * d10, sm * d01 - cm * d11 + gy * dtheta], [0.0, -dtheta]])
+        return e
+
+    return gtsam.CustomFactor(noise, [X(i - 1), X(i), CALIBRATION], error)
+
+
+def calibration_prior(sigma: float, at: np.ndarray = NO_CORRECTION) -> gtsam.NonlinearFactor:
+    """The prior that holds the calibration at `at` (no correction) with `sigma` on each scale."""
+    if not sigma > 0:
+        raise InputError(f"backend.calibration_sigma must be above 0, found {sigma}")
+    return gtsam.PriorFactorPoint2(CALIBRATION, gtsam.Point2(*at), gtsam.noiseModel.Isotropic.Sigma(2, sigma))
+
+
+def calibration_estimate(values: gtsam.Values) -> dict:
+    """The solved calibration as settings.json records it: the scales of distance and turns."""
+    k = np.asarray(values.atPoint2(CALIBRATION), float)
+    return {"distance_scale": round(float(k[0]), 6), "turn_scale": round(float(k[1]), 6)}
+

@@ -1,0 +1,95 @@
+"""Self-calibration of the wheels from the landmarks (slam.backend.calibration, issue 19): the
+calibrated odometry factor's derivatives, the scales it recovers with iSAM2 and the batch, and
+nothing changed where it is off."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import X
+
+from slam.backend.calibration import CALIBRATION, calibrated_odometry_factor
+from slam.backend.factors import BackendSettings, settings_record
+from slam.backend.solve import resolve, solve
+from slam.eval.metrics import position_errors
+from slam.io.sources import open_sequence
+from slam.pipeline import RunSettings, apply_run_preset, frontend_for
+from slam.presets import PAPER_BACKEND
+
+
+def test_the_calibrated_factor_has_the_derivatives_of_its_error() -> None:
+    rng = np.random.default_rng(0)
+    keys = ((X(0), 3), (X(1), 3), (CALIBRATION, 2))
+    for _ in range(5):
+        factor = calibrated_odometry_factor(1, np.array([0.03, 0.004, 0.05]) * rng.uniform(-2, 2, 3),
+                                            gtsam.noiseModel.Unit.Create(3))
+        values = gtsam.Values()
+        a = rng.normal(size=3)
+        values.insert(X(0), gtsam.Pose2(*a))
+        values.insert(X(1), gtsam.Pose2(*(a + rng.normal(0, 0.1, 3))))
+        values.insert(CALIBRATION, gtsam.Point2(*rng.uniform(0.9, 1.1, 2)))
+        analytic, _ = factor.linearize(values).jacobian()
+        e0, numeric = factor.unwhitenedError(values), []
+        for key, dim in keys:
+            for k in range(dim):
+                step = gtsam.VectorValues()
+                for other, d in keys:
+                    step.insert(other, np.eye(d)[k] * 1e-7 if other == key else np.zeros(d))
+                numeric.append((factor.unwhitenedError(values.retract(step)) - e0) / 1e-7)
+        assert np.abs(analytic - np.array(numeric).T).max() < 1e-6
+
+
+def test_with_no_correction_it_is_the_between_factor_to_first_order() -> None:
+    factor = calibrated_odometry_factor(1, np.array([0.03, 0.004, 0.05]), gtsam.noiseModel.Unit.Create(3))
+    between = gtsam.BetweenFactorPose2(X(0), X(1), gtsam.Pose2(0.03, 0.004, 0.05), gtsam.noiseModel.Unit.Create(3))
+    values = gtsam.Values()
+    values.insert(X(0), gtsam.Pose2(1.0, 2.0, 0.3))
+    values.insert(X(1), gtsam.Pose2(1.0, 2.0, 0.3).compose(gtsam.Pose2(0.031, 0.0035, 0.051)))
+    values.insert(CALIBRATION, gtsam.Point2(1.0, 1.0))
+    assert np.allclose(factor.unwhitenedError(values), between.unwhitenedError(values), atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def drift_frontend(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactory):
+    """The drift sequence's front-end (8 % wheelbase, 3 % radius errors) with the paper preset's
+    back-end, which believes its wheels: the regime where the drift stays in SLAM's estimate."""
+    settings = apply_run_preset(RunSettings(), "paper")
+    sequence = open_sequence(drift_sequence)
+    return sequence, frontend_for(sequence, settings, tmp_path_factory.mktemp("cache")), settings
+
+
+def test_self_calibration_takes_the_wheels_drift_out_of_slam(drift_frontend) -> None:
+    sequence, frontend, settings = drift_frontend
+    truth = sequence.ground_truth
+
+    def ate(solution) -> float:
+        return float(position_errors(solution.trajectory[:, :2], truth[:, :2]).mean())
+
+    plain = solve(frontend, settings.association, settings.backend)
+    calibrated = solve(frontend, settings.association, replace(settings.backend, self_calibrate=True))
+    assert ate(calibrated) < 0.5 * ate(plain), (ate(plain), ate(calibrated))
+    # The scales it solved for undo the simulated wheels: distances / 1.03, turns x 1.08 / 1.03.
+    k = calibrated.settings["backend"]["calibration_estimate"]
+    assert k["distance_scale"] == pytest.approx(1 / 1.03, abs=0.02) and k["turn_scale"] == pytest.approx(1.08 / 1.03, abs=0.02)
+    # The batch back-end solves the same graph: from the plain iSAM2 trajectory it lands there too.
+    batch = resolve(frontend, plain.trajectory, settings.association, replace(settings.backend, self_calibrate=True))
+    assert ate(batch) < 0.5 * ate(plain) and batch.settings["backend"]["calibration_estimate"]["turn_scale"] > 1.02
+
+
+def test_off_it_changes_nothing(short_sequence: Path, tmp_path: Path) -> None:
+    settings = RunSettings()
+    frontend = frontend_for(open_sequence(short_sequence), settings, tmp_path)
+    default = solve(frontend, settings.association, BackendSettings())
+    off = solve(frontend, settings.association, BackendSettings(self_calibrate=False))
+    assert np.array_equal(default.trajectory, off.trajectory)
+    # A run without it records the back-end as it always has: no self-calibration keys.
+    assert "self_calibrate" not in default.settings["backend"] and "calibration_estimate" not in default.settings["backend"]
+    assert settings_record(BackendSettings()) == {k: v for k, v in asdict(BackendSettings()).items()
+                                                  if k not in ("self_calibrate", "calibration_sigma")}
+    on = BackendSettings(self_calibrate=True, **PAPER_BACKEND)
+    assert settings_record(on)["self_calibrate"] is True
+
