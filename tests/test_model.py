@@ -396,12 +396,18 @@ def test_the_stream_form_on_the_calibration_starts_at_it_and_round_trips(tmp_pat
         train(train_p, val_p, TrainSettings(base="calibration", epochs=1), progress=SILENT)
 
 
-def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_saw() -> None:
-    """Issue 9's bar, re-measured from the repository: the shipped paper-room model on the held-out
-    test trajectories of the dataset it was made from (its JSON names them; it trained on others and
-    chose its gain on others again) takes the mean ATE to at most half the SLAM input's."""
+def test_the_shipped_paper_room_model_halves_the_error_and_its_calibration_does_it() -> None:
+    """What the README claims of the shipped paper-room model, re-measured from the repository on the
+    held-out test trajectories of the dataset it was made from (its JSON names them; it trained on
+    others and chose its gain on others again): it takes the mean ATE to at most half the SLAM
+    input's; so does the linear calibration of its inputs under it (its own base, fitted on its
+    training trajectories); and the network adds nothing measurable to that calibration (the paired
+    difference's bootstrap interval spans zero, within a few millimetres; model/results/
+    paper-preset-new-seeds-24 finds the same on 24 new seeds). If a retrained model helps beyond
+    the interval, this fails, and the claim is to be changed with it."""
     from model.dataset import load_dataset
     from model.gain import mean_ate
+    from model.paired import NOTHING, paired_margin
     from model.shipped import shipped_model
 
     shipped = load_checkpoint(shipped_model("paper-room"))
@@ -411,18 +417,13 @@ def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_
     pairs = [p for p in load_dataset(Path(__file__).parents[1] / data["folder"]) if p.name in test_names]
     assert len(pairs) == len(test_names) >= 10
     start = shipped.first_corrected
-    before = np.mean([mean_ate(p.slam, p.ground_truth, start) for p in pairs])
-    after = np.mean([mean_ate(correct_poses(shipped, p.slam, p.context), p.ground_truth, start) for p in pairs])
-    assert after <= 0.5 * before, (before, after)
-    # And it beats the linear calibration of the same inputs fitted on the same training trajectories, the
-    # strongest baseline of model/results/paper-preset-context (the network sits on it and must add to it).
-    from model.calibration import correct_calibration, train_calibration
-
-    train_names = set(shipped.metadata["scores"]["train"])
-    calibration = train_calibration([p for p in load_dataset(Path(__file__).parents[1] / data["folder"])
-                                     if p.name in train_names], tuple(shipped.settings.context))
-    baseline = np.mean([mean_ate(correct_calibration(calibration, p.slam, p.context), p.ground_truth, start) for p in pairs])
-    assert after < baseline, (before, after, baseline)
+    slam = [mean_ate(p.slam, p.ground_truth, start) for p in pairs]
+    network = [mean_ate(correct_poses(shipped, p.slam, p.context), p.ground_truth, start) for p in pairs]
+    calibration = [mean_ate(correct_poses(shipped, p.slam, p.context, gain=0.0), p.ground_truth, start) for p in pairs]
+    assert np.mean(network) <= 0.5 * np.mean(slam) and np.mean(calibration) <= 0.5 * np.mean(slam)
+    margin = paired_margin(network, calibration)
+    assert margin["verdict"] == NOTHING.format(network="the LSTM"), margin
+    assert abs(margin["mean_m"]) < 0.005, margin
 
 
 def odometry_fixed_pairs(seed: int, count: int, poses: int = 300) -> list:
