@@ -22,6 +22,11 @@ from slam.core.errors import InputError
 
 CALIBRATION = C(0)  # the graph's one calibration variable, a Point2 (k_trans, k_rot)
 NO_CORRECTION = np.array([1.0, 1.0])
+# With self-calibration iSAM2 looks for variables to relinearise every 10th frame, not every frame: each
+# relinearised odometry factor is then a call back into Python, and checking every frame made a 600-frame
+# paper-preset solve 4 x slower for the same result (35.7 s against 9.3 s, loaded machine; ATE 0.018684
+# against 0.018679 m, the scales equal to 2e-5).
+CALIBRATION_RELINEARIZE_SKIP = 10
 
 
 def calibrated_odometry_factor(i: int, delta: np.ndarray, noise: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:

@@ -9,7 +9,13 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from slam.backend.base import AddedFrame, BackendResult
-from slam.backend.calibration import CALIBRATION, NO_CORRECTION, calibration_estimate, calibration_prior
+from slam.backend.calibration import (
+    CALIBRATION,
+    CALIBRATION_RELINEARIZE_SKIP,
+    NO_CORRECTION,
+    calibration_estimate,
+    calibration_prior,
+)
 from slam.backend.factors import BackendSettings, FactorEntry, FactorLog, landmark_factor, motion_factor, settings_record
 from slam.core.geometry import between, compose
 from slam.core.types import Association, FrameRecord, Observation, Repair
@@ -26,7 +32,8 @@ class ISAM2Backend:
         self.settings = s = settings or BackendSettings()
         self.params = gtsam.ISAM2Params()
         self.params.setRelinearizeThreshold(s.relinearize_threshold)
-        self.params.relinearizeSkip = s.relinearize_skip
+        skip = max(s.relinearize_skip, CALIBRATION_RELINEARIZE_SKIP) if s.self_calibrate else s.relinearize_skip
+        self.params.relinearizeSkip = skip
         self.isam = gtsam.ISAM2(self.params)
         self.frames = 0
         self.landmark_ids: list[int] = []
