@@ -114,6 +114,13 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
     assert "linear motion calibration" in results["table3"][0]
     assert results["theta_pearson_r"] > 0.5  # headings along circles: even 3 epochs follow them
     assert "1-NN (memorisation ceiling)" in results["table3"][0]
+    # Every network's paired margin over the calibration of its inputs, per test trajectory (model.paired).
+    assert set(results["paired"]) == {"Stacked LSTM", "SNN", "SVM"}
+    margin = results["paired"]["Stacked LSTM"]
+    row = results["table3"][0]
+    assert margin["minus"] == "linear motion calibration" and margin["trajectories"] == 1
+    assert margin["mean_m"] == pytest.approx(row["Stacked LSTM"] - row["linear motion calibration"])
+    assert "Stacked LSTM" in (tmp_path / "paired.md").read_text() and "bootstrap" in (tmp_path / "table4.md").read_text()
     fewer = run_experiment(pairs, tmp_path / "fewer", ["stacked-stream"], base, progress=SILENT, train_count=2, paper=None,
                            minutes={"stacked-stream": 0.05})
     assert len(fewer["train"]) == 2 and fewer["test"] == results["test"] and len(fewer["table4"]) == 3
@@ -122,6 +129,25 @@ def test_experiment_writes_the_tables_and_plots(tmp_path: Path) -> None:
     assert "LEAKY" in labelled["split"] and "LEAKY" in (tmp_path / "random" / "table3.md").read_text()
     # One row per source trajectory, not per window.
     assert sorted(r["trajectory"] for r in labelled["table3"]) == sorted(p.name for p in pairs)
+
+
+def test_the_paired_margin_says_what_a_network_adds_to_the_calibration() -> None:
+    from model.paired import paired_margin
+
+    rng = np.random.default_rng(0)
+    calibration = rng.uniform(0.04, 0.06, 24)
+    network = calibration - 0.003 + rng.normal(0, 0.001, 24)
+    better = paired_margin(network, calibration)
+    assert better["better"] == 24 and better["ci95_m"][1] < 0 and better["mean_m"] == pytest.approx(-0.003, abs=5e-4)
+    by = f"{-1000 * better['mean_m']:.1f} mm"
+    assert better["verdict"].startswith(f"the LSTM is better than the calibration of its inputs by {by}")
+    assert paired_margin(network, calibration) == better  # seeded: the same interval every time
+    assert paired_margin(network, calibration, seed=1)["ci95_m"] != better["ci95_m"]
+    noise = paired_margin(calibration + rng.normal(0, 0.002, 24), calibration)
+    assert noise["ci95_m"][0] < 0 < noise["ci95_m"][1]
+    assert noise["verdict"] == "the calibration does it; the LSTM adds nothing measurable here"
+    worse = paired_margin(calibration + 0.01, calibration, name="the SNN")
+    assert worse["better"] == 0 and worse["verdict"].startswith("the SNN is worse")
 
 
 def test_random_window_split_deals_single_windows_and_rewards_memorising() -> None:
@@ -189,14 +215,14 @@ def test_dataset_pairs_come_from_the_real_pipeline(tmp_path: Path) -> None:
 
 
 def test_score_puts_trained_models_on_unseen_trajectories(tmp_path: Path) -> None:
-    from model.experiment import score_models
+    from model.scoring import score_models
 
     settings = TrainSettings(architecture="shallow", window=10, stride=2, epochs=30, batch=50, learning_rate=3e-3,
                              patience=30, seed=0)
     trained = train(circle_pairs(0, 3), circle_pairs(1, 1), settings, progress=SILENT)
     save_checkpoint(trained, tmp_path / "snn.pt")
     unseen = circle_pairs(5, 2)
-    rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores")
+    rows = score_models(unseen, {"SNN": tmp_path / "snn.pt"}, tmp_path / "scores").rows
     assert [r["trajectory"] for r in rows] == ["t0", "t1", "mean"]
     gain = load_checkpoint(tmp_path / "snn.pt").settings.gain
     assert rows[-1][f"SNN (gain {gain:g})"] < rows[-1]["SLAM input"]  # the bias is learnable, and learnt
@@ -370,12 +396,18 @@ def test_the_stream_form_on_the_calibration_starts_at_it_and_round_trips(tmp_pat
         train(train_p, val_p, TrainSettings(base="calibration", epochs=1), progress=SILENT)
 
 
-def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_saw() -> None:
-    """Issue 9's bar, re-measured from the repository: the shipped paper-room model on the held-out
-    test trajectories of the dataset it was made from (its JSON names them; it trained on others and
-    chose its gain on others again) takes the mean ATE to at most half the SLAM input's."""
+def test_the_shipped_paper_room_model_halves_the_error_and_its_calibration_does_it() -> None:
+    """What the README claims of the shipped paper-room model, re-measured from the repository on the
+    held-out test trajectories of the dataset it was made from (its JSON names them; it trained on
+    others and chose its gain on others again): it takes the mean ATE to at most half the SLAM
+    input's; so does the linear calibration of its inputs under it (its own base, fitted on its
+    training trajectories); and the network adds nothing measurable to that calibration (the paired
+    difference's bootstrap interval spans zero, within a few millimetres; model/results/
+    paper-preset-new-seeds-24 finds the same on 24 new seeds). If a retrained model helps beyond
+    the interval, this fails, and the claim is to be changed with it."""
     from model.dataset import load_dataset
     from model.gain import mean_ate
+    from model.paired import NOTHING, paired_margin
     from model.shipped import shipped_model
 
     shipped = load_checkpoint(shipped_model("paper-room"))
@@ -385,18 +417,13 @@ def test_the_shipped_paper_room_model_halves_the_error_on_trajectories_it_never_
     pairs = [p for p in load_dataset(Path(__file__).parents[1] / data["folder"]) if p.name in test_names]
     assert len(pairs) == len(test_names) >= 10
     start = shipped.first_corrected
-    before = np.mean([mean_ate(p.slam, p.ground_truth, start) for p in pairs])
-    after = np.mean([mean_ate(correct_poses(shipped, p.slam, p.context), p.ground_truth, start) for p in pairs])
-    assert after <= 0.5 * before, (before, after)
-    # And it beats the linear calibration of the same inputs fitted on the same training trajectories, the
-    # strongest baseline of model/results/paper-preset-context (the network sits on it and must add to it).
-    from model.calibration import correct_calibration, train_calibration
-
-    train_names = set(shipped.metadata["scores"]["train"])
-    calibration = train_calibration([p for p in load_dataset(Path(__file__).parents[1] / data["folder"])
-                                     if p.name in train_names], tuple(shipped.settings.context))
-    baseline = np.mean([mean_ate(correct_calibration(calibration, p.slam, p.context), p.ground_truth, start) for p in pairs])
-    assert after < baseline, (before, after, baseline)
+    slam = [mean_ate(p.slam, p.ground_truth, start) for p in pairs]
+    network = [mean_ate(correct_poses(shipped, p.slam, p.context), p.ground_truth, start) for p in pairs]
+    calibration = [mean_ate(correct_poses(shipped, p.slam, p.context, gain=0.0), p.ground_truth, start) for p in pairs]
+    assert np.mean(network) <= 0.5 * np.mean(slam) and np.mean(calibration) <= 0.5 * np.mean(slam)
+    margin = paired_margin(network, calibration)
+    assert margin["verdict"] == NOTHING.format(network="the LSTM"), margin
+    assert abs(margin["mean_m"]) < 0.005, margin
 
 
 def odometry_fixed_pairs(seed: int, count: int, poses: int = 300) -> list:
@@ -501,8 +528,12 @@ def test_a_context_model_corrects_a_run_folder_and_a_tum_estimate_with_its_odome
 
 
 def test_a_shipped_model_is_picked_only_for_the_world_and_preset_it_was_made_at() -> None:
+    from model.robot import simulation_robot
     from model.shipped import model_for
+    from slam.sim.simulate import SimulationSettings, apply_simulation_preset
 
-    assert model_for("paper-room", "paper") == "paper-room"  # what sessions/lstm-correction.json's drive is
-    assert model_for("paper-room", None) is None  # the default demo: another robot's errors
-    assert model_for("office", "paper") is None and model_for(None, None) is None
+    preset = apply_simulation_preset(SimulationSettings(world="paper-room"), "paper").as_dict()
+    assert model_for(simulation_robot(preset, "paper")) == "paper-room"  # what sessions/lstm-correction.json's drive is
+    default = SimulationSettings(world="paper-room").as_dict()
+    assert model_for(simulation_robot(default, None)) is None  # the default demo: another robot's errors
+    assert model_for(simulation_robot({**preset, "world": "office"}, "paper")) is None and model_for(None) is None
