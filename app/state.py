@@ -7,6 +7,8 @@ No viser here: the viewer draws what this holds, and the tests and the benchmark
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -14,8 +16,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.navigator import association_differences
+from app.solving import PREVIEW_AFTER_S, Solves
 from app.tuning import Change, Tuning
-from slam.backend.solve import resolve, solve
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
 from slam.core.sequence import Sequence
@@ -94,9 +96,10 @@ class AppState:
     model_name: str = "none"  # "none", a shipped model's name, or a checkpoint path
     progress: Progress = field(default=SILENT, repr=False)  # hears the opening's front-end (the page shows it)
     frontend: FrontEnd = field(init=False)
-    initial: Solution = field(init=False)  # the iSAM2 seed of the current front-end (see _solution)
-    solution: Solution = field(init=False)
-    previous: Solution | None = field(init=False, default=None)
+    solution: Solution = field(init=False)  # what the page shows: the exact solution, or a preview before it
+    exact: bool = field(init=False, default=True)  # whether `solution` is the exact one (`slamscope run`'s)
+    previous: Solution | None = field(init=False, default=None)  # the exact solution before the last change
+    solves: Solves = field(init=False, default_factory=Solves)  # the exact solutions, and the solver behind them
     corrected: np.ndarray | None = field(init=False, default=None)
     last_change: Change | None = field(init=False, default=None)
     model: Trained | None = field(init=False, default=None)
@@ -104,16 +107,14 @@ class AppState:
     pinned: Pinned | None = field(init=False, default=None)  # B, compared with the current solution (A)
     ground_truth: np.ndarray | None = field(init=False, default=None)
     alignment: str = field(init=False, default="none")  # the ATE's, as the run's metrics.json has it
-    _seeded: FrontEnd | None = field(init=False, default=None, repr=False)  # the front-end `initial` was solved on
     _align_cache: tuple[Solution, tuple[np.ndarray, np.ndarray]] | None = field(init=False, default=None, repr=False)
-    _batch_seeded: tuple[FrontEnd, Solution] | None = field(init=False, default=None, repr=False)
     _ab_cache: tuple[Solution, Pinned, dict[int, set[int]]] | None = field(init=False, default=None, repr=False)
     _corrected_map: tuple[np.ndarray, MapAlong] | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, self.progress)
         self.progress.report("solving", 0.0)
-        self.solution = self._solution()
+        self.solution = self.solves.exact(self.frontend, self.settings)
         self.ground_truth = self.sequence.ground_truth
         self.alignment = alignment_for(self.sequence, None, self.frontend.odometry_source)
 
@@ -137,25 +138,6 @@ class AppState:
         settings = settings or RunSettings()
         sequence = open_run_sequence(path, settings)
         return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir(), progress=progress)
-
-    def _solution(self) -> Solution:
-        """The solution at the current settings, a function of them alone (so a reopened session shows
-        what was saved, whatever was tried before): the incremental iSAM2 solve at the back-end's own
-        values of the live parameters is the seed (`initial`), and any other values are a batch
-        re-solve from it. The seed is solved again only when the front-end changes."""
-        seed = Tuning.seed_settings(self.settings)
-        if self._seeded is not self.frontend:
-            self.initial = solve(self.frontend, seed.association, seed.backend)
-            self._seeded = self.frontend
-        return self._solved(self.settings, self.frontend, self.initial)
-
-    @staticmethod
-    def _solved(settings: RunSettings, frontend: FrontEnd, initial: Solution) -> Solution:
-        """The rule of `_solution` for any settings over their front-end and its iSAM2 seed `initial`."""
-        if Tuning.seed_settings(settings) == settings:
-            return initial
-        return resolve(frontend, initial.trajectory, settings.association, settings.backend,
-                       covariances=True)  # for the map's ellipses; ~15 ms on 900 frames
 
     # -- what is drawn ------------------------------------------------------------------------
     @property
@@ -202,16 +184,6 @@ class AppState:
         """A solution's mean ATE after its own alignment (what mean_ate says of it while it is the current one)."""
         return mean_error(self._errors(solution.trajectory, self._alignment_of(solution.trajectory)))
 
-    def _batch_seed(self, frontend: FrontEnd, initial: Solution) -> Solution:
-        """The seed settings re-solved in batch from the seed's trajectory, as any other values of the live
-        parameters are: what stands for the iSAM2 seed in a before/after comparison with a batch
-        re-solve, so that the two sides differ in their parameters only (solved once per front-end)."""
-        cached = self._batch_seeded
-        if cached is None or cached[0] is not frontend:
-            seed = Tuning.seed_settings(self.settings)
-            cached = self._batch_seeded = (frontend, resolve(frontend, initial.trajectory, seed.association, seed.backend))
-        return cached[1]
-
     # -- changes ------------------------------------------------------------------------------
     def live_frontend(self) -> LiveFrontEnd:
         """What front-end changes re-run from (slam.live): the front-end the state opened with, and per
@@ -221,32 +193,42 @@ class AppState:
             self.live = LiveFrontEnd(self.sequence, self.settings, self.frontend, self.cache_dir)
         return self.live
 
-    def retune(self, tuning: Tuning, progress: Progress = SILENT) -> Change:
-        """Re-solve with new parameters from the cached front-end (segmentation re-run only when
-        its own parameters changed, `progress` hearing how far it is); the previous
-        solution is kept for comparison. The Change compares like with like (see Change)."""
+    def retune(self, tuning: Tuning, progress: Progress = SILENT, shown: Callable[[Change], None] | None = None,
+               lock: AbstractContextManager | None = None) -> Change:
+        """Re-solve with new parameters from the cached front-end (segmentation re-run only when its own
+        parameters changed), `progress` hearing how far it is, and settle on the exact solution:
+        `slamscope run`'s at the same settings. Where that is not at hand at once, and `shown` listens,
+        a preview (the batch re-solve along the last trajectory) is shown first (`shown` hears its
+        Change, then the exact one's). `lock` is held while this state changes (the viewer's drawing
+        lock), never while solving. The exact solution before the change is kept for comparison."""
         t0 = time.perf_counter()
-        before, frontend_before, seed_before = self.solution, self.frontend, self.initial
+        lock = lock or nullcontext()
+        before = self.solution if self.exact else (self.previous or self.solution)
         rerun = any(getattr(tuning, k) != getattr(self.tuning, k) for k in Tuning.FRONTEND)
         live = self.live_frontend() if rerun else None  # made (if not yet) before the settings change
-        self.settings = tuning.applied(self.settings)
-        if live is not None:
-            self.frontend = self._frontend_at(self.settings, live, progress)
-        self.previous, self.solution = self.solution, self._solution()
-        self.corrected = None
-        seconds = time.perf_counter() - t0
-        # One solver on both sides of the table: where one side is the iSAM2 seed and the other a batch
-        # re-solve, the seed's side is the batch re-solve at the seed settings (not timed: not the change's).
-        after = self.solution
-        if (before is seed_before) != (after is self.initial):
-            if before is seed_before:
-                before = self._batch_seed(frontend_before, seed_before)
-            else:
-                after = self._batch_seed(self.frontend, self.initial)
-        change = Change(self._mean_ate_of(before), self._mean_ate_of(after), seconds, rerun,
-                        len(before.landmarks), len(after.landmarks))
-        self.last_change = change
+        settings = tuning.applied(self.settings)
+        frontend = self._frontend_at(settings, live, progress) if live is not None else self.frontend
+        solution = self.solves.known(frontend, settings)
+        if solution is None and shown is not None and self.solves.expected_seconds(frontend, settings) > PREVIEW_AFTER_S:
+            preview = self.solves.preview(frontend, settings, before.trajectory)
+            shown(self._settled(lock, settings, frontend, before, preview, False, time.perf_counter() - t0, rerun))
+        if solution is None:
+            solution = self.solves.exact(frontend, settings, progress, pose_covariances=False)
+        change = self._settled(lock, settings, frontend, before, solution, True, time.perf_counter() - t0, rerun)
+        if shown is not None:
+            shown(change)
+        self.solves.complete(solution)  # the poses' marginals, once the answer is on the page
         return change
+
+    def _settled(self, lock: AbstractContextManager, settings: RunSettings, frontend: FrontEnd, before: Solution,
+                 solution: Solution, exact: bool, seconds: float, rerun: bool) -> Change:
+        """The state at its new settings, showing `solution` (the exact one, or a preview); its Change."""
+        with lock:
+            self.settings, self.frontend = settings, frontend
+            self.previous, self.solution, self.exact, self.corrected = before, solution, exact, None
+            self.last_change = Change(self._mean_ate_of(before), self._mean_ate_of(solution), seconds, rerun,
+                                      len(before.landmarks), len(solution.landmarks), exact)
+            return self.last_change
 
     def _frontend_at(self, settings: RunSettings, live: LiveFrontEnd, progress: Progress = SILENT) -> FrontEnd:
         """The front-end at `settings`: re-run from the live pass where it covers them, else computed (cached)."""
@@ -267,16 +249,11 @@ class AppState:
         self.pinned = None
 
     def pin_settings(self, settings: RunSettings) -> Pinned:
-        """B re-solved at `settings` by the rule the current solution follows (a saved pin reopened): from
-        the current front-end and seed where only back-end values differ, else from the front-end at
-        its own values (re-run from the live pass, as a slider change would)."""
-        if Tuning.seed_settings(settings) == Tuning.seed_settings(self.settings):
-            frontend, initial = self.frontend, self.initial
-        else:
-            frontend = self._frontend_at(settings, self.live_frontend())
-            seed = Tuning.seed_settings(settings)
-            initial = solve(frontend, seed.association, seed.backend)
-        return self._pin(self._solved(settings, frontend, initial), settings)
+        """B as the exact solution at `settings` (a saved pin reopened), over the front-end at its own values
+        (re-run from the live pass where they differ from A's, as a slider change would)."""
+        same = replace(settings, association=self.settings.association, backend=self.settings.backend) == self.settings
+        frontend = self.frontend if same else self._frontend_at(settings, self.live_frontend())
+        return self._pin(self.solves.exact(frontend, settings), settings)
 
     def compare_run(self, path: str | Path) -> Pinned:
         """A finished run folder as B, as it was written (records, estimate, landmarks). Refused, one

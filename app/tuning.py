@@ -33,7 +33,7 @@ class Tuning:
 
     FRONTEND = ("cluster_tolerance", "miss_rate", "box_jitter")
     # Each parameter's range: what the viewer's sliders offer, and so what a session may hold.
-    RANGES = {"threshold": (0.05, 3.0), "gate": (1.0, 30.0), "odometry_noise": (0.1, 10.0), "measurement_noise": (0.1, 10.0),
+    RANGES = {"threshold": (0.05, 4.0), "gate": (1.0, 30.0), "odometry_noise": (0.1, 10.0), "measurement_noise": (0.1, 10.0),
               "min_confidence": (0.0, 1.0), "cluster_tolerance": (0.02, 0.3), "miss_rate": (0.0, 0.9),
               "box_jitter": (0.0, 20.0)}
 
@@ -51,17 +51,6 @@ class Tuning:
         for k, (stage, name) in self.SETTING.items():
             stages.setdefault(stage, {})[name] = getattr(self, k)
         return replace(base, **{stage: replace(getattr(base, stage), **values) for stage, values in stages.items()})
-
-    @classmethod
-    def seed_settings(cls, s: RunSettings) -> RunSettings:
-        """`s` with the back-end's live values at their defaults (front-end ones as they are): what the
-        app's seed solve uses, whatever the sliders say."""
-        defaults = RunSettings()
-        stages: dict[str, dict[str, object]] = {}
-        for k, (stage, name) in cls.SETTING.items():
-            if k not in cls.FRONTEND:
-                stages.setdefault(stage, {})[name] = getattr(getattr(defaults, stage), name)
-        return replace(s, **{stage: replace(getattr(s, stage), **values) for stage, values in stages.items()})
 
     @classmethod
     def checked(cls, d: object, where: str) -> dict[str, float]:
@@ -82,9 +71,9 @@ class Tuning:
 
 @dataclass
 class Change:
-    """What one live change did: the ATE and landmarks before and after, and how long the re-solve took.
-    Both sides come from one solver: a side that is the iSAM2 seed, compared with a batch re-solve, is
-    the batch re-solve at the seed settings (AppState.retune)."""
+    """What one live change did: the ATE and landmarks of the exact solution before it and of the solution
+    after it, and how long that took from the change. After: the exact solution (`slamscope run`'s at
+    the new settings), or the preview shown before it (`exact` False)."""
 
     ate_before: float | None
     ate_after: float | None
@@ -92,3 +81,4 @@ class Change:
     frontend_rerun: bool
     landmarks_before: int
     landmarks_after: int
+    exact: bool = True

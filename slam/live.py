@@ -337,7 +337,7 @@ class LiveFrontEnd:
               detections: list[list[Detection]]) -> None:
         # A cache that cannot be written costs a later start its speed, not this change its result.
         try:
-            save_records(frontend.records, folder)
+            save_records(frontend.records, folder, exact=True)
             if detector is not None and self.cache_dir is not None:
                 path = detections_file(self.sequence, detector, self.cache_dir)
                 if not path.exists():

@@ -159,6 +159,7 @@ class ViewerGui:
             for slider in self.sliders.values():
                 slider.on_update(self._unless_syncing(lambda: act.retune(self.slider_values())))
             self.tuning_status = self.gui.add_markdown("")
+            self._tuning_table = ""  # the last change's table (progress lines go under it)
 
     def _ab_folder(self, s: AppState, act: Actions) -> None:
         gui = self.gui
@@ -282,11 +283,18 @@ class ViewerGui:
         self.map_text.content = panels.corrected_map_table(s)
 
     def show_tuning(self, change: Change, s: AppState) -> None:
-        self.tuning_status.content = panels.tuning_table(change)
+        self._tuning_table = panels.tuning_table(change)
+        self.tuning_status.content = self._tuning_table
         self.show_ate(s)
 
     def show_progress(self, what: str, share: float) -> None:
-        self.tuning_status.content = panels.tuning_progress(what, share)
+        """How far a change is, under the table of the preview where one is shown."""
+        line = panels.tuning_progress(what, share)
+        self.tuning_status.content = f"{self._tuning_table}\n\n{line}" if self._tuning_table else line
+
+    def tuning_started(self) -> None:
+        self._tuning_table = ""
+        self.tuning_status.content = "_re-solving…_"
 
     def show_bookmarks(self, s: AppState) -> None:
         self.bookmark_list.content = panels.bookmark_list(s.bookmarks)

@@ -70,8 +70,12 @@ def plot_data(s: AppState) -> tuple:
     return (x, slam, corr, now, b)
 
 
+PREVIEW = "**preview**"  # how the page names a solution that is not yet `slamscope run`'s
+
+
 def ate_summary(s: AppState) -> str:
-    rows = [f"SLAM mean ATE: **{metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
+    what = "SLAM mean ATE" if s.exact else f"{PREVIEW}: SLAM mean ATE"
+    rows = [f"{what}: **{metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
     if s.alignment == "none":
         rows.append(f"odometry: {metres(s.mean_ate(s.solution.odometry))}")
     if s.corrected is not None:
@@ -128,10 +132,14 @@ def corrected_map_table(s: AppState) -> str:
 
 
 def tuning_table(change: Change) -> str:
-    return (f"| | before | after |\n|---|---|---|\n"
+    after = "after" if change.exact else f"after ({PREVIEW})"
+    rerun = " (segmentation re-run)" if change.frontend_rerun else ""
+    done = (f"re-solved in {change.seconds:.2f} s{rerun}: the exact solution, as `slamscope run` writes it"
+            if change.exact else f"{PREVIEW} in {change.seconds:.2f} s{rerun} (a batch re-solve along the last "
+            "trajectory); the exact solve follows…")
+    return (f"| | before | {after} |\n|---|---|---|\n"
             f"| mean ATE | {metres(change.ate_before)} | **{metres(change.ate_after)}** |\n"
-            f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n"
-            f"re-solved in {change.seconds:.2f} s{' (segmentation re-run)' if change.frontend_rerun else ''}")
+            f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n{done}")
 
 
 def preparation_line(what: str, step: str | None, share: float, frames: int | None, counted: bool = False) -> str:

@@ -22,11 +22,11 @@ from app.exports.rerun import export_rerun
 from app.navigator import next_frame
 from app.session import Session, session_of, write_session
 from app.state import AppState, Bookmark
-from app.tuning import Tuning
+from app.tuning import Change, Tuning
 from app.viewer.gui import NAVIGATION, ViewerGui
 from app.viewer.panels import correction_line
 from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
-from app.viewer.workers import LatestWorker, Player
+from app.viewer.workers import LatestWorker, Player, Superseded
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
 from slam.io.runfolder import Run
@@ -44,7 +44,9 @@ class Viewer:
         self.server = server or open_server(host, port)
         self.redraws = 0  # frames drawn (tests and the benchmark read it)
         self.scene = Scene(self.server, self.layers)
-        self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed, stale=lambda t: t == self.state.tuning)
+        # A value already in force is dropped, unless only its preview is (its exact solve was given up).
+        self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed,
+                                  stale=lambda t: t == self.state.tuning and self.state.exact)
         self.player = Player(self._play_step, lambda: float(self.gui.speed.value))
         self.gui = ViewerGui(self.server, state, self.layers, session_file, self)
         with self.server.atomic():
@@ -144,16 +146,29 @@ class Viewer:
 
     def request_tuning(self, tuning: Tuning) -> None:
         """Re-solve with `tuning` on the worker (which takes the latest one asked for)."""
-        self.gui.tuning_status.content = "_re-solving…_"
+        self.gui.tuning_started()
         self.tuner.submit(tuning)
 
     def apply_tuning(self, tuning: Tuning) -> None:
-        """Re-solve now and redraw (the worker calls this; tests and the benchmark may too)."""
-        with self.lock:
-            change = self.state.retune(tuning, Progress(self.gui.show_progress))
-            self.scene.clear_labels()  # the re-solved map has other landmarks, at other places
-            self.gui.show_tuning(change, self.state)
-            self.show(self.state.frame, force=True)
+        """Re-solve and redraw: the preview first where the exact solution takes a while, then the exact
+        one (the worker calls this; tests and the benchmark may too). Stepping goes on meanwhile: the
+        lock is held only while the state changes and draws. A newer value waiting gives this one up."""
+        heard = [None]
+
+        def progress(what: str, share: float) -> None:
+            if self.tuner.superseded():
+                raise Superseded
+            if (what, int(20 * share)) != heard[0]:  # every 5 %: the page is not flooded
+                heard[0] = (what, int(20 * share))
+                self.gui.show_progress(what, share)
+
+        def shown(change: Change) -> None:
+            with self.lock:
+                self.scene.clear_labels()  # the re-solved map has other landmarks, at other places
+                self.gui.show_tuning(change, self.state)
+                self.show(self.state.frame, force=True)
+
+        self.state.retune(tuning, Progress(progress), shown, self.lock)
         self._update_correction()
 
     def choose_model(self, name: str) -> None:

@@ -12,6 +12,10 @@ from typing import Generic, TypeVar
 T = TypeVar("T")
 
 
+class Superseded(Exception):
+    """Raised inside a job (from its progress listener) when a newer value waits: the job is given up."""
+
+
 class LatestWorker(Generic[T]):
     """A daemon thread that runs `job(value)` on the latest value `submit`ted: values that arrive while a
     job runs replace one another, and one that `stale(value)` says is already in force is dropped. A job
@@ -32,6 +36,11 @@ class LatestWorker(Generic[T]):
         self._pending = value
         self._wake.set()
 
+    def superseded(self) -> bool:
+        """Whether a newer value waits, asked on this worker's own thread (a long job may give up for it:
+        raise Superseded); elsewhere (a listener another thread calls too) always False."""
+        return self._pending is not None and threading.current_thread() is self._thread
+
     def stop(self) -> None:
         self._stop.set()
         self._wake.set()
@@ -45,6 +54,8 @@ class LatestWorker(Generic[T]):
                 continue
             try:
                 self.job(value)
+            except Superseded:
+                continue
             except Exception as e:  # keep serving; say what failed
                 self.failed(e)
                 traceback.print_exc()

@@ -3,6 +3,8 @@ otherwise a new landmark. Mahalanobis gating (chi-square) is an option."""
 
 from __future__ import annotations
 
+import copy
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Protocol
@@ -24,6 +26,18 @@ class LandmarkMap:
     labels: list[str] = field(default_factory=list)
     positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     covariances: np.ndarray | None = None
+    label_array: np.ndarray = field(init=False, repr=False)  # the labels as one array, to compare at once
+    rows: dict[int, int] = field(init=False, repr=False)  # id -> its row
+
+    def __post_init__(self) -> None:
+        self.label_array = np.array(self.labels) if self.labels else np.array([], dtype=str)
+        self.rows = {k: j for j, k in enumerate(self.ids)}
+
+    def moved(self, positions: np.ndarray) -> LandmarkMap:
+        """The same landmarks at other positions (this map unchanged)."""
+        out = copy.copy(self)
+        out.positions, out.covariances = positions, None
+        return out
 
     @classmethod
     def of(cls, landmarks: Sequence[Landmark]) -> LandmarkMap:
@@ -75,8 +89,15 @@ def observation_information(obs: Observation, pose: np.ndarray) -> np.ndarray:
 
 
 class NearestNeighbourAssociator:
-    def __init__(self, settings: AssociationSettings | None = None) -> None:
+    """Greedy nearest-first matching (see `associate`). With `record` (distance gating only), each call
+    also notes the thresholds under which its decisions would have been the same (`intervals`): a
+    solve at another threshold decides alike up to the first frame whose interval leaves it out, so
+    it can resume there (slam.backend.solver)."""
+
+    def __init__(self, settings: AssociationSettings | None = None, record: bool = False) -> None:
         self.settings = settings or AssociationSettings()
+        # Per call, [lo, hi): every threshold t with lo <= t < hi gives the same associations.
+        self.intervals: list[tuple[float, float]] | None = [] if record and not self.settings.mahalanobis else None
 
     @property
     def needs_covariances(self) -> bool:
@@ -88,32 +109,56 @@ class NearestNeighbourAssociator:
     def associate(self, observations: list[Observation], pose: np.ndarray, landmarks: LandmarkMap,
                   next_id: int) -> list[Association]:
         """Greedy nearest-first matching, one landmark per observation per frame."""
-        s = self.settings
-        candidates: list[tuple[float, int, int]] = []
-        labels = np.array(landmarks.labels) if landmarks.labels else np.array([], dtype=str)
-        for oi, obs in enumerate(observations):
-            same = np.nonzero(labels == obs.label)[0]
-            if len(same) == 0:
-                continue
-            point = obs.point_in(pose)
-            diff = landmarks.positions[same] - point
-            dist = np.linalg.norm(diff, axis=1)
-            if s.mahalanobis and landmarks.covariances is not None:
-                cov = landmarks.covariances[same] + observation_covariance(obs, pose)
-                score = np.einsum("ki,kij,kj->k", diff, np.linalg.inv(cov), diff)
-                ok = score <= s.gate
-            else:
-                score, ok = dist, dist <= s.threshold
-            candidates += [(float(score[k]), oi, int(same[k])) for k in np.nonzero(ok)[0]]
+        candidates = self._candidates(observations, pose, landmarks)
         out: dict[int, Association] = {}
         taken: set[int] = set()
+        threshold, gated = self.settings.threshold, not self.settings.mahalanobis
+        lo, hi = -math.inf, math.inf  # the thresholds that give these decisions (recording)
         for score, oi, k in sorted(candidates):
+            if gated and score > threshold:
+                # Sorted: the rest lie beyond the threshold too. The first of them that greedy matching
+                # would take (its observation free, its landmark not taken) is where the decisions
+                # change upwards; those before it are refused at any threshold.
+                if oi not in out and k not in taken:
+                    hi = score
+                    break
+                continue
             if oi in out or k in taken:
                 continue
             out[oi] = Association(oi, landmarks.ids[k], False, score)
             taken.add(k)
+            lo = score  # below the last match taken, its observation would make a new landmark
+        if self.intervals is not None:
+            self.intervals.append((lo, hi))
         for oi in range(len(observations)):
             if oi not in out:
                 out[oi] = Association(oi, next_id, True, float("nan"))
                 next_id += 1
         return [out[oi] for oi in range(len(observations))]
+
+    def _candidates(self, observations: list[Observation], pose: np.ndarray,
+                    landmarks: LandmarkMap) -> list[tuple[float, int, int]]:
+        """(score, observation, landmark row) of every same-label pair within the gate; recording, every
+        same-label pair (its distance not NaN), whatever the threshold."""
+        s = self.settings
+        if not landmarks.ids:
+            return []
+        candidates: list[tuple[float, int, int]] = []
+        labels, positions = landmarks.label_array, landmarks.positions
+        for oi, obs in enumerate(observations):
+            same = np.nonzero(labels == obs.label)[0]
+            if len(same) == 0:
+                continue
+            point = obs.point_in(pose)
+            if s.mahalanobis and landmarks.covariances is not None:
+                diff = positions[same] - point
+                cov = landmarks.covariances[same] + observation_covariance(obs, pose)
+                score = np.einsum("ki,kij,kj->k", diff, np.linalg.inv(cov), diff)
+                ok = score <= s.gate
+            else:
+                # np.linalg.norm's own arithmetic (the square root of the sum of squares), without its overhead.
+                dx, dy = positions[same, 0] - point[0], positions[same, 1] - point[1]
+                score = np.sqrt(dx * dx + dy * dy)
+                ok = ~np.isnan(score) if self.intervals is not None else score <= s.threshold
+            candidates += [(float(score[k]), oi, int(same[k])) for k in np.nonzero(ok)[0]]
+        return candidates

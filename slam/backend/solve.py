@@ -4,7 +4,9 @@ trajectory (`resolve`)."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+import copy
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -14,7 +16,7 @@ from slam.backend.batch import BatchBackend
 from slam.backend.factors import BackendSettings
 from slam.backend.isam2 import ISAM2Backend
 from slam.core.progress import SILENT, Progress
-from slam.core.types import Association, FrontEnd, Landmark, Solution
+from slam.core.types import Association, FrameRecord, FrontEnd, Landmark, Solution
 
 
 def confident(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
@@ -28,54 +30,87 @@ def confident(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
     return FrontEnd(records, frontend.settings, frontend.key)
 
 
+Step = tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]  # a record's associations, estimate, landmarks
+
+
+@dataclass
+class Books:
+    """The loop's own state before frame `frame`: the ids handed out, every landmark made (its record:
+    label, observation count, first frame; positions are filled in at the end), the associator's view
+    of the back-end's map and each frame's step so far. A solve may start from a copy of another's
+    (slam.backend.solver), its back-end restored to the same frame."""
+
+    frame: int = 0
+    next_id: int = 0
+    made: dict[int, Landmark] = field(default_factory=dict)  # by id, in the order made
+    landmarks: LandmarkMap = field(default_factory=LandmarkMap)
+    steps: list[Step] = field(default_factory=list)  # per record so far
+
+    def copy(self) -> Books:
+        """A copy that the loop going on changes nothing of (steps and maps are never changed in place)."""
+        return Books(self.frame, self.next_id, {k: copy.copy(lm) for k, lm in self.made.items()}, self.landmarks,
+                     list(self.steps))
+
+
 def associate_and_solve(frontend: FrontEnd, associator: Associator, backend: Backend,
-                        progress: Progress = SILENT) -> Solution:
+                        progress: Progress = SILENT, books: Books | None = None,
+                        before_frame: Callable[[Books], None] | None = None) -> Solution:
     """Associate every record's observations and solve: the one loop behind `solve` and `resolve`.
 
     Frame by frame: the back-end says where the frame is (`predict`); the associator matches its
     observations there against the back-end's landmarks (with their covariances when it gates by
     them); the frame goes into the back-end with its associations, less those a repair took out of
     the graph. Here, and only here, are landmark ids handed out (never one twice), each landmark's
-    record (slam.types.Landmark: label, observation count, first frame) made and kept. The records'
-    positions, and the associator's view of them (LandmarkMap.of), are refreshed from the back-end
-    after a frame that associated something or a repair that removed a landmark of it.
+    record (slam.types.Landmark: label, observation count, first frame) made and kept. The
+    associator's view of the landmarks (LandmarkMap) is refreshed from the back-end after a frame that
+    associated something or a repair that removed a landmark of it.
     At the end (`finish`): the trajectory and the landmarks still in the graph; each record keeps
     the associations of those landmarks, and its estimate and landmark positions are the back-end's
     right after the frame where it gives them (iSAM2), else the final ones (the batch). Every
-    observation in the records is used (`solve` and `resolve` first leave out the unconfident)."""
-    made: dict[int, Landmark] = {}  # every landmark made here, by id in the order made
-    landmarks = LandmarkMap()  # the associator's view of those in the back-end's map
-    steps: list[tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]] = []  # per record
-    next_id = 0
+    observation in the records is used (`solve` and `resolve` first leave out the unconfident).
+    `books`: start from these (a copy of another solve's at a frame; the back-end then restored to
+    it); `before_frame`: called with the books before each frame (where a resumable solve keeps them)."""
+    books = books if books is not None else Books()
     with progress.step("back-end", len(frontend.records)) as advance:
-        for r in frontend.records:
-            pose = backend.predict(r)
-            if associator.needs_covariances and landmarks.ids:
-                landmarks.covariances = backend.landmark_covariances()
-            assocs = associator.associate(r.observations, pose, landmarks, next_id)
-            next_id = max((a.landmark + 1 for a in assocs if a.new), default=next_id)
-            added = backend.add(r, pose, assocs)
-            kept = [a for a in assocs if a.landmark not in added.dropped]
-            for a in kept:
-                if a.new:
-                    made[a.landmark] = Landmark(a.landmark, r.observations[a.observation].label, np.full(2, np.nan),
-                                                np.full((2, 2), np.nan), 0, r.index)
-                made[a.landmark].observations += 1
-            if kept or added.removed & set(landmarks.ids):
-                ids, positions = backend.landmarks()
-                for k, position in zip(ids, positions, strict=True):
-                    made[k].position = position
-                landmarks = LandmarkMap.of([made[k] for k in ids])
-            seen = {}
-            if added.estimate is not None:
-                seen = {a.landmark: made[a.landmark].position.copy() for a in kept}
-            steps.append((kept, added.estimate, seen))
+        if books.frame:
+            advance(books.frame)
+        for r in frontend.records[books.frame:]:
+            if before_frame is not None:
+                before_frame(books)
+            _associated(r, associator, backend, books)
             advance()
-    return _assembled(frontend, steps, made, backend.finish(), associator, backend)
+    return _assembled(frontend, books.steps, books.made, backend.finish(), associator, backend)
 
 
-def _assembled(frontend: FrontEnd, steps: list[tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]],
-               made: dict[int, Landmark], result: BackendResult, associator: Associator, backend: Backend) -> Solution:
+def _associated(r: FrameRecord, associator: Associator, backend: Backend, books: Books) -> None:
+    """One frame through the loop (see associate_and_solve), its step added to the books."""
+    pose = backend.predict(r)
+    landmarks = books.landmarks
+    if associator.needs_covariances and landmarks.ids:
+        landmarks.covariances = backend.landmark_covariances()
+    assocs = associator.associate(r.observations, pose, landmarks, books.next_id)
+    books.next_id = max((a.landmark + 1 for a in assocs if a.new), default=books.next_id)
+    added = backend.add(r, pose, assocs)
+    kept = [a for a in assocs if a.landmark not in added.dropped] if added.dropped else assocs
+    made = books.made
+    for a in kept:
+        if a.new:
+            made[a.landmark] = Landmark(a.landmark, r.observations[a.observation].label, np.full(2, np.nan),
+                                        np.full((2, 2), np.nan), 0, r.index)
+        made[a.landmark].observations += 1
+    if kept or added.removed & set(landmarks.ids):
+        ids, positions = backend.landmarks()
+        landmarks = books.landmarks = (landmarks.moved(positions) if ids == landmarks.ids
+                                       else LandmarkMap(ids, [made[k].label for k in ids], positions))
+    seen = {}
+    if added.estimate is not None:
+        seen = {a.landmark: landmarks.positions[landmarks.rows[a.landmark]].copy() for a in kept}
+    books.steps.append((kept, added.estimate, seen))
+    books.frame += 1
+
+
+def _assembled(frontend: FrontEnd, steps: list[Step], made: dict[int, Landmark], result: BackendResult,
+               associator: Associator, backend: Backend) -> Solution:
     """The solution from the loop's books and the back-end's final estimate: each record keeps the
     associations of the landmarks still in the graph, its estimate and landmark positions the
     back-end's right after the frame where it gives them, else the final ones."""

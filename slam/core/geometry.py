@@ -133,6 +133,17 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def compose_one(a: np.ndarray | tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """compose(a, b)[0] for one pair of poses, as the very same float64 operations in the same order
+    (numpy's own cos, sin and mod on scalars): bit for bit its result, without its arrays (the
+    incremental solve predicts every frame with it)."""
+    c, s = np.cos(a[2]), np.sin(a[2])
+    w = np.mod((a[2] + b[2]) + np.pi, 2.0 * np.pi) - np.pi
+    if w <= -np.pi:
+        w = w + 2.0 * np.pi
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], w)
+
+
 def between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Planar relative pose a^-1 * b, row-wise."""
     a, b = np.atleast_2d(a), np.atleast_2d(b)

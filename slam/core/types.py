@@ -8,6 +8,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 
+def _rounded(v: float, digits: int, exact: bool) -> float:
+    return v if exact else round(v, digits)
+
+
 @dataclass
 class Detection:
     """A detector's box in pixels (x0, y0, x1, y1; x1, y1 exclusive), label and confidence.
@@ -20,8 +24,8 @@ class Detection:
     score: float
     instance: int = -1
 
-    def as_dict(self) -> dict:
-        return {"box": list(self.box), "label": self.label, "score": round(self.score, 4), "instance": self.instance}
+    def as_dict(self, exact: bool = False) -> dict:
+        return {"box": list(self.box), "label": self.label, "score": _rounded(self.score, 4, exact), "instance": self.instance}
 
     @classmethod
     def from_dict(cls, d: dict) -> Detection:
@@ -37,8 +41,8 @@ class Cluster:
     size: float  # largest horizontal extent, metres
     candidates: int  # how many clusters the box held
 
-    def summary(self) -> dict:
-        return {"centroid": [round(float(v), 5) for v in self.centroid], "size": round(self.size, 4),
+    def summary(self, exact: bool = False) -> dict:
+        return {"centroid": [_rounded(float(v), 5, exact) for v in self.centroid], "size": _rounded(self.size, 4, exact),
                 "points": len(self.points), "candidates": self.candidates}
 
 
@@ -53,8 +57,8 @@ class Observation:
     sigma_range: float
     sigma_bearing: float
 
-    def as_dict(self) -> dict:
-        return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+    def as_dict(self, exact: bool = False) -> dict:
+        return {k: (_rounded(v, 6, exact) if isinstance(v, float) else v) for k, v in asdict(self).items()}
 
     @classmethod
     def from_dict(cls, d: dict) -> Observation:
@@ -130,9 +134,11 @@ class FrameRecord:
     odometry_failure: str | None = None
     camera_pose: np.ndarray | None = None
 
-    def as_dict(self) -> dict:
+    def as_dict(self, exact: bool = False) -> dict:
+        """What a run folder's records hold of it (6 decimals); `exact`: every float as it is (a front-end
+        cache: what is loaded from it is what was computed)."""
         def vec(v: np.ndarray | None) -> list[float] | None:
-            return None if v is None else [round(float(x), 6) for x in v]
+            return None if v is None else [_rounded(float(x), 6, exact) for x in v]
 
         out = {
             "index": self.index,
@@ -140,9 +146,9 @@ class FrameRecord:
             "odometry": vec(self.odometry),
             "estimate": vec(self.estimate),
             "ground_truth": vec(self.ground_truth),
-            "detections": [d.as_dict() for d in self.detections],
-            "clusters": [None if c is None else c.summary() for c in self.clusters],
-            "observations": [o.as_dict() for o in self.observations],
+            "detections": [d.as_dict(exact) for d in self.detections],
+            "clusters": [None if c is None else c.summary(exact) for c in self.clusters],
+            "observations": [o.as_dict(exact) for o in self.observations],
             "associations": [a.as_dict() for a in self.associations],
             "landmarks": {str(k): vec(v) for k, v in self.landmarks.items()},
         }

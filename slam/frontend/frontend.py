@@ -23,7 +23,7 @@ from slam.io.outputs import atomic_write_text
 from slam.io.prefetch import frames_ahead
 from slam.io.records import load_records, save_records
 
-FRONTEND_VERSION = 2
+FRONTEND_VERSION = 3  # 3: the cache holds every float exactly, so a cached front-end is the one computed
 
 
 def frontend_key(sequence: Sequence, settings: dict) -> str:
@@ -40,8 +40,8 @@ def frontend_settings(detector: dict, segmenter: Segmenter, observation: Observa
 def detections_file(sequence: Sequence, detector: Detector, cache_dir: Path) -> Path:
     """Where the detector's detections on the sequence are cached (keyed by the detector and its
     settings, so a change of segmentation settings never runs YOLO again)."""
-    key = hashlib.sha256(json.dumps({"sequence": sequence.fingerprint(), **detector.settings_dict()},
-                                    sort_keys=True).encode()).hexdigest()[:20]
+    key = hashlib.sha256(json.dumps({"sequence": sequence.fingerprint(), **detector.settings_dict(), "version": 2},
+                                    sort_keys=True).encode()).hexdigest()[:20]  # 2: the scores kept exactly
     return cache_dir / f"detections-{key}.jsonl"
 
 
@@ -91,7 +91,7 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
     if det_file is not None and set(cached) != known:
         save_detections(cached, det_file)
     if folder is not None:
-        save_records(records, folder)
+        save_records(records, folder, exact=True)
     return FrontEnd(records, settings, key)
 
 
@@ -128,7 +128,7 @@ def load_detections(path: Path) -> dict[int, list[Detection]]:
 
 
 def save_detections(detections: dict[int, list[Detection]], path: Path) -> None:
-    lines = [json.dumps({"frame": i, "detections": [d.as_dict() for d in ds]}) for i, ds in sorted(detections.items())]
+    lines = [json.dumps({"frame": i, "detections": [d.as_dict(exact=True) for d in ds]}) for i, ds in sorted(detections.items())]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 

@@ -14,14 +14,15 @@ from slam.core.types import Association, Cluster, Detection, FrameRecord, Observ
 from slam.io.outputs import temporary_sibling
 
 
-def save_records(records: list[FrameRecord], folder: Path) -> None:
-    """frames.jsonl (one FrameRecord a line) and clusters.npz (every cluster's points), atomically."""
+def save_records(records: list[FrameRecord], folder: Path, exact: bool = False) -> None:
+    """frames.jsonl (one FrameRecord a line) and clusters.npz (every cluster's points), atomically;
+    `exact`: every float as it is (a front-end cache), else rounded as a run folder shows them."""
     tmp = temporary_sibling(folder)  # records/ gets the permissions of the rest of the run folder
     try:
         points, offsets = [], [0]
         with open(tmp / "frames.jsonl", "w") as f:
             for r in records:
-                f.write(json.dumps(r.as_dict()) + "\n")
+                f.write(json.dumps(r.as_dict(exact)) + "\n")
                 for c in r.clusters:
                     if c is not None:
                         points.append(c.points)
