@@ -71,10 +71,14 @@ class Solves:
         redone = solver.frames - solver.last.resumed_from
         if redone > 0:
             self.seconds_per_frame = (time.perf_counter() - t0) / redone
-        self.kept[key] = solution
+        self.keep(frontend, settings, solution)
+        return solution
+
+    def keep(self, frontend: FrontEnd, settings: RunSettings, solution: Solution) -> None:
+        """An exact solution made elsewhere (the start's frame-by-frame solve), kept as if solved here."""
+        self.kept[_key(frontend, settings)] = solution
         while len(self.kept) > KEPT:
             self.kept.popitem(last=False)
-        return solution
 
     def complete(self, solution: Solution) -> None:
         """The poses' marginals of an exact solution shown without them (the last solve's)."""

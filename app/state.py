@@ -95,8 +95,10 @@ class AppState:
     bookmarks: list[Bookmark] = field(default_factory=list)
     model_name: str = "none"  # "none", a shipped model's name, or a checkpoint path
     progress: Progress = field(default=SILENT, repr=False)  # hears the opening's front-end (the page shows it)
-    frontend: FrontEnd = field(init=False)
-    solution: Solution = field(init=False)  # what the page shows: the exact solution, or a preview before it
+    # Given only by a start that steps the frames made so far (app.starting), with the solution so far (then
+    # `grow`n); else the front-end pass's (cached) and the exact solve's.
+    frontend: FrontEnd = field(default=None, repr=False)  # type: ignore[assignment]
+    solution: Solution = field(default=None, repr=False)  # type: ignore[assignment]  # what the page shows
     exact: bool = field(init=False, default=True)  # whether `solution` is the exact one (`slamscope run`'s)
     previous: Solution | None = field(init=False, default=None)  # the exact solution before the last change
     solves: Solves = field(init=False, default_factory=Solves)  # the exact solutions, and the solver behind them
@@ -112,17 +114,42 @@ class AppState:
     _corrected_map: tuple[np.ndarray, MapAlong] | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
-        self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, self.progress)
-        self.progress.report("solving", 0.0)
-        self.solution = self.solves.exact(self.frontend, self.settings)
-        self.ground_truth = self.sequence.ground_truth
+        if self.frontend is None:
+            self.frontend = frontend_for(self.sequence, self.settings, self.cache_dir, self.progress)
+        solved_here = self.solution is None  # else a start's solution so far: a preview
+        if solved_here:
+            self.progress.report("solving", 0.0)
+            self.solution = self.solves.exact(self.frontend, self.settings)
         self.alignment = alignment_for(self.sequence, None, self.frontend.odometry_source)
+        self.grow(self.frontend, self.solution, exact=solved_here)
+
+    @property
+    def complete(self) -> bool:
+        """Whether every frame of the sequence is in (not while a start that steps the frames made so far goes on)."""
+        return len(self.frontend.records) == len(self.sequence)
+
+    def grow(self, frontend: FrontEnd, solution: Solution, exact: bool = False, sequence: Sequence | None = None) -> None:
+        """More frames of a start that goes on: the front-end's records and the solution so far (a
+        preview); `exact`: every frame, solved (`slamscope run`'s solution, kept with the exact ones);
+        `sequence`: where the frames are now (a simulation's folder moved into place)."""
+        self.sequence = sequence or self.sequence
+        self.frontend, self.solution, self.exact, self.corrected = frontend, solution, exact, None
+        truth = self.sequence.ground_truth
+        self.ground_truth = None if truth is None else truth[:len(frontend.records)]
+        if exact:
+            self.solves.keep(frontend, self.settings, solution)
 
     @classmethod
     def open(cls, path: str | Path, settings: RunSettings | None = None, cache_dir: Path | None = None,
              progress: Progress = SILENT) -> AppState:
         """A sequence (folder, archive or bag) or a run folder (its settings and sequence); `progress` hears
         the front-end's."""
+        sequence, settings = cls.target(path, settings)
+        return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir(), progress=progress)
+
+    @staticmethod
+    def target(path: str | Path, settings: RunSettings | None = None) -> tuple[Sequence, RunSettings]:
+        """What `open` opens at `path`: the sequence and its settings (a run folder's own)."""
         from slam.io.formats import read_json
         from slam.pipeline import run_settings_from_dict
 
@@ -136,8 +163,7 @@ class AppState:
             if not path.exists():
                 raise InputError(f"{path}: the run's sequence is not there any more")
         settings = settings or RunSettings()
-        sequence = open_run_sequence(path, settings)
-        return cls(sequence, settings, cache_dir if cache_dir is not None else default_cache_dir(), progress=progress)
+        return open_run_sequence(path, settings), settings
 
     # -- what is drawn ------------------------------------------------------------------------
     @property
@@ -294,8 +320,9 @@ class AppState:
         self.corrected = None
 
     def correct(self) -> np.ndarray | None:
-        """The LSTM-corrected poses of the current solution (computed once per solution and model)."""
-        if self.model is None:
+        """The LSTM-corrected poses of the current solution (computed once per solution and model); none
+        before every frame is in (a model corrects whole trajectories)."""
+        if self.model is None or not self.complete:
             return None
         if self.corrected is None:
             from model.correction import correct_solution

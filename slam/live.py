@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from slam.core.progress import SILENT, Progress
-from slam.core.sequence import Sequence
+from slam.core.sequence import Frame, Sequence
 from slam.core.types import Cluster, Detection, FrameRecord, FrontEnd
-from slam.frontend.detect import SimulatedDetector, VisiblePart
+from slam.frontend.detect import Detector, SimulatedDetector, VisiblePart
 from slam.frontend.frontend import detections_file, frontend_key, frontend_settings, observations_of, save_detections
 from slam.frontend.segment import BoxPoints, EuclideanClusterSegmenter, cluster_labels
 from slam.io.prefetch import frames_ahead
@@ -119,6 +119,18 @@ class FrameInputs:
     clusters: dict[Box, Cluster | None] = field(default_factory=dict)  # each box's cluster in the latest re-run
 
 
+def frame_inputs(sequence: Sequence, segmenter: EuclideanClusterSegmenter, frame: Frame, detections: list[Detection],
+                 detector: Detector | None) -> FrameInputs:
+    """What one frame's front-end re-runs from (see the module's docstring), its detections those of the
+    pass; `detector`: the simulated detector at the pass's settings, on a simulated sequence."""
+    depth = frame.depth()
+    visible, windows = None, None
+    if isinstance(detector, SimulatedDetector):
+        visible = detector.visible(frame.instances())
+        windows = LiveFrontEnd._windows(depth, visible, detections, MARGIN, sequence.depth_scale)
+    return FrameInputs(depth.shape, visible, windows, {d.box: segmenter.box_points(depth, d) for d in detections})
+
+
 class LiveFrontEnd:
     """Front-ends of one sequence at other live values, made from a prepared pass (see the module's
     docstring). Thread-safe: `prepare` may run on a thread of its own while `rerun` waits for it."""
@@ -158,21 +170,19 @@ class LiveFrontEnd:
             if pool is not None:  # started now, so that its imports are done before the first re-run
                 pool.submit(cluster_labels, [], 0.1)
             detector = make_detector(self.sequence, self.settings) if self.simulated else None
-            scale = self.sequence.depth_scale
             records, inputs = self.base.records, []
             images = ("depth", "instances") if self.simulated else ("depth",)
             with closing(frames_ahead(self.sequence, lambda _: images)) as frames:
                 for i, frame in enumerate(frames):
-                    depth = frame.depth()
-                    detections = records[i].detections
-                    visible, windows = None, None
-                    if isinstance(detector, SimulatedDetector):
-                        instances = frame.instances()
-                        visible = detector.visible(instances)
-                        windows = self._windows(depth, visible, detections, MARGIN, scale)
-                    inputs.append(FrameInputs(depth.shape, visible, windows,
-                                              {d.box: self.segmenter.box_points(depth, d) for d in detections}))
+                    inputs.append(frame_inputs(self.sequence, self.segmenter, frame, records[i].detections, detector))
                     self._report("reading the frames", (i + 1) / len(records))
+            self.inputs = inputs
+
+    def adopt(self, inputs: list[FrameInputs]) -> None:
+        """The pass made elsewhere, frame by frame (frame_inputs: the app's start keeps them as it makes the
+        front-end), taken as this one's."""
+        assert len(inputs) == len(self.base.records), "one FrameInputs per frame"
+        with self._lock:
             self.inputs = inputs
 
     def rerun(self, settings: RunSettings, progress: Progress | None = None) -> FrontEnd:

@@ -18,7 +18,7 @@ from slam.core.types import FrontEnd, Solution
 from slam.eval.metrics import TrajectoryError
 from slam.eval.report import alignment_for, reading_warnings, run_metrics, solution_warnings, trajectory_errors
 from slam.frontend.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
-from slam.frontend.frontend import run_frontend
+from slam.frontend.frontend import FrontEndPass, run_frontend
 from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.frontend.yolo import YoloSettings
 from slam.io.cache import default_cache_dir
@@ -94,6 +94,13 @@ def frontend_for(sequence: Sequence, settings: RunSettings, cache_dir: Path | No
     detector = make_detector(sequence, settings)
     segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
     return run_frontend(sequence, detector, segmenter, settings.observation, cache_dir, progress)
+
+
+def frontend_pass(sequence: Sequence, settings: RunSettings, cache_dir: Path | None) -> FrontEndPass:
+    """frontend_for's pass in its parts (slam.frontend.FrontEndPass), for a caller that takes the records as
+    they come."""
+    segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
+    return FrontEndPass(sequence, make_detector(sequence, settings), segmenter, settings.observation, cache_dir)
 
 
 def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None = None,

@@ -17,7 +17,6 @@ from conftest import assert_clean_error, free_port, refused, slamscope, wait_unt
 from app.navigator import changed_association_frames, next_frame, unclustered_frames
 from app.session import open_session, read_session, session_of, write_session
 from app.state import AppState, Bookmark
-from app.tuning import Tuning
 from slam.core.errors import InputError
 from slam.core.progress import SILENT
 
@@ -58,23 +57,22 @@ def test_retune_re_solves_and_keeps_the_previous_solution(state: AppState) -> No
     state.retune(base)
 
 
-def test_the_before_and_after_of_a_change_come_from_one_solver(opened_state: AppState, drift_sequence: Path) -> None:
-    """The app opens on the iSAM2 seed, and a change re-solves in batch: the table's "before" is then the
-    batch re-solve at the seed settings, not iSAM2's solution; likewise the "after" of a change back to them."""
-    from slam.backend.solve import resolve
+def test_the_before_and_after_of_a_change_are_exact_solutions(opened_state: AppState, drift_sequence: Path) -> None:
+    """The app opens on the exact solution (`slamscope run`'s), and the table's before and after of a
+    change are exact solutions too: going back gives the opening solution's figures."""
+    from slam.backend.solve import solve
 
     fresh = AppState.open(drift_sequence, cache_dir=opened_state.cache_dir)
-    assert fresh.solution is fresh.initial
-    seed = Tuning.seed_settings(fresh.settings)
-    batch = resolve(fresh.frontend, fresh.initial.trajectory, seed.association, seed.backend)
+    opening = fresh.solution
+    assert fresh.exact and np.array_equal(opening.trajectory, solve(fresh.frontend).trajectory)
     change = fresh.retune(replace(fresh.tuning, threshold=0.5))
-    assert change.ate_before == pytest.approx(fresh.mean_ate(batch.trajectory), abs=1e-12)
-    assert change.landmarks_before == len(batch.landmarks)
-    assert fresh.previous is fresh.initial  # what the navigator compares with is still the solution shown
-    back = fresh.retune(replace(Tuning.from_settings(seed), min_confidence=seed.association.min_confidence))
-    assert fresh.solution is fresh.initial
+    assert change.exact and change.ate_before == pytest.approx(fresh.mean_ate(opening.trajectory), abs=1e-12)
+    assert change.landmarks_before == len(opening.landmarks)
+    assert fresh.previous is opening  # what the navigator compares with is the solution shown before
+    back = fresh.retune(replace(fresh.tuning, threshold=opening.settings["associator"]["threshold"]))
+    assert np.array_equal(fresh.solution.trajectory, opening.trajectory)
     assert back.ate_before == pytest.approx(change.ate_after, abs=1e-12)
-    assert back.ate_after == pytest.approx(change.ate_before, abs=1e-12) and back.landmarks_after == len(batch.landmarks)
+    assert back.ate_after == pytest.approx(change.ate_before, abs=1e-12) and back.landmarks_after == len(opening.landmarks)
 
 
 def test_confidence_filter_drops_observations(state: AppState) -> None:
@@ -148,7 +146,8 @@ def test_viewer_steps_tunes_and_saves(state: AppState, drift_sequence: Path, tmp
         before = state.solution.trajectory.copy()
         viewer.gui.sliders["threshold"].value = 0.05
         # Done when the re-solved solution is drawn and its before/after summary shown.
-        assert wait_until(lambda: state.tuning.threshold == pytest.approx(0.05) and "after" in viewer.gui.tuning_status.content
+        assert wait_until(lambda: state.tuning.threshold == pytest.approx(0.05) and state.exact
+                          and "re-solved in" in viewer.gui.tuning_status.content
                           and not np.allclose(before, state.solution.trajectory), timeout=20)
         assert "before" in viewer.gui.tuning_status.content
         target = viewer.navigate("largest-error")
@@ -338,7 +337,7 @@ def test_a_compare_run_is_b_as_written_and_a_session_reopens_it(opened_state: Ap
 
     rundir, metrics = drift_run
     state = AppState.open(drift_sequence, cache_dir=opened_state.cache_dir)  # opened as the run was made
-    assert state.solution is state.initial  # A: the iSAM2 solve at the run's own settings
+    assert state.exact  # A: the exact solve at the run's own settings
     pinned = state.compare_run(rundir)
     assert pinned.run == rundir.resolve() and pinned.label == f"run {rundir.name}"
     assert np.allclose(pinned.solution.trajectory, open_run(rundir).poses("estimate"))

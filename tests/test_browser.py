@@ -142,9 +142,10 @@ def wait_until(condition: Callable[[], bool], what: str, timeout: float = 60.0) 
 
 
 def tuning_done(viewer, state: AppState, redraws: int, **values: float) -> bool:
-    """The server has re-solved with these values, drawn the before/after table and redrawn the frame."""
-    ok = all(getattr(state.tuning, k) == pytest.approx(v) for k, v in values.items())
-    return ok and "after" in viewer.gui.tuning_status.content and viewer.redraws > redraws
+    """The server has settled on the exact solution at these values, drawn the before/after table and
+    redrawn the frame (a preview first is not done)."""
+    ok = all(getattr(state.tuning, k) == pytest.approx(v) for k, v in values.items()) and state.exact
+    return ok and "re-solved in" in viewer.gui.tuning_status.content and viewer.redraws > redraws
 
 
 # -- tests ----------------------------------------------------------------------------------

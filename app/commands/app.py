@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from collections.abc import Callable
 from pathlib import Path
 
 from app.argtypes import PORT, ZERO_OR_MORE, integer
 from slam.core.errors import InputError
 from slam.core.progress import Progress
+from slam.io.cache import default_cache_dir
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -68,11 +70,22 @@ def run(args: argparse.Namespace) -> int:
     try:
         preparing = PreparationGui(server, what, frames)
         t0 = time.perf_counter()
-        state, source, session_file, layers = _prepared(args, kind, Progress(preparing.show, bar=True))
+        state, source, session_file, layers, start = _prepared(args, kind, Progress(preparing.show, bar=True))
         preparing.show("opening the viewer", 0.0)
-        viewer = serve(state, source, args.host, args.port, session_file, layers, server)
+        with start.paused() if start is not None else contextlib.nullcontext():
+            viewer = serve(state, source, args.host, args.port, session_file, layers, server)
+            if start is not None:
+                start.attach(viewer.grow)
         took = preparing.timings()
         preparing.done()
+        if start is not None:  # the frames made so far step; the rest follows as it is made
+            steppable = time.perf_counter() - t0
+            print(f"slamscope app: steppable at {url} ({state.frames} of {len(state.sequence)} frames after "
+                  f"{steppable:.1f} s; the rest follows as it is made)", flush=True)
+            start.done.wait()
+            if start.error is not None:
+                print(f"slamscope app: the start stopped at frame {start.made}: {start.error}", flush=True)
+            took = f"steppable after {steppable:.1f} s, every frame made and solved as they came"
         print(f"slamscope app: ready at {url} ({state.frames} frames, prepared in {time.perf_counter() - t0:.1f} s: "
               f"{took})", flush=True)
         deadline = None if args.exit_after is None else time.monotonic() + args.exit_after
@@ -89,22 +102,22 @@ def run(args: argparse.Namespace) -> int:
 def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
     """What the app opens, prepared (the demo simulated on first use, the front-end, the first solve;
     `progress` on the page and the terminal), with its model: the state, what to save in sessions as
-    its source, the session file and its layers."""
+    its source, the session file and its layers, and the Start that still makes its frames (None: all in)."""
     from app.session import open_session
     from app.state import AppState
 
-    session_file, layers = None, None
-    if kind == "demo":
-        from app.demo import demo_sequence
+    from app.starting import opened
 
+    session_file, layers, start = None, None, None
+    if kind == "demo":
         source: str | dict = {"demo": {"frames": args.demo_frames, "seed": args.demo_seed}}
-        state = AppState.open(demo_sequence(args.demo_frames, args.demo_seed, progress=progress), progress=progress)
+        state, start = _demo(args.demo_frames, args.demo_seed, progress)
     elif kind == "session":
         state, session = open_session(args.target, progress=progress)
         source, session_file, layers = session.sequence, args.target, session.layers
     else:
         source = str(args.target.resolve())
-        state = AppState.open(args.target, progress=progress)
+        state, start = opened(args.target, default_cache_dir(), progress)
     if args.compare is not None:
         _compare(lambda: state.compare_run(args.compare))
     if args.model:
@@ -117,7 +130,24 @@ def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
         shipped = model_for(world, _simulation_preset(state.sequence))
         if shipped:
             state.set_model(shipped)
-    return state, source, session_file, layers
+    return state, source, session_file, layers, start
+
+
+def _demo(frames: int, seed: int, progress: Progress) -> tuple:
+    """The demo's state (and the Start still making it): its cached sequence opened, else simulated into
+    the cache by a process of its own while the frames made so far step."""
+    from app.demo import DemoSimulation, demo_path, demo_settings
+    from app.starting import Start, opened
+    from slam.pipeline import RunSettings
+
+    path = demo_path(frames, seed)
+    if (path / "simulation.json").exists():
+        return opened(path, default_cache_dir(), progress)
+    print(f"simulating the demo sequence into {path} (once; later runs reuse it); its frames step as they come",
+          flush=True)
+    simulation = DemoSimulation(demo_settings(frames, seed), path, progress)
+    start = Start(simulation.sequence(), RunSettings(), default_cache_dir(), simulation.frames(), simulation.final)
+    return start.start().first_state(), start
 
 
 def _compare(check: Callable[[], object]) -> None:

@@ -45,12 +45,13 @@ class PreparationGui:
             self.text = server.gui.add_markdown(panels.preparation_line(what, None, 0.0, frames))
             self.bar = server.gui.add_progress_bar(0.0, animated=True)
         self.what = what
+        self.gone = False
 
     def show(self, step: str, share: float) -> None:
         now = time.monotonic()
         self.started.setdefault(step, now)
-        if share < 1 and share > 0 and now - self.last < 0.1:
-            return
+        if self.gone or (share < 1 and share > 0 and now - self.last < 0.1):
+            return  # (gone: the viewer's page says how far a start that goes on is)
         self.last = now
         self.text.content = panels.preparation_line(self.what, self.STEPS.get(step, step), share, self.frames,
                                                     counted=step in ("simulating", "front-end"))
@@ -65,6 +66,7 @@ class PreparationGui:
     def done(self) -> None:
         """Away with the preparation; clients that opened the page during it are put at the viewer's start
         view (viser moves only new clients to the initial camera)."""
+        self.gone = True
         self.folder.remove()
         camera = self.server.initial_camera
         for client in self.server.get_clients().values():

@@ -19,6 +19,9 @@ if TYPE_CHECKING:
     from app.viewer.scene import FrameView
 
 
+PREVIEW = "**preview**"  # how the page names a solution that is not yet `slamscope run`'s
+
+
 def metres(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.3f} m"
 
@@ -31,9 +34,13 @@ def status_line(v: FrameView) -> str:
     if corrected is not None:
         d = corrected[i] - v.poses["estimate"][i]
         e_now += f"; LSTM correction here ({d[0]:+.3f}, {d[1]:+.3f}) m, {np.degrees(d[2]):+.2f}°"
-    return (f"**frame {i} / {s.frames - 1}**, t = {record.stamp:.2f} s, {len(record.detections)} "
+    line = (f"**frame {i} / {s.frames - 1}**, t = {record.stamp:.2f} s, {len(record.detections)} "
             f"detections, {len(record.observations)} observed, "
             f"{sum(a.new for a in record.associations)} new landmarks{e_now}")
+    if not s.complete:
+        line += (f"  \n{PREVIEW}: the {s.frames} frames made so far of {len(s.sequence)} (the start goes on: "
+                 "each estimate as the solve had it right after its frame)")
+    return line
 
 
 def _hex(rgb: tuple[int, int, int]) -> str:
@@ -68,9 +75,6 @@ def plot_data(s: AppState) -> tuple:
     b = s.pinned.errors if s.pinned is not None else None
     b = np.full(s.frames, np.nan) if b is None or len(b) != s.frames else b
     return (x, slam, corr, now, b)
-
-
-PREVIEW = "**preview**"  # how the page names a solution that is not yet `slamscope run`'s
 
 
 def ate_summary(s: AppState) -> str:
@@ -160,7 +164,7 @@ def tuning_progress(what: str, share: float) -> str:
 
 def correction_line(s: AppState, fixed: np.ndarray | None, took: float) -> str:
     if fixed is None:
-        return "_no correction model_"
+        return "_no correction model_" if s.model is None else f"_{s.model_name}: corrects once every frame is in_"
     shift = np.linalg.norm(fixed[:, :2] - s.solution.trajectory[:, :2], axis=1)
     return f"{s.model_name}: mean correction {shift.mean():.3f} m, largest {shift.max():.3f} m ({took:.2f} s)"
 

@@ -29,6 +29,8 @@ from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
 from app.viewer.workers import LatestWorker, Player, Superseded
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
+from slam.core.sequence import Sequence
+from slam.core.types import FrontEnd, Solution
 from slam.io.runfolder import Run
 
 
@@ -168,8 +170,25 @@ class Viewer:
                 self.gui.show_tuning(change, self.state)
                 self.show(self.state.frame, force=True)
 
+        if not self.state.complete:  # a start still going: the change waits for every frame
+            self.gui.tuning_status.content = "_the change applies once every frame is in…_"
+            while not self.state.complete:
+                time.sleep(0.1)
+                if self.tuner.superseded():
+                    raise Superseded
         self.state.retune(tuning, Progress(progress), shown, self.lock)
         self._update_correction()
+
+    def grow(self, frontend: FrontEnd, solution: Solution, exact: bool = False, sequence: Sequence | None = None) -> None:
+        """More frames of a start that goes on (app.starting; AppState.grow): the frame slider reaches them,
+        the texts and the frame shown are redrawn; the last growth (`exact`) settles the solution."""
+        with self.lock:
+            self.state.grow(frontend, solution, exact, sequence)
+            self.gui.frame_slider.max = max(1, self.state.frames - 1)
+            self.gui.show_ate(self.state)
+            self.show(self.state.frame, force=True)
+        if exact:
+            self._update_correction()
 
     def choose_model(self, name: str) -> None:
         try:
@@ -270,7 +289,7 @@ class Viewer:
         that the first change of cluster tolerance, miss rate or jitter takes as long as the next. Only
         where frames may be read beside the drawing (a TUM folder: a file each); an archive's or a bag's
         one reader makes it on the first change, under the lock, as the drawing's reads are."""
-        if self.state.sequence.concurrent_reads:
+        if self.state.sequence.concurrent_reads and self.state.complete and self.state.live is None:
             threading.Thread(target=self.state.live_frontend().prepare, daemon=True, name="live-front-end").start()
 
 

@@ -23,11 +23,13 @@ def confident(frontend: FrontEnd, min_confidence: float) -> FrontEnd:
     """The front-end with the observations of detections below `min_confidence` left out."""
     if min_confidence <= 0:
         return frontend
-    records = []
-    for r in frontend.records:
-        kept = [o for o in r.observations if r.detections[o.detection].score >= min_confidence]
-        records.append(r if len(kept) == len(r.observations) else replace(r, observations=kept))
-    return FrontEnd(records, frontend.settings, frontend.key)
+    return FrontEnd([confident_record(r, min_confidence) for r in frontend.records], frontend.settings, frontend.key)
+
+
+def confident_record(r: FrameRecord, min_confidence: float) -> FrameRecord:
+    """One record with the observations of detections below `min_confidence` left out."""
+    kept = [o for o in r.observations if r.detections[o.detection].score >= min_confidence]
+    return r if len(kept) == len(r.observations) else replace(r, observations=kept)
 
 
 Step = tuple[list[Association], np.ndarray | None, dict[int, np.ndarray]]  # a record's associations, estimate, landmarks
@@ -107,6 +109,38 @@ def _associated(r: FrameRecord, associator: Associator, backend: Backend, books:
         seen = {a.landmark: landmarks.positions[landmarks.rows[a.landmark]].copy() for a in kept}
     books.steps.append((kept, added.estimate, seen))
     books.frame += 1
+
+
+class Incremental:
+    """The one loop a record at a time, as the records come (the app's start, while the front-end and the
+    simulation go on): `add` each record in order (the unconfident observations already left out);
+    `so_far` is the solution of the records added (a preview: each record's estimate right after its
+    frame, the trajectory those estimates, the landmarks where the back-end has them now); `finish`
+    gives what associate_and_solve would, bit for bit (the same steps)."""
+
+    def __init__(self, associator: Associator, backend: Backend) -> None:
+        self.associator, self.backend = associator, backend
+        self.books = Books()
+        self.records: list[FrameRecord] = []
+
+    def add(self, record: FrameRecord) -> None:
+        _associated(record, self.associator, self.backend, self.books)
+        self.records.append(record)
+
+    def so_far(self) -> Solution:
+        books, view = self.books, self.books.landmarks
+        records = [replace(r, associations=assocs, estimate=estimate, landmarks=seen)
+                   for r, (assocs, estimate, seen) in zip(self.records, books.steps, strict=True)]
+        trajectory = np.array([r.estimate for r in records], dtype=float).reshape(-1, 3)
+        landmarks = [replace(books.made[k], position=view.positions[j]) for j, k in enumerate(view.ids)]
+        return Solution(records, trajectory, landmarks, {"associator": self.associator.settings_dict(),
+                                                         "backend": self.backend.settings_dict()})
+
+    def finish(self, frontend: FrontEnd) -> Solution:
+        """The whole solution, `frontend` holding the records added (and no other)."""
+        assert len(frontend.records) == len(self.records), "finish takes the records added"
+        return _assembled(frontend, self.books.steps, self.books.made, self.backend.finish(), self.associator,
+                          self.backend)
 
 
 def _assembled(frontend: FrontEnd, steps: list[Step], made: dict[int, Landmark], result: BackendResult,

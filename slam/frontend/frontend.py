@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-from contextlib import closing
+from collections.abc import Iterable, Iterator
+from contextlib import ExitStack, closing
 from dataclasses import asdict
 from pathlib import Path
 
@@ -57,42 +58,94 @@ def run_frontend(sequence: Sequence, detector: Detector, segmenter: Segmenter, o
                  cache_dir: Path | None = None, progress: Progress = SILENT) -> FrontEnd:
     """Detect, segment and observe every frame, or load the cached result of an identical pass;
     `progress` hears the step "front-end" as it goes (the app's page shows it while it prepares)."""
-    settings = frontend_settings(detector.settings_dict(), segmenter, observation)
-    vo = None
-    if sequence.odometry is None:
-        # No wheel odometry (TUM folders have none): visual odometry, never the ground truth.
-        vo = RgbdOdometry(sequence.camera)
-        settings["visual_odometry"] = vo.settings_dict()
-    key = frontend_key(sequence, settings)
-    folder = cache_dir / f"frontend-{key}" if cache_dir else None
-    if folder is not None and (folder / "frames.jsonl").exists():
-        try:
-            return FrontEnd(load_records(folder), settings, key)
-        except (OSError, ValueError, KeyError):
-            pass  # a damaged cache is recomputed
-    det_file = detections_file(sequence, detector, cache_dir) if cache_dir else None
-    cached = load_detections(det_file) if det_file is not None and det_file.exists() else {}
-    known = set(cached)
+    frontend_pass = FrontEndPass(sequence, detector, segmenter, observation, cache_dir)
+    cached = frontend_pass.cached()
+    if cached is not None:
+        return cached
     records: list[FrameRecord] = []
-
-    def images(i: int) -> tuple[str, ...]:
-        # Decoded ahead on other threads: depth always, the detector's own images only where its
-        # detections are not cached, colour for visual odometry.
-        return ("depth", *(detector.reads if i not in cached else ()), *(("rgb",) if vo is not None else ()))
-
-    pose = np.zeros(3)
-    with progress.step("front-end", len(sequence)) as advance, closing(frames_ahead(sequence, images)) as frames:
-        for i, frame in enumerate(frames):
-            if i not in cached:
-                cached[i] = detector.detect(frame)
-            record, pose = _frame_record(sequence, frame, cached[i], segmenter, observation, vo, pose)
+    with progress.step("front-end", len(sequence)) as advance:
+        for _, record in frontend_pass.records():
             records.append(record)
             advance()
-    if det_file is not None and set(cached) != known:
-        save_detections(cached, det_file)
-    if folder is not None:
-        save_records(records, folder, exact=True)
-    return FrontEnd(records, settings, key)
+    return frontend_pass.saved(records)
+
+
+class FrontEndPass:
+    """`run_frontend` in its parts, for a caller that takes the records as they come (the app's start,
+    which steps the frames made so far): the cached pass (`cached`), the records frame by frame
+    (`records`), and the pass kept in the cache (`saved`)."""
+
+    def __init__(self, sequence: Sequence, detector: Detector, segmenter: Segmenter, observation: ObservationSettings,
+                 cache_dir: Path | None = None) -> None:
+        self.sequence, self.detector, self.segmenter, self.observation = sequence, detector, segmenter, observation
+        self.cache_dir = cache_dir
+        self.settings = frontend_settings(detector.settings_dict(), segmenter, observation)
+        self.vo = None
+        if sequence.odometry is None:
+            # No wheel odometry (TUM folders have none): visual odometry, never the ground truth.
+            self.vo = RgbdOdometry(sequence.camera)
+            self.settings["visual_odometry"] = self.vo.settings_dict()
+        self._detections: dict[int, list[Detection]] | None = None  # read from the cache on first use
+        self._known: set[int] = set()
+
+    @property
+    def detections(self) -> dict[int, list[Detection]]:
+        """Each frame's detections so far (the cached ones first)."""
+        if self._detections is None:
+            det_file = detections_file(self.sequence, self.detector, self.cache_dir) if self.cache_dir else None
+            self._detections = load_detections(det_file) if det_file is not None and det_file.exists() else {}
+            self._known = set(self._detections)
+        return self._detections
+
+    @property
+    def is_cached(self) -> bool:
+        """Whether an identical pass is in the cache (`cached` reads it)."""
+        folder = self._folder(self.sequence)
+        return folder is not None and (folder / "frames.jsonl").exists()
+
+    def _folder(self, sequence: Sequence) -> Path | None:
+        return self.cache_dir / f"frontend-{frontend_key(sequence, self.settings)}" if self.cache_dir else None
+
+    def cached(self) -> FrontEnd | None:
+        """The cached result of an identical pass, if there is one (and it reads)."""
+        folder = self._folder(self.sequence)
+        if folder is not None and (folder / "frames.jsonl").exists():
+            try:
+                return FrontEnd(load_records(folder), self.settings, frontend_key(self.sequence, self.settings))
+            except (OSError, ValueError, KeyError):
+                pass  # a damaged cache is recomputed
+        return None
+
+    def records(self, frames: Iterable[Frame] | None = None) -> Iterator[tuple[Frame, FrameRecord]]:
+        """Each frame with its record, in order: of `frames` (frame 0 first, as they come), by default every
+        frame of the sequence, decoded ahead on other threads."""
+        cached, vo = self.detections, self.vo
+
+        def images(i: int) -> tuple[str, ...]:
+            # Decoded ahead: depth always, the detector's own images only where its detections are not
+            # cached, colour for visual odometry.
+            return ("depth", *(self.detector.reads if i not in cached else ()), *(("rgb",) if vo is not None else ()))
+
+        pose = np.zeros(3)
+        with ExitStack() as stack:
+            given = stack.enter_context(closing(frames_ahead(self.sequence, images))) if frames is None else frames
+            for frame in given:
+                if frame.index not in cached:
+                    cached[frame.index] = self.detector.detect(frame)
+                record, pose = _frame_record(self.sequence, frame, cached[frame.index], self.segmenter,
+                                             self.observation, vo, pose)
+                yield frame, record
+
+    def saved(self, records: list[FrameRecord], sequence: Sequence | None = None) -> FrontEnd:
+        """The pass's records as a FrontEnd, kept in the cache (its detections too) under the key of
+        `sequence` (default: the one it went over; the same frames where they have moved since)."""
+        sequence = sequence or self.sequence
+        if self.cache_dir is not None and set(self.detections) != self._known:
+            save_detections(self.detections, detections_file(sequence, self.detector, self.cache_dir))
+        folder = self._folder(sequence)
+        if folder is not None:
+            save_records(records, folder, exact=True)
+        return FrontEnd(records, self.settings, frontend_key(sequence, self.settings))
 
 
 def _frame_record(sequence: Sequence, frame: Frame, detections: list[Detection], segmenter: Segmenter,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -10,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from slam.core.camera import SIMULATED
+from slam.core.camera import SIMULATED, Camera
 from slam.core.errors import InputError
 from slam.core.geometry import camera_poses_from_base, yaw_quat
 from slam.core.progress import TERMINAL, Progress
@@ -72,9 +73,13 @@ def make_trajectory(settings: SimulationSettings, world: World | None) -> tuple[
     return settings.start_time + np.arange(len(poses)) / CAMERA_RATE, poses
 
 
-def simulate(settings: SimulationSettings, out: str | Path, progress: Progress = TERMINAL) -> Path:
+def simulate(settings: SimulationSettings, out: str | Path, progress: Progress = TERMINAL,
+             on_frame: Callable[[Path, int], None] | None = None) -> Path:
     """Write the sequence folder atomically; the same settings give the same files. `progress` hears the
-    step "simulating" as it goes (the app's page shows it while it prepares the demo)."""
+    step "simulating" as it goes (the app's page shows it while it prepares the demo). `on_frame(folder,
+    i)` hears each frame as its images are on disk, in the folder being written (whose lists, poses,
+    world and camera are written first, so that it reads as a sequence of the frames so far; its
+    simulation.json comes last, and the folder moves to `out` when all is written)."""
     if settings.frames < 2 and not settings.trajectory_from:
         raise InputError(f"--frames must be at least 2, found {settings.frames}")
     world = None if settings.world == "around" else load_world(settings.world)
@@ -89,35 +94,49 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: Progress =
     with atomic_directory(out, SEQUENCE, [settings.trajectory_from, world_file]) as tmp:
         for sub in ("rgb", "depth", "instances"):
             (tmp / sub).mkdir()
+        _write_texts(tmp, stamps, names, poses, odometry, world, camera)
         # The PNGs are encoded on threads of their own (OpenCV lets the GIL go) while the next frame
         # renders: the same images, the same files, a third of a frame's time no longer in line.
         with progress.step("simulating", len(poses)) as advance, ThreadPoolExecutor(2, thread_name_prefix="png") as writer:
-            pending: deque[Future] = deque()
+            pending: deque[tuple[int, list[Future]]] = deque()  # per frame in flight, its three writes
+
+            def written() -> None:  # the oldest frame in flight, on disk
+                i, writes = pending.popleft()
+                for done in writes:
+                    done.result()
+                if on_frame is not None:
+                    on_frame(tmp, i)
+
             for i in range(len(poses)):
                 rgb, depth, instances = renderer.render(poses[i], np.random.default_rng([settings.seed, 1, i]))
-                for path, image in ((tmp / "rgb" / names[i], rgb[:, :, ::-1]),
-                                    (tmp / "depth" / names[i], np.rint(depth * DEPTH_SCALE).astype(np.uint16)),
-                                    (tmp / "instances" / names[i], instances)):
-                    pending.append(writer.submit(_write_png, path, image))
-                while len(pending) > 6:  # two frames in flight at most: memory stays flat
-                    pending.popleft().result()
+                pending.append((i, [writer.submit(_write_png, path, image) for path, image in (
+                    (tmp / "rgb" / names[i], rgb[:, :, ::-1]),
+                    (tmp / "depth" / names[i], np.rint(depth * DEPTH_SCALE).astype(np.uint16)),
+                    (tmp / "instances" / names[i], instances))]))
+                while len(pending) > 2:  # two frames in flight at most: memory stays flat
+                    written()
                 advance()
-            for done in pending:
-                done.result()
-        (tmp / "rgb.txt").write_text(format_file_list(stamps, [f"rgb/{n}" for n in names], "color images"))
-        (tmp / "depth.txt").write_text(format_file_list(stamps, [f"depth/{n}" for n in names], "depth maps"))
-        xyz, quat = camera_poses_from_base(poses)
-        (tmp / "groundtruth.txt").write_text(format_tum_trajectory(
-            TumTrajectory(stamps, xyz, quat), "ground truth: camera optical frame in the world (TUM convention)"))
-        odo_xyz = np.column_stack([odometry[:, :2], np.zeros(len(odometry))])
-        (tmp / "odometry.txt").write_text(format_tum_trajectory(
-            TumTrajectory(stamps, odo_xyz, yaw_quat(odometry[:, 2])),
-            "wheel odometry: robot base in the odom frame (which starts at the true first pose)"))
-        (tmp / "world.json").write_text(to_json(world.as_dict()))
-        (tmp / "camera.json").write_text(to_json(camera.as_dict()))
+            while pending:
+                written()
         (tmp / "simulation.json").write_text(to_json({"generator": "slamscope simulate", **settings.as_dict(),
                                                       "camera": camera.as_dict(), "rate_hz": CAMERA_RATE}))
     return Path(out)
+
+
+def _write_texts(folder: Path, stamps: np.ndarray, names: list[str], poses: np.ndarray, odometry: np.ndarray,
+                 world: World, camera: Camera) -> None:
+    """The sequence's files lists, ground truth, odometry, world and camera."""
+    (folder / "rgb.txt").write_text(format_file_list(stamps, [f"rgb/{n}" for n in names], "color images"))
+    (folder / "depth.txt").write_text(format_file_list(stamps, [f"depth/{n}" for n in names], "depth maps"))
+    xyz, quat = camera_poses_from_base(poses)
+    (folder / "groundtruth.txt").write_text(format_tum_trajectory(
+        TumTrajectory(stamps, xyz, quat), "ground truth: camera optical frame in the world (TUM convention)"))
+    odo_xyz = np.column_stack([odometry[:, :2], np.zeros(len(odometry))])
+    (folder / "odometry.txt").write_text(format_tum_trajectory(
+        TumTrajectory(stamps, odo_xyz, yaw_quat(odometry[:, 2])),
+        "wheel odometry: robot base in the odom frame (which starts at the true first pose)"))
+    (folder / "world.json").write_text(to_json(world.as_dict()))
+    (folder / "camera.json").write_text(to_json(camera.as_dict()))
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
