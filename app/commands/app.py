@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from model.correction import load_model
 
     from app.session import checked_session
-    from app.viewer import open_server, serve, server_url
+    from app.viewer import open_server, server_url
     from app.viewer.gui import PreparationGui
     from slam.core.progress import Progress
 
@@ -72,20 +72,11 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         state, source, session_file, layers, start = _prepared(args, kind, Progress(preparing.show, bar=True))
         preparing.show("opening the viewer", 0.0)
-        with start.paused() if start is not None else contextlib.nullcontext():
-            viewer = serve(state, source, args.host, args.port, session_file, layers, server)
-            if start is not None:
-                start.attach(viewer.grow)
+        viewer = _viewer(args, server, state, source, session_file, layers, start)
         took = preparing.timings()
         preparing.done()
-        if start is not None:  # the frames made so far step; the rest follows as it is made
-            steppable = time.perf_counter() - t0
-            print(f"slamscope app: steppable at {url} ({state.frames} of {len(state.sequence)} frames after "
-                  f"{steppable:.1f} s; the rest follows as it is made)", flush=True)
-            start.done.wait()
-            if start.error is not None:
-                print(f"slamscope app: the start stopped at frame {start.made}: {start.error}", flush=True)
-            took = f"steppable after {steppable:.1f} s, every frame made and solved as they came"
+        if start is not None:
+            took = _steppable(start, url, t0)
         print(f"slamscope app: ready at {url} ({state.frames} frames, prepared in {time.perf_counter() - t0:.1f} s: "
               f"{took})", flush=True)
         deadline = None if args.exit_after is None else time.monotonic() + args.exit_after
@@ -99,13 +90,35 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _viewer(args: argparse.Namespace, server, state, source, session_file, layers, start):
+    """The viewer on the prepared state (a start that goes on hands its growth to it once it draws it)."""
+    from app.viewer import serve
+
+    with start.paused() if start is not None else contextlib.nullcontext():
+        viewer = serve(state, source, args.host, args.port, session_file, layers, server)
+        if start is not None:
+            start.attach(viewer.grow)
+    return viewer
+
+
+def _steppable(start, url: str, t0: float) -> str:
+    """Say that the frames made so far step, wait for the rest (made as they come); how it went."""
+    import time
+
+    steppable = time.perf_counter() - t0
+    print(f"slamscope app: steppable at {url} ({start.made} of {len(start.sequence)} frames after {steppable:.1f} s; "
+          "the rest follows as it is made)", flush=True)
+    start.done.wait()
+    if start.error is not None:
+        print(f"slamscope app: the start stopped at frame {start.made}: {start.error}", flush=True)
+    return f"steppable after {steppable:.1f} s, every frame made and solved as it came"
+
+
 def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
     """What the app opens, prepared (the demo simulated on first use, the front-end, the first solve;
     `progress` on the page and the terminal), with its model: the state, what to save in sessions as
     its source, the session file and its layers, and the Start that still makes its frames (None: all in)."""
     from app.session import open_session
-    from app.state import AppState
-
     from app.starting import opened
 
     session_file, layers, start = None, None, None
