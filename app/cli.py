@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+from pathlib import Path
 
 from app.commands import COMMANDS
 from slam.core.errors import InputError
@@ -16,7 +18,32 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+JEMALLOC_ENV = "SLAMSCOPE_JEMALLOC"  # "0": the C library's malloc, not jemalloc
+JEMALLOC = ("/usr/lib/x86_64-linux-gnu/libjemalloc.so.2", "/usr/lib/aarch64-linux-gnu/libjemalloc.so.2")  # libjemalloc2
+
+
+def with_jemalloc() -> None:
+    """Run this command again with jemalloc as the allocator, where it is installed (the set-up installs
+    Debian's libjemalloc2) and not in already: gtsam's iSAM2 makes and frees a great many small
+    objects, and the solve takes about a quarter less time with it (bench/bench_solve.py), bit for bit
+    the same results (scripts/reference_outputs.py: the same manifest). SLAMSCOPE_JEMALLOC=0 keeps the
+    C library's malloc. Only for a command line of its own: `main(argv)` called in a process never is."""
+    preloaded = os.environ.get("LD_PRELOAD", "")
+    if os.environ.get(JEMALLOC_ENV, "1") == "0" or "jemalloc" in preloaded:
+        return
+    lib = next((p for p in JEMALLOC if Path(p).exists()), None)
+    if lib is None:
+        return
+    env = {**os.environ, "LD_PRELOAD": f"{lib} {preloaded}".strip()}
+    try:
+        os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], env)
+    except OSError:
+        pass  # as it is, then
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        with_jemalloc()
     parser = _Parser(prog="slamscope", description="Object-based semantic SLAM, inspected.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for command in COMMANDS:

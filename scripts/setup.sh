@@ -10,6 +10,8 @@ python=${PYTHON:-python3}
 need=()
 ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need+=(libusb-1.0-0)
 [ "$extras" = "test" ] && ! command -v chromium >/dev/null 2>&1 && need+=(chromium)
+# Optional, where apt-get is: jemalloc, which the slamscope command then runs with (a quicker solve, the same results).
+command -v apt-get >/dev/null 2>&1 && ! ldconfig -p 2>/dev/null | grep -q 'libjemalloc.so.2' && need+=(libjemalloc2)
 if [ ${#need[@]} -gt 0 ]; then
   if command -v apt-get >/dev/null 2>&1; then
     sudo=""
