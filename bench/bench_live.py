@@ -5,6 +5,11 @@ simulated detector's miss rate and box jitter, each from the change to the re-so
     .venv/bin/python bench/bench_live.py [--frames 900]
     (cd /tmp/old && PYTHONPATH=/tmp/old /work/main/.venv/bin/python /work/main/bench/bench_live.py)   # an older checkout
 
+First, the first change as a user meets it (goal <= 3 s on 900 frames): the app started on the sequence
+with its front-end not yet cached (app.starting: the frames step as the front-end goes, and what the
+changes re-run from is kept on the way), then the cluster tolerance changed as soon as every frame is in,
+timed to the exact solution, with the progress reports it made on the way.
+
 The front-end re-runs from what slam.live keeps per frame after one pass over the sequence (the
 viewer makes that pass on a thread of its own when it opens; timed here on its own), clustering in
 this process and a helper process; the changes are timed again with SLAMSCOPE_LIVE_HELPER=0 (this
@@ -29,9 +34,14 @@ from app.state import AppState  # noqa: E402
 from slam.core.progress import Progress  # noqa: E402
 from slam.pipeline import RunSettings
 
-CHANGES = [("cluster tolerance", "cluster_tolerance", 0.1), ("cluster tolerance", "cluster_tolerance", 0.06),
-           ("miss rate", "miss_rate", 0.1), ("miss rate", "miss_rate", 0.12),
-           ("box jitter", "box_jitter", 4.0), ("box jitter", "box_jitter", 2.0)]
+CHANGES = [
+    ("cluster tolerance", "cluster_tolerance", 0.1),
+    ("cluster tolerance", "cluster_tolerance", 0.06),
+    ("miss rate", "miss_rate", 0.1),
+    ("miss rate", "miss_rate", 0.12),
+    ("box jitter", "box_jitter", 4.0),
+    ("box jitter", "box_jitter", 2.0),
+]
 
 
 def prepared(state: AppState, what: str) -> None:
@@ -54,12 +64,40 @@ def changes(state: AppState) -> str:
     return ", ".join(shown)
 
 
+def first_change(seq) -> None:
+    """The app started on `seq` from an empty front-end cache, then its first cluster-tolerance change."""
+    import tempfile
+
+    from bench_dataset import machine
+
+    from app.starting import Start
+
+    with tempfile.TemporaryDirectory(prefix="bench-live-") as cache:
+        t0 = time.perf_counter()
+        start = Start(seq, RunSettings(), Path(cache)).start()
+        state = start.first_state()
+        steppable = time.perf_counter() - t0
+        start.done.wait()
+        ready = time.perf_counter() - t0
+        heard: list[float] = []
+        t1 = time.perf_counter()
+        change = state.retune(replace(state.tuning, cluster_tolerance=0.1), Progress(lambda _, share: heard.append(share)))
+        took = time.perf_counter() - t1
+        first_heard = f"; {len(heard)} progress reports" if heard else "; no progress report"
+    print(
+        f"the first change as a user meets it ({machine()}):\n  the app started on {len(seq)} frames, front-end not "
+        f"cached: steppable after {steppable:.1f} s, every frame in after {ready:.1f} s; then cluster tolerance 0.1: "
+        f"{took:.2f} s to the exact solution (goal <= 3 s){first_heard}, exact {change.exact}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=900)
     args = parser.parse_args()
 
     seq = sequence(args.frames, seed=7)
+    first_change(seq)
     t0 = time.perf_counter()
     state = AppState(seq, RunSettings(), None)
     print(f"{state.frames} frames: app state (front-end + iSAM2) in {time.perf_counter() - t0:.1f} s")
