@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from slam.core.progress import SILENT, Progress
-from slam.core.sequence import Sequence
+from slam.core.sequence import Frame, Sequence
 from slam.core.types import Cluster, Detection, FrameRecord, FrontEnd
-from slam.frontend.detect import SimulatedDetector, VisiblePart
+from slam.frontend.detect import Detector, SimulatedDetector, VisiblePart
 from slam.frontend.frontend import detections_file, frontend_key, frontend_settings, observations_of, save_detections
 from slam.frontend.segment import AT_THE_EDGE, LEVEL, BoxPoints, EuclideanClusterSegmenter, Ground, Unclustered, cluster_labels
 from slam.io.prefetch import frames_ahead
@@ -138,6 +138,20 @@ class FrameInputs:
     clusters: dict[Box, Cluster | Unclustered] = field(default_factory=dict)  # each box's cluster in the latest re-run
 
 
+def frame_inputs(sequence: Sequence, segmenter: EuclideanClusterSegmenter, frame: Frame, detections: list[Detection],
+                 detector: Detector | None) -> FrameInputs:
+    """What one frame's front-end re-runs from (see the module's docstring), its detections those of the
+    pass; `detector`: the simulated detector at the pass's settings, on a simulated sequence."""
+    depth, instances = frame.depth(), frame.instances()
+    visible, windows = None, None
+    if isinstance(detector, SimulatedDetector):
+        visible = detector.visible(instances)
+        windows = LiveFrontEnd._windows(depth, visible, detections, MARGIN, sequence.depth_scale, instances)
+    ground = segmenter.ground(depth) if detections else LEVEL
+    points = {d.box: segmenter.box_points(depth, d, ground=ground, instances=instances) for d in detections}
+    return FrameInputs(depth.shape, visible, windows, points, ground)
+
+
 class LiveFrontEnd:
     """Front-ends of one sequence at other live values, made from a prepared pass (see the module's
     docstring). Thread-safe: `prepare` may run on a thread of its own while `rerun` waits for it."""
@@ -177,22 +191,19 @@ class LiveFrontEnd:
             if pool is not None:  # started now, so that its imports are done before the first re-run
                 pool.submit(cluster_labels, [], 0.1)
             detector = make_detector(self.sequence, self.settings) if self.simulated else None
-            scale = self.sequence.depth_scale
             records, inputs = self.base.records, []
             images = ("depth", "instances") if self.simulated else ("depth",)
             with closing(frames_ahead(self.sequence, lambda _: images)) as frames:
                 for i, frame in enumerate(frames):
-                    depth, instances = frame.depth(), frame.instances()
-                    detections = records[i].detections
-                    visible, windows = None, None
-                    if isinstance(detector, SimulatedDetector):
-                        visible = detector.visible(instances)
-                        windows = self._windows(depth, visible, detections, MARGIN, scale, instances)
-                    ground = self.segmenter.ground(depth) if detections else LEVEL
-                    points = {d.box: self.segmenter.box_points(depth, d, ground=ground, instances=instances)
-                              for d in detections}
-                    inputs.append(FrameInputs(depth.shape, visible, windows, points, ground))
+                    inputs.append(frame_inputs(self.sequence, self.segmenter, frame, records[i].detections, detector))
                     self._report("reading the frames", (i + 1) / len(records))
+            self.inputs = inputs
+
+    def adopt(self, inputs: list[FrameInputs]) -> None:
+        """The pass made elsewhere, frame by frame (frame_inputs: the app's start keeps them as it makes the
+        front-end), taken as this one's."""
+        assert len(inputs) == len(self.base.records), "one FrameInputs per frame"
+        with self._lock:
             self.inputs = inputs
 
     def rerun(self, settings: RunSettings, progress: Progress | None = None) -> FrontEnd:
@@ -364,7 +375,7 @@ class LiveFrontEnd:
               detections: list[list[Detection]]) -> None:
         # A cache that cannot be written costs a later start its speed, not this change its result.
         try:
-            save_records(frontend.records, folder)
+            save_records(frontend.records, folder, exact=True)
             if detector is not None and self.cache_dir is not None:
                 path = detections_file(self.sequence, detector, self.cache_dir)
                 if not path.exists():

@@ -26,7 +26,7 @@ from slam.eval.report import (
     trajectory_errors,
 )
 from slam.frontend.detect import Detector, SimulatedDetector, SimulatedDetectorSettings
-from slam.frontend.frontend import run_frontend
+from slam.frontend.frontend import FrontEndPass, run_frontend
 from slam.frontend.segment import EuclideanClusterSegmenter, ObservationSettings, SegmentationSettings
 from slam.frontend.yolo import YoloSettings
 from slam.io.cache import default_cache_dir
@@ -111,6 +111,13 @@ def make_segmenter(sequence: Sequence, settings: RunSettings) -> EuclideanCluste
     """The segmenter the settings describe; a sequence with wheel odometry is a level robot's (its floor
     is the known mount's, SegmentationSettings.ground)."""
     return EuclideanClusterSegmenter(sequence.camera, settings.segmentation, level_robot=sequence.odometry is not None)
+
+
+def frontend_pass(sequence: Sequence, settings: RunSettings, cache_dir: Path | None) -> FrontEndPass:
+    """frontend_for's pass in its parts (slam.frontend.FrontEndPass), for a caller that takes the records as
+    they come."""
+    segmenter = EuclideanClusterSegmenter(sequence.camera, settings.segmentation)
+    return FrontEndPass(sequence, make_detector(sequence, settings), segmenter, settings.observation, cache_dir)
 
 
 def run(sequence_path: str | Path, out: str | Path, settings: RunSettings | None = None,

@@ -46,12 +46,13 @@ class PreparationGui:
             self.text = server.gui.add_markdown(panels.preparation_line(what, None, 0.0, frames))
             self.bar = server.gui.add_progress_bar(0.0, animated=True)
         self.what = what
+        self.gone = False
 
     def show(self, step: str, share: float) -> None:
         now = time.monotonic()
         self.started.setdefault(step, now)
-        if share < 1 and share > 0 and now - self.last < 0.1:
-            return
+        if self.gone or (share < 1 and share > 0 and now - self.last < 0.1):
+            return  # (gone: the viewer's page says how far a start that goes on is)
         self.last = now
         self.text.content = panels.preparation_line(self.what, self.STEPS.get(step, step), share, self.frames,
                                                     counted=step in ("simulating", "front-end"))
@@ -66,6 +67,7 @@ class PreparationGui:
     def done(self) -> None:
         """Away with the preparation; clients that opened the page during it are put at the viewer's start
         view (viser moves only new clients to the initial camera)."""
+        self.gone = True
         self.folder.remove()
         camera = self.server.initial_camera
         for client in self.server.get_clients().values():
@@ -164,6 +166,7 @@ class ViewerGui:
                                                         hint="solve the odometry's distance and turn scales from the landmarks")
             self.self_calibrate.on_update(self._unless_syncing(lambda: act.retune(self.slider_values())))
             self.tuning_status = self.gui.add_markdown("")
+            self._tuning_table = ""  # the last change's table (progress lines go under it)
 
     def _ab_folder(self, s: AppState, act: Actions) -> None:
         gui = self.gui
@@ -292,11 +295,18 @@ class ViewerGui:
         self.map_text.content = panels.corrected_map_table(s)
 
     def show_tuning(self, change: Change, s: AppState) -> None:
-        self.tuning_status.content = panels.tuning_table(change)
+        self._tuning_table = panels.tuning_table(change)
+        self.tuning_status.content = self._tuning_table
         self.show_ate(s)
 
     def show_progress(self, what: str, share: float) -> None:
-        self.tuning_status.content = panels.tuning_progress(what, share)
+        """How far a change is, under the table of the preview where one is shown."""
+        line = panels.tuning_progress(what, share)
+        self.tuning_status.content = f"{self._tuning_table}\n\n{line}" if self._tuning_table else line
+
+    def tuning_started(self) -> None:
+        self._tuning_table = ""
+        self.tuning_status.content = "_re-solving…_"
 
     def show_bookmarks(self, s: AppState) -> None:
         self.bookmark_list.content = panels.bookmark_list(s.bookmarks)

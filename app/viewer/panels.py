@@ -19,6 +19,9 @@ if TYPE_CHECKING:
     from app.viewer.scene import FrameView
 
 
+PREVIEW = "**preview**"  # how the page names a solution that is not yet `slamscope run`'s
+
+
 def metres(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.3f} m"
 
@@ -31,9 +34,13 @@ def status_line(v: FrameView) -> str:
     if corrected is not None:
         d = corrected[i] - v.poses["estimate"][i]
         e_now += f"; LSTM correction here ({d[0]:+.3f}, {d[1]:+.3f}) m, {np.degrees(d[2]):+.2f}°"
-    return (f"**frame {i} / {s.frames - 1}**, t = {record.stamp:.2f} s, {len(record.detections)} "
+    line = (f"**frame {i} / {s.frames - 1}**, t = {record.stamp:.2f} s, {len(record.detections)} "
             f"detections, {len(record.observations)} observed, "
             f"{sum(a.new for a in record.associations)} new landmarks{e_now}")
+    if not s.complete:
+        line += (f"  \n{PREVIEW}: the {s.frames} frames made so far of {len(s.sequence)} (the start goes on: "
+                 "each estimate as the solve had it right after its frame)")
+    return line
 
 
 def hex_colour(rgb: tuple[int, int, int]) -> str:
@@ -73,7 +80,8 @@ def plot_data(s: AppState) -> tuple:
 
 
 def ate_summary(s: AppState) -> str:
-    rows = [f"SLAM mean ATE: **{metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
+    what = "SLAM mean ATE" if s.exact else f"{PREVIEW}: SLAM mean ATE"
+    rows = [f"{what}: **{metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
     rows.append(f"odometry ({s.frontend.odometry_source}): {metres(mean_error(s.findings().odometry_errors))}"
                 + (" (its own SE(2) alignment, as metrics.json's)" if s.alignment == "se2" else ""))
     if s.corrected is not None:
@@ -155,10 +163,14 @@ def corrected_map_table(s: AppState) -> str:
 
 
 def tuning_table(change: Change) -> str:
-    return (f"| | before | after |\n|---|---|---|\n"
+    after = "after" if change.exact else f"after ({PREVIEW})"
+    rerun = " (segmentation re-run)" if change.frontend_rerun else ""
+    done = (f"re-solved in {change.seconds:.2f} s{rerun}: the exact solution, as `slamscope run` writes it"
+            if change.exact else f"{PREVIEW} in {change.seconds:.2f} s{rerun} (a batch re-solve along the last "
+            "trajectory); the exact solve follows…")
+    return (f"| | before | {after} |\n|---|---|---|\n"
             f"| mean ATE | {metres(change.ate_before)} | **{metres(change.ate_after)}** |\n"
-            f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n"
-            f"re-solved in {change.seconds:.2f} s{' (segmentation re-run)' if change.frontend_rerun else ''}")
+            f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n{done}")
 
 
 def preparation_line(what: str, step: str | None, share: float, frames: int | None, counted: bool = False) -> str:
@@ -179,7 +191,7 @@ def tuning_progress(what: str, share: float) -> str:
 
 def correction_line(s: AppState, fixed: np.ndarray | None, took: float) -> str:
     if fixed is None:
-        return "_no correction model_"
+        return "_no correction model_" if s.model is None else f"_{s.model_name}: corrects once every frame is in_"
     shift = np.linalg.norm(fixed[:, :2] - s.solution.trajectory[:, :2], axis=1)
     line = f"{s.model_name}: mean correction {shift.mean():.3f} m, largest {shift.max():.3f} m ({took:.2f} s)"
     return line if s.model_note is None else f"{line}\n\n**{s.model_note}**"

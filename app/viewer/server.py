@@ -22,15 +22,17 @@ from app.exports.rerun import export_rerun
 from app.navigator import next_frame
 from app.session import Session, session_of, write_session
 from app.state import AppState, Bookmark
-from app.tuning import Tuning
+from app.tuning import Change, Tuning
 from app.viewer.gui import NAVIGATION, ViewerGui
 from app.viewer.panels import correction_line
 from app.viewer.reach import Reach
 from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
 from app.viewer.sweep_panel import SweepPanel
-from app.viewer.workers import LatestWorker, Player
+from app.viewer.workers import LatestWorker, Player, Superseded
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
+from slam.core.sequence import Sequence
+from slam.core.types import FrontEnd, Solution
 from slam.io.runfolder import Run
 
 
@@ -48,7 +50,9 @@ class Viewer:
         self.server = server or open_server(host, port)
         self.redraws = 0  # frames drawn (tests and the benchmark read it)
         self.scene = Scene(self.server, self.layers)
-        self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed, stale=lambda t: t == self.state.tuning)
+        # A value already in force is dropped, unless only its preview is (its exact solve was given up).
+        self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed,
+                                  stale=lambda t: t == self.state.tuning and self.state.exact)
         self.player = Player(self._play_step, lambda: float(self.gui.speed.value))
         self.gui = ViewerGui(self.server, state, self.layers, session_file, self)
         self.sweep = SweepPanel(self.server.gui, lambda: self.state, list(self.gui.sliders), self.set_value)
@@ -159,18 +163,48 @@ class Viewer:
 
     def request_tuning(self, tuning: Tuning) -> None:
         """Re-solve with `tuning` on the worker (which takes the latest one asked for)."""
-        self.gui.tuning_status.content = "_re-solving…_"
+        self.gui.tuning_started()
         self.tuner.submit(tuning)
 
     def apply_tuning(self, tuning: Tuning) -> None:
-        """Re-solve now and redraw (the worker calls this; tests and the benchmark may too)."""
-        with self.lock:
-            change = self.state.retune(tuning, Progress(self.gui.show_progress))
-            self.scene.clear_labels()  # the re-solved map has other landmarks, at other places
-            self.gui.show_tuning(change, self.state)
-            self.sweep.show(self.state)
-            self.show(self.state.frame, force=True)
+        """Re-solve and redraw: the preview first where the exact solution takes a while, then the exact
+        one (the worker calls this; tests and the benchmark may too). Stepping goes on meanwhile: the
+        lock is held only while the state changes and draws. A newer value waiting gives this one up."""
+        heard = [None]
+
+        def progress(what: str, share: float) -> None:
+            if self.tuner.superseded():
+                raise Superseded
+            if (what, int(20 * share)) != heard[0]:  # every 5 %: the page is not flooded
+                heard[0] = (what, int(20 * share))
+                self.gui.show_progress(what, share)
+
+        def shown(change: Change) -> None:
+            with self.lock:
+                self.scene.clear_labels()  # the re-solved map has other landmarks, at other places
+                self.gui.show_tuning(change, self.state)
+                self.sweep.show(self.state)
+                self.show(self.state.frame, force=True)
+
+        if not self.state.complete:  # a start still going: the change waits for every frame
+            self.gui.tuning_status.content = "_the change applies once every frame is in…_"
+            while not self.state.complete:
+                time.sleep(0.1)
+                if self.tuner.superseded():
+                    raise Superseded
+        self.state.retune(tuning, Progress(progress), shown, self.lock)
         self._update_correction()
+
+    def grow(self, frontend: FrontEnd, solution: Solution, exact: bool = False, sequence: Sequence | None = None) -> None:
+        """More frames of a start that goes on (app.starting; AppState.grow): the frame slider reaches them,
+        the texts and the frame shown are redrawn; the last growth (`exact`) settles the solution."""
+        with self.lock:
+            self.state.grow(frontend, solution, exact, sequence)
+            self.gui.frame_slider.max = max(1, self.state.frames - 1)
+            self.gui.show_ate(self.state)
+            self.show(self.state.frame, force=True)
+        if exact:
+            self._update_correction()
 
     def choose_model(self, name: str) -> None:
         from model.shipped import shipped_models
@@ -278,7 +312,7 @@ class Viewer:
         that the first change of cluster tolerance, miss rate or jitter takes as long as the next. Only
         where frames may be read beside the drawing (a TUM folder: a file each); an archive's or a bag's
         one reader makes it on the first change, under the lock, as the drawing's reads are."""
-        if self.state.sequence.concurrent_reads:
+        if self.state.sequence.concurrent_reads and self.state.complete and self.state.live is None:
             threading.Thread(target=self.state.live_frontend().prepare, daemon=True, name="live-front-end").start()
 
 

@@ -12,6 +12,10 @@ from typing import Generic, TypeVar
 T = TypeVar("T")
 
 
+class Superseded(Exception):
+    """Raised inside a job (from its progress listener) when a newer value waits: the job is given up."""
+
+
 class LatestWorker(Generic[T]):
     """A daemon thread that runs `job(value)` on the latest value `submit`ted: values that arrive while a
     job runs replace one another, and one that `stale(value)` says is already in force is dropped. A job
@@ -39,6 +43,11 @@ class LatestWorker(Generic[T]):
         """Wait until every value submitted so far has been dealt with; whether it was, within `timeout`."""
         return self._idle.wait(timeout)
 
+    def superseded(self) -> bool:
+        """Whether a newer value waits, asked on this worker's own thread (a long job may give up for it:
+        raise Superseded); elsewhere (a listener another thread calls too) always False."""
+        return self._pending is not None and threading.current_thread() is self._thread
+
     def stop(self) -> None:
         self._stop.set()
         self._wake.set()
@@ -51,6 +60,8 @@ class LatestWorker(Generic[T]):
             if value is not None and not self.stale(value):
                 try:
                     self.job(value)
+                except Superseded:
+                    pass
                 except Exception as e:  # keep serving; say what failed
                     self.failed(e)
                     traceback.print_exc()

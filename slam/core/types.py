@@ -8,6 +8,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 
+def _rounded(v: float, digits: int, exact: bool) -> float:
+    return v if exact else round(v, digits)
+
+
 @dataclass
 class Detection:
     """A detector's box in pixels (x0, y0, x1, y1; x1, y1 exclusive), label and confidence.
@@ -20,8 +24,8 @@ class Detection:
     score: float
     instance: int = -1
 
-    def as_dict(self) -> dict:
-        return {"box": list(self.box), "label": self.label, "score": self.score, "instance": self.instance}
+    def as_dict(self, exact: bool = False) -> dict:
+        return {"box": list(self.box), "label": self.label, "score": _rounded(self.score, 4, exact), "instance": self.instance}
 
     @classmethod
     def from_dict(cls, d: dict) -> Detection:
@@ -39,8 +43,8 @@ class Cluster:
     # The true object most of its pixels show, on simulated sequences (0: the walls and floor; -1: unknown).
     instance: int = -1
 
-    def summary(self) -> dict:
-        out = {"centroid": [float(v) for v in self.centroid], "size": float(self.size),
+    def summary(self, exact: bool = False) -> dict:
+        out = {"centroid": [_rounded(float(v), 5, exact) for v in self.centroid], "size": _rounded(self.size, 4, exact),
                "points": len(self.points), "candidates": self.candidates}
         if self.instance >= 0:  # written only where known, so that real sequences' records stay as they were
             out["instance"] = self.instance
@@ -58,8 +62,8 @@ class Observation:
     sigma_range: float
     sigma_bearing: float
 
-    def as_dict(self) -> dict:
-        return asdict(self)
+    def as_dict(self, exact: bool = False) -> dict:
+        return {k: (_rounded(v, 6, exact) if isinstance(v, float) else v) for k, v in asdict(self).items()}
 
     @classmethod
     def from_dict(cls, d: dict) -> Observation:
@@ -140,9 +144,11 @@ class FrameRecord:
     # range no camera measures, a confidence below the live threshold.
     misses: dict[int, str] = field(default_factory=dict)
 
-    def as_dict(self) -> dict:
+    def as_dict(self, exact: bool = False) -> dict:
+        """What a run folder's records hold of it (6 decimals); `exact`: every float as it is (a front-end
+        cache: what is loaded from it is what was computed)."""
         def vec(v: np.ndarray | None) -> list[float] | None:
-            return None if v is None else [float(x) for x in v]
+            return None if v is None else [_rounded(float(x), 6, exact) for x in v]
 
         out = {
             "index": self.index,
@@ -150,9 +156,9 @@ class FrameRecord:
             "odometry": vec(self.odometry),
             "estimate": vec(self.estimate),
             "ground_truth": vec(self.ground_truth),
-            "detections": [d.as_dict() for d in self.detections],
-            "clusters": [None if c is None else c.summary() for c in self.clusters],
-            "observations": [o.as_dict() for o in self.observations],
+            "detections": [d.as_dict(exact) for d in self.detections],
+            "clusters": [None if c is None else c.summary(exact) for c in self.clusters],
+            "observations": [o.as_dict(exact) for o in self.observations],
             "associations": [a.as_dict() for a in self.associations],
             "landmarks": {str(k): vec(v) for k, v in self.landmarks.items()},
         }
