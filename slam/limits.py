@@ -15,6 +15,7 @@ from slam.core.errors import InputError
 
 ALIGNMENTS = ("none", "se2", "se3")  # slam.eval.metrics.ALIGNMENTS (checked equal by the tests)
 ROBUST_KERNELS = ("none", "huber")
+X
 PRESET_NAMES = ("paper",)  # slam.presets.PRESETS (checked equal by the tests)
 # Frames re-stamped faster than this would be less than a millisecond apart: the run's files write
 # stamps to the microsecond and match them within a millisecond (slam.io.runfolder.STAMP_MATCH).
@@ -95,6 +96,10 @@ LIMITS: dict[str, Rule] = {
     "segmentation.min_box_iou": SHARE,
     "segmentation.min_fill": SHARE,
     "segmentation.min_central_valid": SHARE,
+    "segmentation.ground": Choice(GROUND_RULES),
+    "segmentation.ground_stride": Range(1, 1000, whole=True),
+    "segmentation.ground_tilt": Range(0.0, 90.0, what="an angle in degrees in [0, 90]"),
+    "segmentation.ground_shift": Range(0.0, 100.0, what="a distance in metres in [0, 100]"),
     "observation.sigma_range_base": SIGMA,
     "observation.sigma_range_per_size": GROWTH,
     "observation.sigma_lateral_base": SIGMA,

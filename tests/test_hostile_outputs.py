@@ -117,7 +117,8 @@ def test_run_over_a_run_folder_holding_its_corrected_trajectory(small_run: dict[
                                                                 capsys: pytest.CaptureFixture) -> None:
     rundir = tmp_path / "run"
     shutil.copytree(small_run["run"], rundir)
-    assert main(["correct", str(rundir), "--out", str(rundir / "corrected.txt")]) == 0
+    # (--force: the small run's robot is not the shipped model's, which correct refuses otherwise)
+    assert main(["correct", str(rundir), "--out", str(rundir / "corrected.txt"), "--force"]) == 0
     assert main(_run(small_run["seq"], rundir, small_run["cache"])) == 0  # corrected.txt is slamscope's own: no "did not write"
     (rundir / "notes.md").write_text("mine\n")
     refused(capsys, _run(small_run["seq"], rundir, small_run["cache"]), "notes.md", "did not write")
