@@ -15,7 +15,7 @@ from slam.core.errors import InputError
 
 ALIGNMENTS = ("none", "se2", "se3")  # slam.eval.metrics.ALIGNMENTS (checked equal by the tests)
 ROBUST_KERNELS = ("none", "huber")
-X
+GROUND_RULES = ("auto", "level", "fit")  # slam.frontend.segment.SegmentationSettings.ground's rules
 PRESET_NAMES = ("paper",)  # slam.presets.PRESETS (checked equal by the tests)
 # Frames re-stamped faster than this would be less than a millisecond apart: the run's files write
 # stamps to the microsecond and match them within a millisecond (slam.io.runfolder.STAMP_MATCH).
