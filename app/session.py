@@ -88,9 +88,12 @@ def read_session(path: str | Path) -> Session:
     if not isinstance(session.bookmarks, list):
         raise bad("bookmarks", "a list of {\"frame\": N, \"note\": \"...\"}", session.bookmarks)
     for k, b in enumerate(session.bookmarks):
-        if not isinstance(b, dict) or not is_int(b.get("frame")) or b["frame"] < 0 or not isinstance(b.get("note", ""), str):
-            raise bad(f"bookmarks[{k}]", "{\"frame\": a frame number, \"note\": a string}", b)
-    session.bookmarks = [{"frame": b["frame"], "note": b.get("note", "")} for b in session.bookmarks]
+        if not isinstance(b, dict) or not is_int(b.get("frame")) or b["frame"] < 0 or not isinstance(b.get("note", ""), str) \
+                or not (b.get("detection") is None or is_int(b["detection"]) and b["detection"] >= 0):
+            raise bad(f"bookmarks[{k}]", "{\"frame\": a frame number, \"note\": a string, \"detection\": a detection's "
+                      "number or null}", b)
+    session.bookmarks = [{"frame": b["frame"], "note": b.get("note", ""), "detection": b.get("detection")}
+                         for b in session.bookmarks]
     if not isinstance(session.layers, dict) or not all(isinstance(v, bool) for v in session.layers.values()):
         raise bad("layers", "an object of layer names and true or false", session.layers)
     _check_pin(session.pin, bad)
@@ -255,7 +258,7 @@ def open_session(path: str | Path, cache_dir: Path | None = None,
     session = checked_session(path)  # before the front-end runs: a bad session is refused at once
     settings = run_settings_from_dict(session.settings)
     state = AppState.open(sequence_path(session, path, progress), settings, cache_dir, progress)
-    state.bookmarks = [Bookmark(b["frame"], b["note"]) for b in session.bookmarks]
+    state.bookmarks = [Bookmark(b["frame"], b["note"], b["detection"]) for b in session.bookmarks]
     state.frame = state.clamp(session.frame)
     state.set_model(session.model or "none")
     if session.pin is not None:
@@ -291,10 +294,15 @@ def pin_of(state: AppState) -> dict | None:
     return {"settings": json.loads(to_json(asdict(p.settings)))}
 
 
+def bookmark_entry(b: Bookmark) -> dict:
+    """What a session keeps of a bookmark ("detection" only where it names one, as sessions before it)."""
+    return {"frame": b.frame, "note": b.note, **({"detection": b.detection} if b.detection is not None else {})}
+
+
 def session_of(state: AppState, sequence: str | dict, layers: dict | None = None, title: str = "",
                description: str = "") -> Session:
     from slam.io.formats import to_json
 
     return Session(sequence=sequence, settings=json.loads(to_json(asdict(state.settings))), model=state.model_name,
-                   frame=state.frame, bookmarks=[{"frame": b.frame, "note": b.note} for b in state.bookmarks],
+                   frame=state.frame, bookmarks=[bookmark_entry(b) for b in state.bookmarks],
                    layers=layers or {}, title=title, description=description, pin=pin_of(state))

@@ -35,6 +35,7 @@ if TYPE_CHECKING:  # torch is imported only when a model is used
 class Bookmark:
     frame: int
     note: str = ""
+    detection: int | None = None  # the detection of that frame the note is about (highlighted when it is shown)
 
 
 @dataclass

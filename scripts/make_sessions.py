@@ -31,7 +31,7 @@ def occlusion_cases(state: AppState, min_error: float = 0.5, keep: int = 6) -> l
     """The first frame of each object whose observation landed > min_error from the true object."""
     objects = {o["id"]: o for o in state.sequence.world["objects"]}
     gt = state.sequence.ground_truth
-    worst: dict[int, tuple[float, int]] = {}
+    worst: dict[int, tuple[float, int, int]] = {}
     for r in state.solution.records:
         for o in r.observations:
             d = r.detections[o.detection]
@@ -40,10 +40,11 @@ def occlusion_cases(state: AppState, min_error: float = 0.5, keep: int = 6) -> l
             p, true = o.point_in(gt[r.index]), objects[d.instance]
             err = float(np.hypot(p[0] - true["x"], p[1] - true["y"]))
             if err > min_error and d.instance not in worst:
-                worst[d.instance] = (err, r.index)
+                worst[d.instance] = (err, r.index, o.detection)
     cases = sorted(worst.items(), key=lambda kv: kv[1][1])[:keep]
-    return [Bookmark(frame, f"{objects[k]['label']} (object {k}): its cluster is {err:.2f} m from the true object; "
-                            "the box held what is behind or beside it") for k, (err, frame) in cases]
+    return [Bookmark(frame, f"{objects[k]['label']} (object {k}, detection {det}, highlighted): its cluster is {err:.2f} m "
+                            "from the true object; the box held what is behind or beside it", det)
+            for k, (err, frame, det) in cases]
 
 
 def main() -> None:

@@ -186,7 +186,7 @@ def test_app_command_errors_are_one_line(tmp_path: Path) -> None:
 
 
 def test_the_app_exports_its_current_run_to_rerun(state: AppState, tmp_path: Path) -> None:
-    from app.viewer.server import export_state_rerun
+    from app.viewer.exporting import export_state_rerun
 
     out = tmp_path / "app.rrd"
     info = export_state_rerun(state, out, every=40)

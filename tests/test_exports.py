@@ -322,3 +322,40 @@ def test_corrected_map_needs_corrected_txt_or_a_model(drift_run: tuple[Path, dic
 ])
 def test_export_map_bad_options(drift_run: tuple[Path, dict], tmp_path: Path, args: list[str], needles: list[str]) -> None:
     assert_clean_error(slamscope("export-map", str(drift_run[0]), "--out", str(tmp_path / "m"), *args), *needles)
+
+
+def test_export_map_says_how_far_each_cloud_is_from_the_ground_truths(drift_run: tuple[Path, dict], tmp_path: Path) -> None:
+    """Issue 18 §4: map.json's "cloud_error", the mean distance of the estimate's cloud and of the cloud
+    along the mapped trajectory to the ground truth's cloud of the same depth frames. The drifting wheel
+    odometry's walls land far from the true ones, SLAM's near them."""
+    run_dir, _ = drift_run
+    out = tmp_path / "map"
+    r = slamscope("export-map", str(run_dir), "--trajectory", "odometry", "--out", str(out), "--every", "30",
+                  "--voxel", "0.1", "--quiet")
+    assert r.returncode == 0, r.stderr
+    cloud = json.loads((out / "map.json").read_text())["cloud_error"]
+    assert cloud["frames"] == 15 and set(cloud) >= {"estimate", "odometry"}
+    assert 0 < cloud["estimate"] < cloud["odometry"], cloud
+    assert f"estimate {cloud['estimate']:.3f} m" in r.stdout and f"odometry {cloud['odometry']:.3f} m" in r.stdout
+    # Along the ground truth itself there is nothing to compare.
+    r = slamscope("export-map", str(run_dir), "--trajectory", "groundtruth", "--out", str(out), "--every", "30", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "cloud_error" not in json.loads((out / "map.json").read_text())
+
+
+def test_a_recording_of_a_corrected_run_holds_the_corrected_map(drift_run: tuple[Path, dict], tmp_path: Path) -> None:
+    """Issue 18 §4: beside the SLAM map, the map re-estimated along the corrected trajectory, each
+    landmark from its first frame on (here corrected.txt is a copy of the estimate, so the two agree)."""
+    run_dir, _ = drift_run
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    shutil.copy(copy / "estimate.txt", copy / "corrected.txt")
+    out = tmp_path / "run.rrd"
+    r = slamscope("export-rerun", str(copy), "--out", str(out), "--every", "50")
+    assert r.returncode == 0, r.stderr
+    frames = _frames_of(out)
+    assert frames["/world/landmarks_corrected"] == frames["/world/landmarks"]
+    again = reproject_landmarks(open_run(copy).records, open_run(copy).poses("corrected"))
+    last = max(frames["/world/landmarks_corrected"])
+    positions = _by_frame(out, "/world/landmarks_corrected", "Points3D:positions")[last]
+    assert len(positions) == sum(lm.first_frame <= last for lm in again) > 0

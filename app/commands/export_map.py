@@ -38,5 +38,9 @@ def run(args: argparse.Namespace) -> int:
             e = result.errors[name]
             print(f"landmarks vs true objects, {what}: mean {e['mean']:.3f} m, median {e['median']:.3f} m "
                   f"({e['landmarks_scored']} landmarks seen 3+ times)")
+    cloud = result.summary.get("cloud_error")
+    if cloud:
+        sides = ", ".join(f"{name} {cloud[name]:.3f} m" for name in dict.fromkeys(("estimate", args.trajectory)) if name in cloud)
+        print(f"cloud vs the ground truth's cloud of the same {cloud['frames']} depth frames (mean distance): {sides}")
     print(f"wrote {args.out}")
     return 0

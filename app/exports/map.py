@@ -1,6 +1,11 @@
 """`slamscope export-map`: a run's map along one of its trajectories, fed the run and its sequence in
 memory: DIR/map.ply (the depth cloud, slam.mapping.depth_cloud), DIR/landmarks.ply (the landmarks
-re-estimated along it, slam.mapping.reproject_landmarks, coloured by label) and DIR/map.json."""
+re-estimated along it, slam.mapping.reproject_landmarks, coloured by label) and DIR/map.json.
+
+Where the run has a ground truth in its own frame, map.json's "cloud_error" says how far the cloud is
+from the one the same depth frames make along the ground truth (each point's distance to its nearest
+neighbour there, averaged): for the estimate's cloud and, mapping along another trajectory (the
+corrected one), for that one too. A doubled, bent wall in the estimate's cloud shows as a larger mean."""
 
 from __future__ import annotations
 
@@ -43,7 +48,6 @@ def _corrected_poses(run: Run, model: str | Path | None, world: str) -> tuple[np
     they came from."""
     from model.checkpoint import load_checkpoint
     from model.correction import correct_run
-
     from model.shipped import model_path
 
     try:
@@ -95,9 +99,15 @@ def export_map(run: Run, sequence: Sequence, trajectory: str, out: Path, voxel: 
         raise InputError(f"{run.where}: the {trajectory} trajectory has no pose at any of the run's frames")
     landmarks = reproject_landmarks(run.records, poses)
     picked = [k for k in range(0, len(run.records), every) if with_pose[k]]
-    cloud = depth_cloud(sequence, [run.records[k].index for k in picked], poses[picked], voxel, progress=progress)
+    references = _cloud_references(run, trajectory, poses, picked)
+    parts = 1 + len(references)
+    cloud = depth_cloud(sequence, [run.records[k].index for k in picked], poses[picked], voxel,
+                        progress=_share_of(progress, 0, parts))
     errors = _landmark_errors(run, trajectory, landmarks, sequence.world)
     summary = _summary(run, trajectory, source, landmarks, errors, with_pose, len(cloud.points), len(picked), every, voxel)
+    if references:
+        summary["cloud_error"] = _cloud_error(sequence, run, trajectory, poses, cloud, picked, references, voxel, progress,
+                                              parts)
     lm_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
         np.array([[*lm.position, lm.height] for lm in landmarks]).reshape(-1, 3)))
     lm_cloud.colors = o3d.utility.Vector3dVector(np.array([label_colour(lm.label) for lm in landmarks]).reshape(-1, 3) / 255.0)
@@ -107,6 +117,45 @@ def export_map(run: Run, sequence: Sequence, trajectory: str, out: Path, voxel: 
                 raise InputError(f"{out / name}: open3d could not write the point cloud")
         (tmp / "map.json").write_text(to_json(summary))
     return MapResult(trajectory, landmarks, len(cloud.points), len(picked), errors, summary)
+
+
+def _cloud_references(run: Run, trajectory: str, poses: np.ndarray, picked: list[int]) -> dict[str, np.ndarray]:
+    """The poses of the clouds `cloud_error` compares, at the frames picked for the map where all of them
+    have one: the ground truth's and, mapping along another trajectory, the estimate's. None where the
+    run has no ground truth, maps along it, or its trajectories are not in the world frame."""
+    if trajectory == "groundtruth" or not run.has("groundtruth") or not run.in_world_frame:
+        return {}
+    out = {"groundtruth": run.poses("groundtruth")}
+    if trajectory != "estimate":
+        out["estimate"] = run.poses("estimate")
+    return out
+
+
+def _share_of(progress: Progress, part: int, parts: int) -> Progress:
+    """`progress` hearing one of `parts` clouds as that share of the whole export."""
+    if progress.listener is None:
+        return progress
+    listener = progress.listener
+    return Progress(lambda _, share: listener("export-map", (part + share) / parts), progress.bar, progress.unit)
+
+
+def _cloud_error(sequence: Sequence, run: Run, trajectory: str, poses: np.ndarray, cloud: o3d.geometry.PointCloud,
+                 picked: list[int], references: dict[str, np.ndarray], voxel: float, progress: Progress,
+                 parts: int) -> dict:
+    """Each cloud's mean distance (m) to the ground truth's cloud of the same depth frames (map.json's
+    "cloud_error"): the map's frames where every compared trajectory has a pose."""
+    common = [k for k in picked if all(np.isfinite(p[k]).all() for p in references.values())]
+    clouds = {trajectory: cloud} if common == picked else {}
+    wanted = {**({} if clouds else {trajectory: poses}), **references}
+    for part, (name, along) in enumerate(wanted.items(), start=1):
+        clouds[name] = depth_cloud(sequence, [run.records[k].index for k in common], along[common], voxel,
+                                   progress=_share_of(progress, min(part, parts - 1), parts))
+    truth = clouds.pop("groundtruth")
+    out: dict = {"reference": "the cloud the same depth frames make along the ground truth", "frames": len(common)}
+    for name in dict.fromkeys(("estimate", trajectory)):
+        if len(clouds[name].points) and len(truth.points):
+            out[name] = round(float(np.mean(clouds[name].compute_point_cloud_distance(truth))), 5)
+    return out
 
 
 def _landmark_errors(run: Run, trajectory: str, landmarks: list[Landmark], world: dict | None) -> dict:

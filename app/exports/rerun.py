@@ -6,6 +6,9 @@ Entities (world frame, z up; the robot's base and camera under `world/robot`):
                                              logged frame holds the piece since the last one, and the
                                              blueprint shows every piece up to the time cursor
   world/landmarks                            the landmark map after the frame (online iSAM2 positions)
+  world/landmarks_corrected                  runs with a corrected trajectory: the map re-estimated along it
+                                             (slam.mapping.reproject_landmarks, what `export-map --trajectory
+                                             corrected` writes), the landmarks made by the frame
   world/robot                                the base at the estimate's pose
   world/robot/camera                         the mount and the camera as a pinhole
   world/robot/camera/{rgb,depth,detections}  the images (JPEG; 16-bit PNG depth) and the detector's boxes
@@ -39,6 +42,7 @@ from slam.io.formats import match_stamps
 from slam.io.outputs import OutputKind, atomic_output_file, check_output, register_output, starts_with
 from slam.io.prefetch import frames_ahead
 from slam.io.runfolder import STAMP_MATCH, Run, open_run
+from slam.mapping import reproject_landmarks
 from slam.pipeline import run_sequence
 
 RUN_TRAJECTORIES = ("odometry", "estimate", "groundtruth", "corrected")  # the run folder's files; "online" from its records
@@ -206,6 +210,8 @@ class _Recorder:
         self.positions: dict[int, np.ndarray] = {}  # landmark id -> latest (x, y)
         self.heights: dict[int, tuple[float, int]] = {}  # landmark id -> (sum of cluster heights, count)
         self.labels: dict[int, str] = {}
+        # The corrected map: every landmark re-estimated along the corrected trajectory, shown from its first frame.
+        self.corrected_map = reproject_landmarks(run.records, run.poses("corrected")) if run.has("corrected") else []
 
     def log(self, every: int, progress: Progress) -> int:
         """Every `every`-th frame (and the last) logged; how many were."""
@@ -267,6 +273,12 @@ class _Recorder:
         rec.log("world/landmarks", rr.Points3D(
             np.array(xyz).reshape(-1, 3),
             colors=[label_colour(labels[i]) for i in ids], labels=[f"L{i} {labels[i]}" for i in ids], radii=[0.08]))
+        if self.corrected_map:
+            made = [lm for lm in self.corrected_map if lm.first_frame <= r.index]
+            rec.log("world/landmarks_corrected", rr.Points3D(
+                np.array([[*lm.position, lm.height or 0.0] for lm in made]).reshape(-1, 3),
+                colors=[TRAJECTORY_COLOURS["corrected"]], labels=[f"L{lm.id} {lm.label} (corrected)" for lm in made],
+                radii=[0.06]))
         if np.isfinite(self.poses[k]).all():
             rec.log("world/robot", _planar_transform(self.poses[k]))
         rec.log("world/robot/camera/rgb", rr.Image(frame.rgb()).compress(jpeg_quality=JPEG_QUALITY))

@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from app.style import MATCHED, NEW, PALETTE_ARRAY, UNCLUSTERED
+from app.style import MATCHED, NEW, OBSERVED, PALETTE_ARRAY, SELECTED, UNCLUSTERED
 from slam.core.camera import Camera
 from slam.core.geometry import base_to_camera_matrix, planar_to_matrix
 from slam.core.types import Association, FrameRecord
@@ -23,21 +23,45 @@ def detection_colours(record: FrameRecord) -> list[tuple[int, int, int]]:
         elif k in by_detection:
             out.append(NEW if by_detection[k].new else MATCHED)
         else:
-            out.append((160, 160, 160))
+            out.append(OBSERVED)
     return out
 
 
-def annotated_rgb(rgb: np.ndarray, record: FrameRecord) -> np.ndarray:
+def annotated_rgb(rgb: np.ndarray, record: FrameRecord, highlight: int | None = None) -> np.ndarray:
+    """The frame with each detection's box and its label and confidence. A label goes where it covers no
+    other box and no other label (above the box, inside its top, below it, inside its bottom: the first
+    that is clear, else the least covered), and every box's outline is drawn last, so a label never hides a
+    box. The detection `highlight` (a bookmark's) is drawn thick in the selection colour."""
     img = np.ascontiguousarray(rgb.copy())
-    for d, colour in zip(record.detections, detection_colours(record), strict=True):
-        x0, y0, x1, y1 = d.box
-        cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colour, 2)
+    boxes = [d.box for d in record.detections]
+    colours = detection_colours(record)
+    placed: list[tuple[int, int, int, int]] = []
+    for k, d in enumerate(record.detections):
         text = f"{d.label} {d.score:.2f}"
-        (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
-        top = max(0, y0 - h - 6)
-        cv2.rectangle(img, (x0, top), (x0 + w + 4, top + h + 6), colour, -1)
-        cv2.putText(img, text, (x0 + 2, top + h + 2), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+        others = [b for j, b in enumerate(boxes) if j != k] + placed
+        spot = min(_label_spots(d.box, w + 4, h + 6, img.shape), key=lambda r: _covered(r, others))
+        placed.append(spot)
+        cv2.rectangle(img, spot[:2], (spot[2] - 1, spot[3] - 1), colours[k], -1)
+        cv2.putText(img, text, (spot[0] + 2, spot[3] - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    for k, (x0, y0, x1, y1) in enumerate(boxes):
+        if k == highlight:
+            cv2.rectangle(img, (x0 - 3, y0 - 3), (x1 + 2, y1 + 2), SELECTED, 3)
+        cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colours[k], 2)
     return img
+
+
+def _label_spots(box: tuple[int, int, int, int], w: int, h: int, shape: tuple) -> list[tuple[int, int, int, int]]:
+    """Where a w x h label of `box` may go, in order of preference, each kept inside the image."""
+    x0, y0, x1, y1 = box
+    x = int(min(max(x0, 0), max(0, shape[1] - w)))
+    tops = [y0 - h, y0, y1, y1 - h]
+    return [(x, t, x + w, t + h) for t in (int(min(max(t, 0), max(0, shape[0] - h))) for t in tops)]
+
+
+def _covered(r: tuple[int, int, int, int], boxes: list) -> int:
+    """Pixels of rectangle `r` over the other boxes and labels."""
+    return sum(max(0, min(r[2], b[2]) - max(r[0], b[0])) * max(0, min(r[3], b[3]) - max(r[1], b[1])) for b in boxes)
 
 
 def coloured_depth(depth: np.ndarray, max_depth: float = 5.0) -> np.ndarray:
@@ -74,6 +98,14 @@ def cluster_points(record: FrameRecord, pose: np.ndarray) -> tuple[np.ndarray, n
     if not pts:
         return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), np.zeros((0, 3))
     return np.concatenate(pts).astype(np.float32), np.concatenate(cols), np.array(cents)
+
+
+def cross_segments(xy: np.ndarray, half: float, z: float) -> np.ndarray:
+    """An x-shaped cross of half-width `half` on each of the (K,2) points, as (2K,2,3) segments."""
+    d = np.array([[half, half], [half, -half]])
+    segs = [np.stack([np.column_stack([xy - e, np.full(len(xy), z)]), np.column_stack([xy + e, np.full(len(xy), z)])],
+                     axis=1) for e in d]
+    return np.concatenate(segs).astype(np.float32) if len(xy) else np.zeros((0, 2, 3), np.float32)
 
 
 def polyline_segments(xy: np.ndarray, z: float = 0.0) -> np.ndarray:

@@ -16,13 +16,16 @@ import app.viewer.panels as panels
 from app.state import AppState
 from app.tuning import Tuning
 from app.viewer.scene import LAYERS, FrameView
+from app.viewer.views import VIEWS
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
 
     import viser
 
+    from app.inspection import LandmarkHistory
     from app.tuning import Change
+    from app.viewer.workers import PlayRate
 
 NAVIGATION = {"largest-error": "Largest error", "new-landmark": "Next new landmark",
               "unclustered": "Next detection without cluster", "association-change": "Next changed association",
@@ -86,9 +89,14 @@ class Actions(Protocol):
     def retune(self, values: dict[str, float]) -> None: ...
     def choose_model(self, name: str) -> None: ...
     def set_layer(self, layer: str, on: bool) -> None: ...
+    def set_view(self, view: str) -> None: ...
+    def select_landmark(self, landmark: int | None) -> bool: ...
+    def set_meta(self, title: str, description: str) -> None: ...
     def save_session(self, path: Path) -> object: ...
     def open_session(self, path: Path) -> object: ...
-    def export_rerun(self, path: Path) -> dict | None: ...
+    def export_rerun(self, path: Path) -> None: ...
+    def export_map(self, path: Path) -> None: ...
+    def cancel_export(self) -> None: ...
 
 
 class ViewerGui:
@@ -97,17 +105,21 @@ class ViewerGui:
     are not taken for the user's."""
 
     def __init__(self, server: viser.ViserServer, s: AppState, layers: dict[str, bool], session_file: Path | None,
-                 act: Actions) -> None:
+                 act: Actions, title: str = "", description: str = "") -> None:
         self.gui = server.gui
         self.syncing = False
+        self.cloud_error: dict | None = None  # the last map export's clouds against the ground truth's
+        self._export_told = 0.0  # when the export's progress was last shown (at most ~10 times a second)
+        self.meta = self.gui.add_markdown(panels.meta_text(title, description))
         self._frame_folder(s, act)
         self._views_folders(s)
+        self._landmark_folder(act)
         self._navigate_folder(act)
         self._tuning_folder(s, act)
         self._ab_folder(s, act)
         self._model_folders(s, act)
         self._layers_folder(layers, act)
-        self._files_folder(session_file, act)
+        self._files_folder(session_file, title, description, act)
         self._commands(act)
 
     def _unless_syncing(self, action: Callable[[], object]) -> Callable[[object], None]:
@@ -127,6 +139,9 @@ class ViewerGui:
             self.play = gui.add_checkbox("play", False)
             self.play.on_update(lambda _: act.set_playing(bool(self.play.value)))
             self.speed = gui.add_slider("speed (fps)", 1, 60, 1, 15)
+            self.rate = gui.add_markdown("")
+            self.view_buttons = gui.add_button_group("view", VIEWS)
+            self.view_buttons.on_click(lambda _: act.set_view(self.view_buttons.value))
             self.status = gui.add_markdown("")
 
     def _views_folders(self, s: AppState) -> None:
@@ -140,6 +155,20 @@ class ViewerGui:
             self.ate_text = gui.add_markdown("")
         with gui.add_folder("This frame"):
             self.table = gui.add_markdown("")
+        with gui.add_folder("Legend", expand_by_default=False):
+            self.legend = gui.add_markdown(panels.legend(s))
+
+    def _landmark_folder(self, act: Actions) -> None:
+        gui = self.gui
+        with gui.add_folder("Landmark", expand_by_default=False):
+            self.landmark_number = gui.add_number("landmark", -1, min=-1, step=1,
+                                                  hint="click a landmark in the room, or give its number (-1: none)")
+            self.landmark_number.on_update(self._unless_syncing(
+                lambda: act.select_landmark(None if self.landmark_number.value < 0 else int(self.landmark_number.value))))
+            self.landmark_text = gui.add_markdown(panels.landmark_text(None))
+            self.landmark_plot = gui.add_uplot(panels.landmark_plot_data(None), panels.landmark_plot_series(),
+                                               title="its error and 2-sigma after each observation (m)",
+                                               scales={"x": {"time": False}}, aspect=2.0)
 
     def _navigate_folder(self, act: Actions) -> None:
         gui = self.gui
@@ -192,9 +221,13 @@ class ViewerGui:
             for k, box in self.layer_boxes.items():
                 box.on_update(self._unless_syncing(lambda k=k, box=box: act.set_layer(k, bool(box.value))))
 
-    def _files_folder(self, session_file: Path | None, act: Actions) -> None:
+    def _files_folder(self, session_file: Path | None, title: str, description: str, act: Actions) -> None:
         gui = self.gui
         with gui.add_folder("Session and exports", expand_by_default=False):
+            self.title = gui.add_text("title", title)
+            self.description = gui.add_text("description", description, multiline=True)
+            for field in (self.title, self.description):
+                field.on_update(self._unless_syncing(lambda: act.set_meta(self.title.value, self.description.value)))
             self.session_path = gui.add_text("session file", str(session_file or Path("sessions") / "my-session.json"))
             self.save_button = gui.add_button("Save session")
             self.save_button.on_click(lambda _: act.save_session(Path(self.session_path.value)))
@@ -203,6 +236,12 @@ class ViewerGui:
             self.export_path = gui.add_text("rerun file", "slamscope.rrd")
             self.export_button = gui.add_button("Export rerun recording")
             self.export_button.on_click(lambda _: act.export_rerun(Path(self.export_path.value)))
+            self.map_path = gui.add_text("map folder", "slamscope-map")
+            self.map_button = gui.add_button("Export map")
+            self.map_button.on_click(lambda _: act.export_map(Path(self.map_path.value)))
+            self.export_bar = gui.add_progress_bar(0.0, visible=False)
+            self.cancel_button = gui.add_button("Cancel export", visible=False)
+            self.cancel_button.on_click(lambda _: act.cancel_export())
             self.file_status = gui.add_markdown("")
 
     def _commands(self, act: Actions) -> None:
@@ -266,8 +305,8 @@ class ViewerGui:
     # -- filled from the state -----------------------------------------------------------------
     def show_images(self, v: FrameView) -> None:
         rgb, depth = v.images
-        self.rgb_image.image = drawing.annotated_rgb(rgb, v.record)
-        self.depth_image.image = drawing.coloured_depth(depth)
+        self.rgb_image.image = drawing.annotated_rgb(rgb, v.record, v.highlight)
+        self.depth_image.image = drawing.coloured_depth(depth[::2, ::2])  # half size: a glance, and a quarter of the cost
 
     def show_frame(self, v: FrameView) -> None:
         """The frame's table, the plot's marker and the status line."""
@@ -277,9 +316,35 @@ class ViewerGui:
         self.status.content = panels.status_line(v)
 
     def show_ate(self, s: AppState) -> None:
-        self.ate_text.content = panels.ate_summary(s)
+        self.ate_text.content = panels.ate_summary(s, self.cloud_error)
         self.ab_status.content = panels.ab_summary(s)  # B's line holds A's ATE too
         self.map_text.content = panels.corrected_map_table(s)
+        self.legend.content = panels.legend(s)  # the map's labels
+
+    def show_rate(self, rate: PlayRate) -> None:
+        self.rate.content = panels.rate_line(rate)
+
+    def show_meta(self, title: str, description: str) -> None:
+        self.meta.content = panels.meta_text(title, description)
+        with self._syncing():
+            self.title.value, self.description.value = title, description
+
+    def show_landmark(self, h: LandmarkHistory | None, unknown: int | None = None) -> None:
+        self.landmark_text.content = panels.landmark_text(h, unknown)
+        self.landmark_plot.data = panels.landmark_plot_data(h)
+        with self._syncing():
+            self.landmark_number.value = -1 if h is None else h.landmark.id
+
+    def show_export(self, what: str | None, share: float = 0.0) -> None:
+        """An export's progress (None: none running); shown at most ~10 times a second."""
+        now = time.monotonic()
+        if what is not None and 0 < share < 1 and now - self._export_told < 0.1:
+            return
+        self._export_told = now
+        self.export_bar.visible = self.cancel_button.visible = what is not None
+        if what is not None:
+            self.export_bar.value = 100.0 * share
+            self.file_status.content = f"_writing the {what}: {100 * share:.0f} %_"
 
     def show_tuning(self, change: Change, s: AppState) -> None:
         self.tuning_status.content = panels.tuning_table(change)

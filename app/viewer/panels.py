@@ -9,14 +9,32 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser.uplot as uplot
 
-from app.style import TRAJECTORY_COLOURS
+from app.style import (
+    CAMERA,
+    CENTROID,
+    ELLIPSE,
+    MATCHED,
+    NEW,
+    NOW,
+    OBSERVED,
+    PALETTE,
+    SELECTED,
+    TRAJECTORY_COLOURS,
+    TRUE_OBJECT,
+    UNCLUSTERED,
+    hex_colour,
+    label_colour,
+)
 from app.tuning import Tuning
 from slam.eval.metrics import mean_error
 
 if TYPE_CHECKING:
+    from app.inspection import LandmarkHistory
     from app.state import AppState, Bookmark
     from app.tuning import Change
     from app.viewer.scene import FrameView
+    from app.viewer.workers import PlayRate
+    from slam.core.types import FrameRecord
 
 
 def metres(v: float | None) -> str:
@@ -31,21 +49,18 @@ def status_line(v: FrameView) -> str:
     if corrected is not None:
         d = corrected[i] - v.poses["estimate"][i]
         e_now += f"; LSTM correction here ({d[0]:+.3f}, {d[1]:+.3f}) m, {np.degrees(d[2]):+.2f}°"
-    return (f"**frame {i} / {s.frames - 1}**, t = {record.stamp:.2f} s, {len(record.detections)} "
+    t = record.stamp - s.solution.records[0].stamp  # from the sequence's first frame (a real one's stamps are Unix times)
+    return (f"**frame {i} / {s.frames - 1}**, t = {t:.2f} s, {len(record.detections)} "
             f"detections, {len(record.observations)} observed, "
             f"{sum(a.new for a in record.associations)} new landmarks{e_now}")
 
 
-def _hex(rgb: tuple[int, int, int]) -> str:
-    return "#{:02x}{:02x}{:02x}".format(*rgb)
-
-
 def plot_series() -> tuple:
     """The plot's curves in the trajectories' own colours (app.style)."""
-    return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke=_hex(TRAJECTORY_COLOURS["estimate"]), width=1.5),
-            uplot.Series(label="corrected", stroke=_hex(TRAJECTORY_COLOURS["corrected"]), width=1.5),
-            uplot.Series(label="now", stroke="#ff7800", width=0, points={"show": True, "size": 9, "fill": "#ff7800"}),
-            uplot.Series(label="B (pinned)", stroke=_hex(TRAJECTORY_COLOURS["pinned"]), width=1.5, dash=(6.0, 4.0)))
+    return (uplot.Series(label="frame"), uplot.Series(label="SLAM", stroke=hex_colour(TRAJECTORY_COLOURS["estimate"]), width=1.5),
+            uplot.Series(label="corrected", stroke=hex_colour(TRAJECTORY_COLOURS["corrected"]), width=1.5),
+            uplot.Series(label="now", stroke=hex_colour(NOW), width=0, points={"show": True, "size": 9, "fill": hex_colour(NOW)}),
+            uplot.Series(label="B (pinned)", stroke=hex_colour(TRAJECTORY_COLOURS["pinned"]), width=1.5, dash=(6.0, 4.0)))
 
 
 def plot_scales(s: AppState) -> dict:
@@ -70,7 +85,7 @@ def plot_data(s: AppState) -> tuple:
     return (x, slam, corr, now, b)
 
 
-def ate_summary(s: AppState) -> str:
+def ate_summary(s: AppState, cloud: dict | None = None) -> str:
     rows = [f"SLAM mean ATE: **{metres(s.mean_ate(s.solution.trajectory))}** (alignment: {s.alignment})"]
     if s.alignment == "none":
         rows.append(f"odometry: {metres(s.mean_ate(s.solution.odometry))}")
@@ -78,7 +93,7 @@ def ate_summary(s: AppState) -> str:
         rows.append(f"corrected ({s.model_name}): **{metres(s.mean_ate(s.corrected))}**")
     if s.pinned is not None:
         rows.append(f"B ({s.pinned.label}): **{metres(mean_error(s.pinned.errors))}**")
-    rows += corrected_map_summary(s)
+    rows += corrected_map_summary(s, cloud)
     return "  \n".join(rows)
 
 
@@ -98,14 +113,24 @@ def ab_summary(s: AppState) -> str:
             f"associations differ in **{frames}** of {s.frames} frames")
 
 
-def corrected_map_summary(s: AppState) -> list[str]:
-    """The summary's line on the map re-estimated along the corrected trajectory: the landmarks' mean
-    distance to their true objects before and after (simulated worlds; none otherwise)."""
+def corrected_map_summary(s: AppState, cloud: dict | None = None) -> list[str]:
+    """The summary's lines on the map re-estimated along the corrected trajectory: the landmarks' mean
+    distance to their true objects before and after (simulated worlds; none otherwise), and, after a
+    map export, the clouds' mean distance to the ground truth's cloud (map.json's "cloud_error")."""
     along = s.corrected_map() if s.corrected is not None else None
-    if along is None or not along.scored:
-        return []
-    return [f"landmark error, {len(along.scored)} landmarks vs true objects: SLAM map {metres(along.mean('before'))}, "
-            f"corrected map **{metres(along.mean('after'))}**"]
+    rows = []
+    if along is not None and along.scored:
+        rows.append(f"landmark error, {len(along.scored)} landmarks vs true objects: SLAM map "
+                    f"{metres(along.mean('before'))}, corrected map **{metres(along.mean('after'))}**")
+    if cloud:
+        rows.append(cloud_line(cloud))
+    return rows
+
+
+def cloud_line(cloud: dict) -> str:
+    """map.json's "cloud_error": each cloud's mean distance to the ground truth's cloud."""
+    sides = ", ".join(f"{name} {metres(cloud[name])}" for name in ("estimate", "corrected") if name in cloud)
+    return f"cloud vs the ground truth's cloud (mean distance, last map export): {sides}"
 
 
 def corrected_map_table(s: AppState) -> str:
@@ -159,3 +184,90 @@ def correction_line(s: AppState, fixed: np.ndarray | None, took: float) -> str:
 
 def bookmark_list(bookmarks: list[Bookmark]) -> str:
     return "\n".join(f"- frame {b.frame}: {b.note}" for b in bookmarks) or "_none_"
+
+
+def bookmark_line(mark: Bookmark, record: FrameRecord) -> str:
+    """What the navigator says at a bookmark: its note, and the detection it is about (highlighted)."""
+    about = ""
+    if mark.detection is not None and mark.detection < len(record.detections):
+        d = record.detections[mark.detection]
+        about = f" (detection {mark.detection}, {d.label} {d.score:.2f}: highlighted in the image)"
+    return f"bookmark at frame {mark.frame}: **{mark.note or 'no note'}**{about}"
+
+
+def rate_line(rate: PlayRate) -> str:
+    """What playback reached: the distinct frames shown a second against the speed set."""
+    if not rate.playing:
+        return f"_played at {rate.speed:g} fps: {rate.shown:.1f} frames/s shown over the last seconds_"
+    dropped = f", {rate.dropped:.1f} frames/s skipped to keep time" if rate.dropped >= 0.5 else ""
+    return f"playing at {rate.speed:g} fps: **{rate.shown:.1f} frames/s** shown{dropped}"
+
+
+def meta_text(title: str, description: str) -> str:
+    """The session's title and description at the top of the page."""
+    if not title and not description:
+        return "_no session title (give one under \"Session and exports\")_"
+    return f"### {title or 'untitled session'}\n\n{description}"
+
+
+def _chip(rgb: tuple[int, int, int], what: str) -> str:
+    return f'<span style="color:{hex_colour(rgb)}">&#9632;</span> {what}'
+
+
+def legend(s: AppState) -> str:
+    """Every colour the page draws with (app.style's) and what it means."""
+    t = TRAJECTORY_COLOURS
+    labels = sorted({lm.label for lm in s.solution.landmarks})
+    rows = ["**trajectories** (up to the frame): " + ", ".join([
+                _chip(t["odometry"], "wheel or visual odometry"), _chip(t["estimate"], "SLAM estimate (iSAM2)"),
+                _chip(t["corrected"], "corrected by the model, with the correction at every 5th pose"),
+                _chip(t["groundtruth"], "ground truth"), _chip(t["pinned"], "B, the pinned solution (A/B)"),
+                _chip(t["online"], "online estimate (rerun recordings)")]),
+            "**detections** (boxes in the image, rays in the room): " + ", ".join([
+                _chip(MATCHED, "matched a landmark"), _chip(NEW, "made a new landmark"),
+                _chip(UNCLUSTERED, "no cluster"), _chip(OBSERVED, "observed, not associated")]),
+            "**landmarks** (discs) by label: " + (", ".join(_chip(label_colour(k), k) for k in labels) or "none yet"),
+            "**clusters** of this frame, one colour each: " + " ".join(_chip(c, "") for c in PALETTE),
+            "**marks**: " + ", ".join([
+                _chip(CENTROID, "a cluster's centroid"), _chip(CAMERA, "the camera"),
+                _chip(ELLIPSE, "a landmark's 2-sigma ellipse"), _chip(TRUE_OBJECT, "a true object (cross)"),
+                _chip(SELECTED, "the selected landmark, its observations, its true object; a bookmark's detection"),
+                _chip(NOW, "this frame, in the ATE plot")])]
+    return "  \n".join(rows)
+
+
+def landmark_text(h: LandmarkHistory | None, unknown: int | None = None) -> str:
+    """The selected landmark's panel: what it is, how often it was seen, its error and spread, its true object."""
+    if h is None:
+        none = f"no landmark #{unknown} in this solution; " if unknown is not None else ""
+        return f"_{none}click a landmark in the room (or give its number) to see every observation of it_"
+    lm = h.landmark
+    sigma = 2 * np.sqrt(np.maximum(np.linalg.eigvalsh(lm.covariance), 0.0)) if not np.isnan(lm.covariance).any() else None
+    rows = [f"**{lm.label} #{lm.id}**: {len(h.frames)} observations, frames {h.frames.min()}-{h.frames.max()}"
+            if len(h.frames) else f"**{lm.label} #{lm.id}**: no observations",
+            f"position ({h.position[0]:.2f}, {h.position[1]:.2f}) m"
+            + (f", 2-sigma {sigma[1]:.3f} x {sigma[0]:.3f} m (the back-end's)" if sigma is not None else ""),
+            f"2-sigma from its observations alone: {h.sigma2[0]:.3f} m after the first, {h.sigma2[-1]:.3f} m after all"
+            if len(h.sigma2) else ""]
+    if h.true_object is None:
+        rows.append("true object: none known (not a simulated world, or no object of its label)")
+    else:
+        o = h.true_object
+        how = f"{h.seen_as} of its {len(h.frames)} observations came from it" if h.seen_as else "the nearest of its label"
+        rows.append(f"true object: {o['label']} (object {o['id']}; {how}), **{h.error:.3f} m** away")
+    return "  \n".join(r for r in rows if r)
+
+
+def landmark_plot_data(h: LandmarkHistory | None) -> tuple:
+    """The selected landmark over time: the back-end's estimate's error after each observing frame and
+    the 2-sigma its observations so far give (empty with none selected)."""
+    if h is None or not len(h.frames):
+        return (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan))
+    errors = h.errors if h.errors is not None else np.full(len(h.frames), np.nan)
+    return (h.frames.astype(np.float64), errors, h.sigma2)
+
+
+def landmark_plot_series() -> tuple:
+    return (uplot.Series(label="frame"),
+            uplot.Series(label="error (m)", stroke=hex_colour(SELECTED), width=1.5),
+            uplot.Series(label="2-sigma (m)", stroke=hex_colour(ELLIPSE), width=1.5, dash=(4.0, 3.0)))

@@ -2,34 +2,38 @@
 the frame inside one `server.atomic()` block, so a browser never sees half a frame.
 
 Its parts: the GUI, declared once with each widget's callback beside it (`app.viewer.gui`, texts from
-`app.viewer.panels`), calling this viewer's actions; the scene, one draw function per layer, a layer
-toggled through its nodes' `.visible` (`app.viewer.scene`); the live re-solve and the player, each on a
-thread of its own (`app.viewer.workers`); the rerun export (`app.exports.rerun`). A client that goes
-away mid-update is simply not sent to.
+`app.viewer.panels`), calling this viewer's actions; the scene, one draw function per layer, each
+drawn only when what it shows changed and toggled through its nodes' `.visible` (`app.viewer.scene`);
+the live re-solve, the player, the frame reader and the exports, each on a thread of its own
+(`app.viewer.workers`); the view presets (`app.viewer.views`); the landmark looked at closely
+(`app.inspection`). A client that goes away mid-update is simply not sent to.
 """
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 import traceback
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import viser
 
-from app.exports.rerun import export_rerun
+from app.inspection import Selection, landmark_of
 from app.navigator import next_frame
-from app.session import Session, session_of, write_session
+from app.session import Session, read_session, session_of, write_session
 from app.state import AppState, Bookmark
 from app.tuning import Tuning
+from app.viewer.exporting import PageExports
 from app.viewer.gui import NAVIGATION, ViewerGui
-from app.viewer.panels import correction_line
+from app.viewer.panels import bookmark_line, correction_line
 from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
-from app.viewer.workers import LatestWorker, Player
+from app.viewer.views import follow, picked, top_down
+from app.viewer.workers import FrameReader, LatestWorker, Player
 from slam.core.errors import InputError
-from slam.core.progress import SILENT, Progress
-from slam.io.runfolder import Run
+from slam.core.progress import Progress
 
 
 class Viewer:
@@ -43,15 +47,24 @@ class Viewer:
         self.layers = {k: k not in OFF_BY_DEFAULT for k in LAYERS} | (layers or {})
         self.server = server or open_server(host, port)
         self.redraws = 0  # frames drawn (tests and the benchmark read it)
+        self.title, self.description = session_meta(session_file)
+        self.view = "free"  # the view preset (app.viewer.views.VIEWS)
+        self.selection = Selection()  # the landmark looked at closely
+        self.highlight: tuple[int, int] | None = None  # (frame, detection) a bookmark is about
+        self.reader = FrameReader(state.sequence)
         self.scene = Scene(self.server, self.layers)
         self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed, stale=lambda t: t == self.state.tuning)
-        self.player = Player(self._play_step, lambda: float(self.gui.speed.value))
-        self.gui = ViewerGui(self.server, state, self.layers, session_file, self)
+        self.player = Player(self._play_step, lambda: self.state.frame, lambda: float(self.gui.speed.value),
+                             lambda rate: self.gui.show_rate(rate), self.reader.ahead)
+        self.gui = ViewerGui(self.server, state, self.layers, session_file, self, self.title, self.description)
+        self.exports = PageExports(self.lock, lambda: self.state, self.gui)
         with self.server.atomic():
             self.scene.draw_static(state)
         self.show(state.frame)
-        self.tuner.start()
-        self.player.start()
+        self.server.scene.on_click()(self._clicked)
+        self.server.on_client_connect(self._client_view)
+        for worker in (self.tuner, self.player, self.exports.worker):
+            worker.start()
         self._prepare_live()
 
     @property
@@ -67,13 +80,16 @@ class Viewer:
                 return
             s.frame = frame
             try:
-                view = FrameView(s, frame)
+                highlight = self.highlight[1] if self.highlight and self.highlight[0] == frame else None
+                view = FrameView(s, frame, self.reader.read, self.selection, highlight)
                 with self.server.atomic():
                     self.gui.show_images(view)
                     self.scene.draw_frame(view)
                     self.gui.show_frame(view)
-                if int(self.gui.frame_slider.value) != frame:
-                    self.gui.frame_slider.value = frame
+                    if self.view == "follow":
+                        self._look(follow(view.pose))
+                    if int(self.gui.frame_slider.value) != frame:
+                        self.gui.frame_slider.value = frame
             except Exception:  # a drawing bug must not take the server down
                 traceback.print_exc()
             self.redraws += 1
@@ -88,6 +104,29 @@ class Viewer:
         """Move `delta` frames from the current one (read under the lock: key presses arrive together)."""
         with self.lock:
             self.show(self.state.frame + delta)
+            self.reader.ahead(self.state.frame + delta)  # the next step's images, read meanwhile
+
+    def set_view(self, view: str) -> None:
+        """A view preset for every page: "top-down", "follow" (the robot, frame after frame) or "free"."""
+        with self.lock:
+            self.view = view
+            for client in self.server.get_clients().values():
+                self._client_view(client)
+
+    def select_landmark(self, landmark: int | None) -> bool:
+        """Look at one landmark closely (None: none): its observations in the room, its panel. False (and
+        nothing selected) where the solution has no such landmark."""
+        with self.lock:
+            known = landmark is not None and any(lm.id == landmark for lm in self.state.solution.landmarks)
+            self.selection.id = landmark if known else None
+            self.gui.show_landmark(self.selection.history(self.state), landmark if not known else None)
+            self.show(self.state.frame, force=True)
+        return known or landmark is None
+
+    def set_meta(self, title: str, description: str) -> None:
+        """The session's title and description, as edited in the page (kept on save)."""
+        self.title, self.description = title, description
+        self.gui.show_meta(title, description)
 
     def navigate(self, kind: str) -> int | None:
         s = self.state
@@ -100,15 +139,41 @@ class Viewer:
             self.gui.nav_status.content = f"_{NAVIGATION[kind]}: none in this run._"
             return None
         self.gui.nav_status.content = f"{NAVIGATION[kind]}: frame {target}"
-        self.show(target)
+        mark = next((b for b in s.bookmarks if b.frame == target), None) if kind == "bookmark" else None
+        if mark is not None:
+            self.show_bookmark(mark)
+        else:
+            self.show(target)
         return target
 
-    def add_bookmark(self, note: str) -> None:
+    def show_bookmark(self, mark: Bookmark) -> None:
+        """A bookmark's frame with its note, and the detection it is about highlighted and its landmark selected."""
         with self.lock:
-            self.state.bookmarks = [b for b in self.state.bookmarks if b.frame != self.state.frame]
-            self.state.bookmarks.append(Bookmark(self.state.frame, note))
-            self.state.bookmarks.sort(key=lambda b: b.frame)
-            self.gui.show_bookmarks(self.state)
+            record = self.state.solution.records[self.state.clamp(mark.frame)]
+            self.highlight = (mark.frame, mark.detection) if mark.detection is not None else None
+            landmark = landmark_of(record, mark.detection) if mark.detection is not None else None
+            self.gui.nav_status.content = bookmark_line(mark, record)
+            self.state.frame = -1  # drawn anew, with the highlight
+            if landmark is not None:
+                self.selection.id = landmark
+                self.gui.show_landmark(self.selection.history(self.state))
+            self.show(mark.frame, force=True)
+
+    def add_bookmark(self, note: str) -> None:
+        """Bookmark this frame; its detection is the one the note names ("detection 3"), else the selected
+        landmark's in this frame, if any."""
+        with self.lock:
+            s = self.state
+            record = s.solution.records[s.frame]
+            named = re.search(r"detection\s*#?(\d+)", note)
+            detection = int(named.group(1)) if named and int(named.group(1)) < len(record.detections) else None
+            if detection is None and self.selection.id is not None:
+                detection = next((o.detection for o in record.observations
+                                  if landmark_of(record, o.detection) == self.selection.id), None)
+            s.bookmarks = [b for b in s.bookmarks if b.frame != s.frame]
+            s.bookmarks.append(Bookmark(s.frame, note, detection))
+            s.bookmarks.sort(key=lambda b: b.frame)
+            self.gui.show_bookmarks(s)
 
     def pin(self) -> None:
         """Keep the current solution as B, drawn as a ghost beside A, in the ATE plot and the frame table."""
@@ -168,7 +233,7 @@ class Viewer:
     def save_session(self, path: Path) -> Session | None:
         try:
             with self.lock:
-                session = session_of(self.state, self.source, self.layers)
+                session = session_of(self.state, self.source, self.layers, self.title, self.description)
                 write_session(session, path)
         except (InputError, OSError) as e:
             self.gui.file_status.content = f"**not saved:** {e}"
@@ -177,7 +242,8 @@ class Viewer:
         return session
 
     def open_session(self, path: Path) -> Session | None:
-        """Reopen a saved session in this server: its sequence, parameters, model, bookmarks and frame."""
+        """Reopen a saved session in this server: its sequence, parameters, model, bookmarks, frame, title
+        and description."""
         from app.session import open_session
 
         self.gui.file_status.content = f"_opening {path}…_"
@@ -188,7 +254,13 @@ class Viewer:
             return None
         with self.lock:
             self.state, self.source, self.session_file = state, session.sequence, path
+            self.reader.close()
+            self.reader = FrameReader(state.sequence)
+            self.player.ahead = self.reader.ahead
+            self.selection.id, self.highlight = None, None
             self.gui.show_state(state, session.layers, self.layers)
+            self.set_meta(session.title, session.description)
+            self.gui.show_landmark(None)
             self.scene.clear_labels()
             with self.server.atomic():
                 self.scene.draw_static(state)
@@ -201,19 +273,20 @@ class Viewer:
         self.gui.file_status.content = f"opened {path}"
         return session
 
-    def export_rerun(self, path: Path) -> dict | None:
-        try:
-            with self.lock:
-                info = export_state_rerun(self.state, path)
-            self.gui.file_status.content = f"wrote {path} ({info['frames_logged']} frames, {info['bytes'] / 1e6:.1f} MB)"
-            return info
-        except (InputError, OSError) as e:
-            self.gui.file_status.content = f"**not written:** {e}"
-            return None
+    def export_rerun(self, path: Path) -> None:
+        self.exports.rerun(path)
+
+    def export_map(self, path: Path) -> None:
+        self.exports.map(path)
+
+    def cancel_export(self) -> None:
+        self.exports.cancel.set()
 
     def close(self) -> None:
         self.tuner.stop()
         self.player.stop()
+        self.exports.stop()
+        self.reader.close()
         self.server.stop()
 
     # -- what the actions share -----------------------------------------------------------------
@@ -241,14 +314,36 @@ class Viewer:
     def _tuning_failed(self, e: Exception) -> None:
         self.gui.tuning_status.content = f"**re-solve failed:** {type(e).__name__}: {e}"
 
-    def _play_step(self) -> bool:
-        """The player's step: the next frame, or False (and play unticked) at the last one."""
-        nxt = self.state.frame + 1
-        if nxt >= self.state.frames:
+    def _play_step(self, frame: int) -> bool:
+        """The player's step: frame `frame`, or the last one and False (play unticked) past it."""
+        last = self.state.frames - 1
+        self.show(min(frame, last))
+        if frame >= last:
             self.gui.play.value = False
             return False
-        self.show(nxt)
         return True
+
+    def _look(self, pose, clients=None) -> None:
+        for client in (clients or self.server.get_clients().values()):
+            with client.atomic():
+                client.camera.position, client.camera.look_at = pose.position, pose.look_at
+
+    def _client_view(self, client: viser.ClientHandle) -> None:
+        """Put a page at the view preset (a new page too: viser starts it at the initial camera)."""
+        if self.view == "top-down":
+            self._look(top_down(self.scene.centre, self.scene.size), [client])
+        elif self.view == "follow":
+            self._look(follow(FrameView(self.state, self.state.frame).pose), [client])
+
+    def _clicked(self, event: viser.SceneClickEvent) -> None:
+        """A click in the room selects the landmark its ray passes nearest (made by this frame)."""
+        if event.ray_origin is None or event.ray_direction is None:
+            return
+        with self.lock:
+            made, xy = FrameView(self.state, self.state.frame).landmarks
+            landmark = picked(np.array(event.ray_origin), np.array(event.ray_direction), [lm.id for lm in made], xy)
+        if landmark is not None:
+            self.select_landmark(landmark)
 
     def _prepare_live(self) -> None:
         """The pass that front-end changes re-run from (seconds), made now on a thread of its own, so
@@ -282,8 +377,12 @@ def serve(state: AppState, source: str | dict, host: str, port: int, session_fil
     return viewer
 
 
-def export_state_rerun(state: AppState, out: Path, every: int = 1, progress: Progress = SILENT) -> dict:
-    """The app's current run (as re-solved, with its correction) as a rerun recording, through the same
-    exporter as `slamscope export-rerun`, from memory (the page's "Export rerun recording")."""
-    run = Run.of_solution(state.solution, {}, {"alignment": state.alignment}, state.correct())
-    return export_rerun(run, state.sequence, out, every, progress)
+def session_meta(session_file: Path | None) -> tuple[str, str]:
+    """A session file's title and description ("" and "" for none, or one that cannot be read)."""
+    if session_file is None:
+        return "", ""
+    try:
+        session = read_session(session_file)
+    except InputError:
+        return "", ""
+    return session.title, session.description

@@ -1,0 +1,70 @@
+"""The README and docs/ tell the truth about the command line: every `slamscope` command their command
+blocks name exists, and every flag it is given there is one that command has (issue 18 §5); the
+README stays a newcomer's page."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+import pytest
+
+from app.commands import COMMANDS
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+BLOCK = re.compile(r"^```[a-z]*\n(.*?)^```", re.S | re.M)
+INVOCATION = re.compile(r"(?:^|[\s/(`])slamscope\s+([a-z][a-z-]*)(.*)")
+FLAG = re.compile(r"(?<![\w-])(--[a-z][a-z0-9-]*)")
+
+
+def _flags_by_command() -> dict[str, set[str]]:
+    parser = argparse.ArgumentParser(prog="slamscope")
+    sub = parser.add_subparsers(dest="command")
+    for command in COMMANDS:
+        command.add_parser(sub)
+    return {name: {s for action in p._actions for s in action.option_strings} for name, p in sub.choices.items()}
+
+
+def _invocations(text: str) -> list[tuple[str, str]]:
+    """(command, the rest of its line with its continuation lines) for each slamscope line of each block."""
+    out = []
+    for block in BLOCK.findall(text):
+        joined = re.sub(r"\\\n", " ", block)  # a command continued over lines
+        for line in joined.splitlines():
+            code = line.split(" # ")[0]
+            for m in INVOCATION.finditer(code):
+                out.append((m.group(1), m.group(2)))
+    return out
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_command_blocks_name_only_commands_and_flags_the_cli_has(page: Path) -> None:
+    known = _flags_by_command()
+    wrong = []
+    for command, rest in _invocations(page.read_text()):
+        if command not in known:
+            wrong.append(f"slamscope {command}: no such command")
+            continue
+        # `slamscope dataset | experiment | search`: a list of commands, not one with flags.
+        for flag in FLAG.findall(rest.split("|")[0] if "|" in rest and "[" not in rest else rest):
+            if flag not in known[command]:
+                wrong.append(f"slamscope {command} {flag}: no such flag")
+    assert not wrong, f"{page.name}: " + "; ".join(wrong)
+
+
+def test_the_check_finds_a_flag_the_cli_does_not_have() -> None:
+    text = "```sh\nslamscope run SEQ --out R \\\n    --assoc-threshold 1 --frames-per-second 3\n```\n"
+    known = _flags_by_command()
+    found = [f for c, rest in _invocations(text) for f in FLAG.findall(rest) if f not in known[c]]
+    assert found == ["--frames-per-second"]
+
+
+def test_the_readme_is_a_newcomers_page() -> None:
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 210
+    assert "bash scripts/demo" in readme and "bash scripts/test" in readme
+    for page in ("app.md", "pipeline.md", "real-data.md", "error-reduction.md", "benchmarks.md", "formats.md"):
+        assert f"docs/{page}" in readme, page
+        assert (ROOT / "docs" / page).is_file(), page
