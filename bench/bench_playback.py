@@ -6,7 +6,11 @@ what limits it (issue 18 §2).
 On the built-in demo (made once into ~/.cache/slamscope/demo, as `slamscope app` makes it):
 
 (i) the server's own cost of a frame: `Viewer.show()` frame after frame, wall and CPU (the whole
-    process: encoding, scene messages, the websocket's thread), with no page open and with one;
+    process: decoding, encoding, scene messages, the websocket's thread), with the frame's images
+    decoded in the call, and decoded ahead as playback and stepping have them (the next frame's
+    decoded on the reader's thread while this one is drawn; where the viewer has no reader, an older
+    checkout, the call decodes them), with no page open and with one; and a redraw of the frame
+    after a change that is not a step (a landmark selected, a layer turned on);
 (ii) playback in the page: for each speed the player is set to, played from frame 0 for `--seconds`,
     the distinct frames the page drew a second, counted in the page itself on every animation frame
     (the status line's frame number, the RGB image's loaded source, the camera node in the page's
@@ -26,12 +30,17 @@ import argparse
 import os
 import socket
 import statistics
+import sys
 import time
 from contextlib import ExitStack
+from pathlib import Path
 
-from app.demo import demo_sequence
-from app.state import AppState
-from app.viewer import serve
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_dataset import machine  # noqa: E402
+
+from app.demo import demo_sequence  # noqa: E402
+from app.state import AppState  # noqa: E402
+from app.viewer import serve  # noqa: E402
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
@@ -94,14 +103,42 @@ class Timed:
         viewer.show = show
 
 
-def server_cost(viewer, n: int, start: int) -> str:
+def server_cost(viewer, n: int, start: int, ahead: bool = False) -> str:
+    """show() over n frames: its mean and 90th-percentile wall time, and the whole process's CPU a frame.
+    `ahead`: each frame's images asked for while the one before is on its way (a 20 ms pause between
+    frames, as at a playback speed of 30-50 frames/s, lets the reader decode them)."""
+    reader = getattr(viewer, "reader", None)
     for i in range(10):
         viewer.show(start + i, force=True)
-    wall, cpu = time.perf_counter(), time.process_time()
-    for i in range(n):
-        viewer.show(start + 10 + i, force=True)
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    return f"{1000 * wall / n:.1f} ms a frame wall, {1000 * cpu / n:.1f} ms CPU (the whole process)"
+    calls, cpu = [], time.process_time()
+    for i in range(start + 10, start + 10 + n):
+        if ahead and reader is not None:
+            reader.ahead(i)
+            time.sleep(0.02)
+        t0 = time.perf_counter()
+        viewer.show(i)
+        calls.append(time.perf_counter() - t0)
+    cpu = time.process_time() - cpu
+    calls.sort()
+    return (f"show() {1000 * statistics.mean(calls):.1f} ms a frame (p90 {1000 * calls[int(0.9 * n)]:.1f}), "
+            f"{1000 * cpu / n:.1f} ms CPU a frame (the whole process)")
+
+
+def redraw_cost(viewer, n: int = 40) -> str:
+    """The frame redrawn after a change that is not a step: a landmark selected and let go, a layer
+    turned off and on (where the viewer has them)."""
+    out = []
+    landmarks = [lm.id for lm in viewer.state.solution.landmarks]
+    if hasattr(viewer, "select_landmark") and landmarks:
+        t0 = time.perf_counter()
+        for k in range(n):
+            viewer.select_landmark(landmarks[k % len(landmarks)] if k % 2 == 0 else None)
+        out.append(f"a landmark selected or let go {1000 * (time.perf_counter() - t0) / n:.1f} ms")
+    t0 = time.perf_counter()
+    for k in range(n):
+        viewer.set_layer("clusters", k % 2 == 1)
+    out.append(f"a layer turned off or on {1000 * (time.perf_counter() - t0) / n:.1f} ms")
+    return ", ".join(out)
 
 
 def play(viewer, page, timed: Timed, speed: int, seconds: float) -> dict:
@@ -148,10 +185,14 @@ def main() -> None:
 
     state = AppState.open(demo_sequence(args.frames, 7))
     viewer = serve(state, {"demo": {"frames": args.frames, "seed": 7}}, "127.0.0.1", free_port())
-    print(f"the demo, {state.frames} frames, 640 x 480; load {load()}")
+    state.live_frontend().prepare()  # the pass the viewer begins as it opens, done before anything is timed
+    print(f"the demo, {state.frames} frames, 640 x 480; {machine()}")
     with ExitStack() as stack:
         stack.callback(viewer.close)
-        print(f"(i) the server's cost of a frame, no page open: {server_cost(viewer, 200, 100)}; load {load()}")
+        print("(i) the server's cost of a frame, no page open")
+        print(f"  images decoded in the call: {server_cost(viewer, 200, 100)}; load {load()}")
+        print(f"  images decoded ahead:       {server_cost(viewer, 200, 320, ahead=True)}; load {load()}")
+        print(f"  a redraw: {redraw_cost(viewer)}; load {load()}")
         from playwright.sync_api import sync_playwright
 
         p = stack.enter_context(sync_playwright())
@@ -162,7 +203,7 @@ def main() -> None:
         page.locator("strong", has_text="frame ").first.wait_for(timeout=120_000)
         page.evaluate(SAMPLER)
         time.sleep(2.0)
-        print(f"    with a page open: {server_cost(viewer, 200, 400)}; load {load()}")
+        print(f"  with a page open, images decoded ahead: {server_cost(viewer, 200, 540, ahead=True)}; load {load()}")
         timed = Timed(viewer)
         print(f"(ii) playing for {args.seconds:g} s from frame 0, every layer as the app opens")
         for speed in speeds:
@@ -176,7 +217,7 @@ def main() -> None:
         for layer in SCENE_LAYERS:
             if layer in viewer.layers and viewer.layers[layer]:
                 viewer.set_layer(layer, False)
-        print(f"  3-D layers off: server {server_cost(viewer, 200, 100)}")
+        print(f"  3-D layers off: {server_cost(viewer, 200, 100, ahead=True)}")
         print(line(play(viewer, page, timed, max(speeds), args.seconds)), flush=True)
 
 

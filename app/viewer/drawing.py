@@ -3,6 +3,8 @@ images, the frame's point cloud and clusters in the world, rays to landmarks, el
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 import cv2
 import numpy as np
 
@@ -27,11 +29,11 @@ def detection_colours(record: FrameRecord) -> list[tuple[int, int, int]]:
     return out
 
 
-def annotated_rgb(rgb: np.ndarray, record: FrameRecord, highlight: int | None = None) -> np.ndarray:
+def annotated_rgb(rgb: np.ndarray, record: FrameRecord, highlight: Collection[int] = ()) -> np.ndarray:
     """The frame with each detection's box and its label and confidence. A label goes where it covers no
     other box and no other label (above the box, inside its top, below it, inside its bottom: the first
     that is clear, else the least covered), and every box's outline is drawn last, so a label never hides a
-    box. The detection `highlight` (a bookmark's) is drawn thick in the selection colour."""
+    box. The detections in `highlight` (a bookmark's) are drawn thick in the selection colour."""
     img = np.ascontiguousarray(rgb.copy())
     boxes = [d.box for d in record.detections]
     colours = detection_colours(record)
@@ -45,7 +47,7 @@ def annotated_rgb(rgb: np.ndarray, record: FrameRecord, highlight: int | None = 
         cv2.rectangle(img, spot[:2], (spot[2] - 1, spot[3] - 1), colours[k], -1)
         cv2.putText(img, text, (spot[0] + 2, spot[3] - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     for k, (x0, y0, x1, y1) in enumerate(boxes):
-        if k == highlight:
+        if k in highlight:
             cv2.rectangle(img, (x0 - 3, y0 - 3), (x1 + 2, y1 + 2), SELECTED, 3)
         cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colours[k], 2)
     return img

@@ -305,7 +305,7 @@ class ViewerGui:
     # -- filled from the state -----------------------------------------------------------------
     def show_images(self, v: FrameView) -> None:
         rgb, depth = v.images
-        self.rgb_image.image = drawing.annotated_rgb(rgb, v.record, v.highlight)
+        self.rgb_image.image = drawing.annotated_rgb(rgb, v.record, highlight={v.bookmarked} - {None})
         self.depth_image.image = drawing.coloured_depth(depth[::2, ::2])  # half size: a glance, and a quarter of the cost
 
     def show_frame(self, v: FrameView) -> None:

@@ -55,7 +55,7 @@ class FrameView:
     i: int
     read: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None  # decoded images (the viewer's, read ahead)
     selection: Selection | None = None  # the landmark looked at closely
-    highlight: int | None = None  # the detection a bookmark is about
+    bookmarked: int | None = None  # the detection a bookmark of this frame is about
 
     @cached_property
     def record(self) -> FrameRecord:

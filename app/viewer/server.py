@@ -50,7 +50,7 @@ class Viewer:
         self.title, self.description = session_meta(session_file)
         self.view = "free"  # the view preset (app.viewer.views.VIEWS)
         self.selection = Selection()  # the landmark looked at closely
-        self.highlight: tuple[int, int] | None = None  # (frame, detection) a bookmark is about
+        self.bookmarked: tuple[int, int] | None = None  # (frame, detection) of the bookmark shown
         self.reader = FrameReader(state.sequence)
         self.scene = Scene(self.server, self.layers)
         self.tuner = LatestWorker("tuning", self.apply_tuning, self._tuning_failed, stale=lambda t: t == self.state.tuning)
@@ -80,8 +80,8 @@ class Viewer:
                 return
             s.frame = frame
             try:
-                highlight = self.highlight[1] if self.highlight and self.highlight[0] == frame else None
-                view = FrameView(s, frame, self.reader.read, self.selection, highlight)
+                marked = self.bookmarked[1] if self.bookmarked and self.bookmarked[0] == frame else None
+                view = FrameView(s, frame, self.reader.read, self.selection, marked)
                 with self.server.atomic():
                     self.gui.show_images(view)
                     self.scene.draw_frame(view)
@@ -150,10 +150,9 @@ class Viewer:
         """A bookmark's frame with its note, and the detection it is about highlighted and its landmark selected."""
         with self.lock:
             record = self.state.solution.records[self.state.clamp(mark.frame)]
-            self.highlight = (mark.frame, mark.detection) if mark.detection is not None else None
+            self.bookmarked = (mark.frame, mark.detection) if mark.detection is not None else None
             landmark = landmark_of(record, mark.detection) if mark.detection is not None else None
             self.gui.nav_status.content = bookmark_line(mark, record)
-            self.state.frame = -1  # drawn anew, with the highlight
             if landmark is not None:
                 self.selection.id = landmark
                 self.gui.show_landmark(self.selection.history(self.state))
@@ -257,7 +256,7 @@ class Viewer:
             self.reader.close()
             self.reader = FrameReader(state.sequence)
             self.player.ahead = self.reader.ahead
-            self.selection.id, self.highlight = None, None
+            self.selection.id, self.bookmarked = None, None
             self.gui.show_state(state, session.layers, self.layers)
             self.set_meta(session.title, session.description)
             self.gui.show_landmark(None)
