@@ -42,8 +42,16 @@ from app.demo import demo_sequence  # noqa: E402
 from app.state import AppState  # noqa: E402
 from app.viewer import serve  # noqa: E402
 
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
 
 # Runs in the page: on every animation frame, what it shows (the frame number of the status line, the
 # RGB image's source once loaded, the camera node's position in the scene tree); a change is a new frame.
@@ -70,10 +78,26 @@ SAMPLER = """() => {
 }"""
 
 RESET = "() => { const pb = window.__pb; pb.ticks = 0; pb.frames = []; pb.images = 0; pb.cams = 0; pb.t0 = performance.now(); }"
-READ = "() => { const pb = window.__pb; return {ticks: pb.ticks, frames: pb.frames, images: pb.images, cams: pb.cams, " \
-       "ms: performance.now() - pb.t0}; }"
-SCENE_LAYERS = ("odometry", "estimate", "corrected", "corrections", "ground_truth", "point_cloud", "clusters", "landmarks",
-                "ellipses", "rays", "true_objects", "camera", "pinned", "corrected_map")
+READ = (
+    "() => { const pb = window.__pb; return {ticks: pb.ticks, frames: pb.frames, images: pb.images, cams: pb.cams, "
+    "ms: performance.now() - pb.t0}; }"
+)
+SCENE_LAYERS = (
+    "odometry",
+    "estimate",
+    "corrected",
+    "corrections",
+    "ground_truth",
+    "point_cloud",
+    "clusters",
+    "landmarks",
+    "ellipses",
+    "rays",
+    "true_objects",
+    "camera",
+    "pinned",
+    "corrected_map",
+)
 
 
 def load() -> str:
@@ -120,8 +144,10 @@ def server_cost(viewer, n: int, start: int, ahead: bool = False) -> str:
         calls.append(time.perf_counter() - t0)
     cpu = time.process_time() - cpu
     calls.sort()
-    return (f"show() {1000 * statistics.mean(calls):.1f} ms a frame (p90 {1000 * calls[int(0.9 * n)]:.1f}), "
-            f"{1000 * cpu / n:.1f} ms CPU a frame (the whole process)")
+    return (
+        f"show() {1000 * statistics.mean(calls):.1f} ms a frame (p90 {1000 * calls[int(0.9 * n)]:.1f}), "
+        f"{1000 * cpu / n:.1f} ms CPU a frame (the whole process)"
+    )
 
 
 def redraw_cost(viewer, n: int = 40) -> str:
@@ -141,7 +167,23 @@ def redraw_cost(viewer, n: int = 40) -> str:
     return ", ".join(out)
 
 
-def play(viewer, page, timed: Timed, speed: int, seconds: float) -> dict:
+class Socket:
+    """The page's websocket as Playwright sees it: each message the page received, when, and its size."""
+
+    def __init__(self, page) -> None:
+        self.got: list[tuple[float, int]] = []
+        page.on("websocket", lambda ws: ws.on("framereceived", self._frame))
+
+    def _frame(self, payload) -> None:
+        self.got.append((time.perf_counter(), len(payload) if payload else 0))
+
+    def rate(self, since: float, until: float) -> tuple[float, float]:
+        """Messages a second and MB a second between two times."""
+        inside = [n for t, n in self.got if since <= t <= until]
+        return len(inside) / (until - since), sum(inside) / 1e6 / (until - since)
+
+
+def play(viewer, page, timed: Timed, speed: int, seconds: float, socket: Socket) -> dict:
     gui = viewer.gui
     gui.play.value = False
     time.sleep(0.3)
@@ -155,24 +197,38 @@ def play(viewer, page, timed: Timed, speed: int, seconds: float) -> dict:
     time.sleep(seconds)
     gui.play.value = False
     took = time.perf_counter() - t0
+    messages, megabytes = socket.rate(t0, t0 + took)
     reached = getattr(viewer.player, "rate", None)  # the player's own figure, where it has one
     server_frames, last = viewer.redraws - redraws, viewer.state.frame
     time.sleep(0.5)
     got = page.evaluate(READ)
     shown = [f for t, f in got["frames"] if t - got["frames"][0][0] <= 1000 * seconds] if got["frames"] else []
-    return {"speed": speed, "seconds": took, "server": server_frames / took, "advanced": last / took,
-            "page": len(set(shown)) / seconds, "images": got["images"] / seconds, "cams": got["cams"] / seconds,
-            "raf": 1000 * got["ticks"] / got["ms"], "reached": reached,
-            "show_ms": 1000 * statistics.mean(timed.calls) if timed.calls else float("nan"),
-            "show_p90": 1000 * sorted(timed.calls)[int(0.9 * len(timed.calls))] if timed.calls else float("nan")}
+    return {
+        "speed": speed,
+        "seconds": took,
+        "server": server_frames / took,
+        "advanced": last / took,
+        "page": len(set(shown)) / seconds,
+        "images": got["images"] / seconds,
+        "cams": got["cams"] / seconds,
+        "raf": 1000 * got["ticks"] / got["ms"],
+        "reached": reached,
+        "messages": messages,
+        "mb": megabytes,
+        "show_ms": 1000 * statistics.mean(timed.calls) if timed.calls else float("nan"),
+        "show_p90": 1000 * sorted(timed.calls)[int(0.9 * len(timed.calls))] if timed.calls else float("nan"),
+    }
 
 
 def line(r: dict) -> str:
-    reached = "n/a" if r["reached"] is None else f"{r['reached']:.1f}"
-    return (f"  speed {r['speed']:>2}: page drew {r['page']:5.1f} distinct frames/s (RGB images {r['images']:.1f}/s, "
-            f"3-D camera {r['cams']:.1f}/s); server showed {r['server']:.1f}/s, show() {r['show_ms']:.1f} ms "
-            f"(p90 {r['show_p90']:.1f}); frame number moved {r['advanced']:.1f}/s; player reports {reached}; "
-            f"page animation frames {r['raf']:.0f}/s; load {load()}")
+    reached = "n/a" if r["reached"] is None else f"{r['reached'].shown:.1f}"
+    return (
+        f"  speed {r['speed']:>2}: page drew {r['page']:5.1f} distinct frames/s (RGB images {r['images']:.1f}/s, "
+        f"3-D camera {r['cams']:.1f}/s); server showed {r['server']:.1f}/s, show() {r['show_ms']:.1f} ms "
+        f"(p90 {r['show_p90']:.1f}); frame number moved {r['advanced']:.1f}/s; player reports {reached}; "
+        f"websocket {r['messages']:.1f} messages/s, {r['mb']:.2f} MB/s; page animation frames {r['raf']:.0f}/s; "
+        f"load {load()}"
+    )
 
 
 def main() -> None:
@@ -199,6 +255,7 @@ def main() -> None:
         browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
         stack.callback(browser.close)
         page = browser.new_page(viewport={"width": 1400, "height": 900})
+        socket = Socket(page)
         page.goto(viewer.url)
         page.locator("strong", has_text="frame ").first.wait_for(timeout=120_000)
         page.evaluate(SAMPLER)
@@ -207,18 +264,20 @@ def main() -> None:
         timed = Timed(viewer)
         print(f"(ii) playing for {args.seconds:g} s from frame 0, every layer as the app opens")
         for speed in speeds:
-            print(line(play(viewer, page, timed, speed, args.seconds)), flush=True)
+            print(line(play(viewer, page, timed, speed, args.seconds, socket)), flush=True)
         print("(iii) what limits it")
         page.evaluate(RESET)
         time.sleep(3.0)
         idle = page.evaluate(READ)
-        print(f"  nothing playing, the scene drawn: the page's animation frames {1000 * idle['ticks'] / idle['ms']:.0f}/s "
-              f"(software WebGL)")
+        print(
+            f"  nothing playing, the scene drawn: the page's animation frames {1000 * idle['ticks'] / idle['ms']:.0f}/s "
+            f"(software WebGL)"
+        )
         for layer in SCENE_LAYERS:
             if layer in viewer.layers and viewer.layers[layer]:
                 viewer.set_layer(layer, False)
         print(f"  3-D layers off: {server_cost(viewer, 200, 100, ahead=True)}")
-        print(line(play(viewer, page, timed, max(speeds), args.seconds)), flush=True)
+        print(line(play(viewer, page, timed, max(speeds), args.seconds, socket)), flush=True)
 
 
 if __name__ == "__main__":

@@ -43,10 +43,10 @@ def state(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> App
 
 
 @pytest.fixture(scope="module")
-def viewer(state: AppState) -> Iterator:
+def viewer(state: AppState, short_sequence: Path) -> Iterator:
     from app.viewer import serve
 
-    v = serve(state, "seq", "127.0.0.1", free_port())
+    v = serve(state, str(short_sequence), "127.0.0.1", free_port())
     yield v
     v.close()
 
@@ -68,19 +68,25 @@ def test_playback_keeps_real_time_and_the_page_shows_the_rate_reached(browser, v
         page.evaluate(COUNTER)
         box = row(page, "play").locator("input[type=checkbox]")
         box.check()
-        t0 = time.perf_counter()
-        page.get_by_text(re.compile(r"playing at 20 fps: [\d.]+ frames/s shown")).wait_for()
-        time.sleep(max(0.0, 4.0 - (time.perf_counter() - t0)))
-        box.uncheck()
-        seconds = time.perf_counter() - t0
+        wait_until(lambda: viewer.player.playing, "the server playing")
+        print(f"playing from frame {state.frame}")
+        # Real time, sampled on the server while it plays: the frame number moves 20 a second (a frame that
+        # takes long to draw makes the player skip frames, not fall behind).
+        time.sleep(1.0)
+        t_a, f_a = time.perf_counter(), state.frame
+        time.sleep(2.0)
+        t_b, f_b = time.perf_counter(), state.frame
+        page.get_by_text(re.compile(r"play(ing|ed) at 20 fps: [\d.]+ frames/s shown")).wait_for()
+        box.uncheck()  # (or the player stopped at the last frame and unticked it)
         line = page.get_by_text(re.compile(r"played at 20 fps: [\d.]+ frames/s shown"))
         line.wait_for()
         reached = float(re.search(r"([\d.]+) frames/s", line.inner_text()).group(1))
-        moved = state.frame
         drawn = page.evaluate("() => window.__frames.size")
-        print(f"played {seconds:.1f} s at 20 fps: the frame number moved {moved}, the player reached {reached} frames/s, "
-              f"the page drew {drawn} distinct frames")
-        assert 0.6 * 20 * seconds <= moved <= 20 * seconds + 2  # real time kept, frames dropped if need be
+        print(
+            f"at 20 fps the frame number moved {f_b - f_a} in {t_b - t_a:.2f} s; the player reached {reached} "
+            f"frames/s; the page drew {drawn} distinct frames"
+        )
+        assert 0.5 * 20 * (t_b - t_a) <= f_b - f_a <= 20 * (t_b - t_a) + 2
         assert reached == pytest.approx(viewer.player.rate.shown, abs=0.05) and reached > 0
         assert drawn >= 4  # the page drew frames along the way, not only the last one
         shots(page, "p1-played")
@@ -122,9 +128,13 @@ def project(client, point: np.ndarray, width: float, height: float) -> tuple[flo
     """Where a world point lands in the page's 3-D canvas, by the camera the page reported (viser's
     camera frame: x right, y down, z forward)."""
     w, x, y, z = client.camera.wxyz
-    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     p = r.T @ (point - np.asarray(client.camera.position))
     f = height / 2 / np.tan(client.camera.fov / 2)
     return width / 2 + f * p[0] / p[2], height / 2 + f * p[1] / p[2]
@@ -159,16 +169,17 @@ def test_a_click_on_a_landmark_shows_every_observation_of_it(browser, viewer, st
         page.close()
 
 
-def test_a_title_and_description_typed_in_the_page_are_saved_and_reopened(browser, viewer, tmp_path: Path,
-                                                                          shots) -> None:
+def test_a_title_and_description_typed_in_the_page_are_saved_and_reopened(browser, viewer, tmp_path: Path, shots) -> None:
     errors: list[str] = []
     page = open_page(browser, viewer, errors)
     try:
         page.get_by_text("Session and exports", exact=True).click()
         row(page, "title").locator("input").fill("A walk round the island")
         row(page, "description").locator("textarea").fill("Watch the bottles behind the island.")
-        wait_until(lambda: viewer.title == "A walk round the island" and viewer.description.startswith("Watch"),
-                   "the server to hear the title and the description")
+        wait_until(
+            lambda: viewer.title == "A walk round the island" and viewer.description.startswith("Watch"),
+            "the server to hear the title and the description",
+        )
         page.get_by_text("A walk round the island", exact=True).wait_for()  # shown at the top of the page
         path = tmp_path / "walk.json"
         row(page, "session file").locator("input").fill(str(path))

@@ -26,8 +26,13 @@ class LatestWorker(Generic[T]):
     job runs replace one another, and one that `stale(value)` says is already in force is dropped. A job
     that raises goes to `failed(error)` (and its traceback to stderr), and the thread goes on."""
 
-    def __init__(self, name: str, job: Callable[[T], None], failed: Callable[[Exception], None],
-                 stale: Callable[[T], bool] = lambda _: False) -> None:
+    def __init__(
+        self,
+        name: str,
+        job: Callable[[T], None],
+        failed: Callable[[Exception], None],
+        stale: Callable[[T], bool] = lambda _: False,
+    ) -> None:
         self.job, self.failed, self.stale = job, failed, stale
         self._pending: T | None = None
         self._wake = threading.Event()
@@ -82,8 +87,14 @@ class Player:
     GAP = 0.003  # seconds left free after a frame at least, for the server to send it (a frame is sent
     # between the viewer's atomic updates: drawn back to back, none would leave)
 
-    def __init__(self, show: Callable[[int], bool], frame: Callable[[], int], fps: Callable[[], float],
-                 report: Callable[[PlayRate], None] = lambda _: None, ahead: Callable[[int], None] = lambda _: None) -> None:
+    def __init__(
+        self,
+        show: Callable[[int], bool],
+        frame: Callable[[], int],
+        fps: Callable[[], float],
+        report: Callable[[PlayRate], None] = lambda _: None,
+        ahead: Callable[[int], None] = lambda _: None,
+    ) -> None:
         self.show, self.frame, self.fps, self.report, self.ahead = show, frame, fps, report, ahead
         self.playing = False
         self.rate = PlayRate(0.0, 0.0, 0.0, False)
@@ -138,8 +149,9 @@ class Player:
         now = time.perf_counter()
         for times in (self._shown, self._dropped):
             self._count(times, now, 0)
-        self.rate = PlayRate(max(float(self.fps()), 0.1), len(self._shown) / self.WINDOW,
-                             len(self._dropped) / self.WINDOW, playing)
+        self.rate = PlayRate(
+            max(float(self.fps()), 0.1), len(self._shown) / self.WINDOW, len(self._dropped) / self.WINDOW, playing
+        )
         self.report(self.rate)
 
 
@@ -156,6 +168,7 @@ class FrameReader:
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="frame-reader") if sequence.concurrent_reads else None
         self._pending: OrderedDict[int, Future] = OrderedDict()
         self._lock = threading.Lock()
+        self._closed = False  # the player may ask for a frame while the viewer closes
 
     def _decode(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         frame = self.sequence.frame(i)
@@ -165,7 +178,7 @@ class FrameReader:
         if self._pool is None or not 0 <= i < len(self.sequence):
             return
         with self._lock:
-            if i not in self._pending:
+            if i not in self._pending and not self._closed:
                 self._pending[i] = self._pool.submit(self._decode, i)
                 while len(self._pending) > self.KEEP:
                     self._pending.popitem(last=False)[1].cancel()
@@ -178,6 +191,8 @@ class FrameReader:
         return future.result()
 
     def close(self) -> None:
+        with self._lock:
+            self._closed = True
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
 
