@@ -15,8 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser.uplot as uplot
 
-from app.style import TRAJECTORY_COLOURS
-from app.viewer.panels import hex_colour
+from app.style import TRAJECTORY_COLOURS, hex_colour
 from slam.core.progress import Progress
 from slam.sweep import PARAMETERS, Sweep, parse_range, sweep_over, values_of
 
