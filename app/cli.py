@@ -76,8 +76,12 @@ def main(argv: list[str] | None = None) -> int:
             # The program's end: whatever the command did is done (an output complete, or removed), so a
             # signal landing while the interpreter shuts down (seconds, with torch and open3d) changes
             # nothing and must not end it with 130 or 143 and no word.
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            # Ignored, not blocked: the interpreter's shutdown puts a Python handler back to the default
+            # action, and other threads take what one thread blocks. A SIGTERM while this is set does
+            # nothing (the flag), a SIGINT is caught by `program`.
+            Terminated.finished = True
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         elif previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
@@ -87,6 +91,7 @@ class Terminated(KeyboardInterrupt):
     action would end the process where it stands and leave the temporary folder behind)."""
 
     received = False  # set by the handler, whatever becomes of the exception
+    finished = False  # the command is done (its output complete or removed): a SIGTERM changes nothing
 
 
 def _terminate_as_interrupt():
@@ -97,11 +102,24 @@ def _terminate_as_interrupt():
         return None
 
     def raise_terminated(signum, frame):
+        if Terminated.finished:
+            return
         Terminated.received = True
         raise Terminated
 
     return signal.signal(signal.SIGTERM, raise_terminated)
 
 
+def program() -> int:
+    """main() as the program: a signal landing in the instants between its clean-up and the end (after
+    its own handlers are done with) is dealt with as main deals with one."""
+    try:
+        return main()
+    except KeyboardInterrupt:
+        from slam.io.outputs import completed_outputs
+
+        return 0 if completed_outputs else 130
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(program())

@@ -189,7 +189,7 @@ def test_a_signal_after_wrote_leaves_rc_0(small_run: dict[str, Path], tmp_path: 
     while, with torch and open3d loaded) must not end the command with 130 or 143 and no word."""
     out = tmp_path / ("run" if command == "run" else "corrected.txt")
     argv = (["run", str(small_run["seq"]), "--out", str(out), "--cache-dir", str(small_run["cache"])] if command == "run"
-            else ["correct", str(small_run["run"]), "--out", str(out)])
+            else ["correct", str(small_run["run"]), "--out", str(out), "--force"])
     p = _popen(*argv)
     for line in p.stdout:
         if "wrote " in line:
