@@ -5,6 +5,8 @@
 - threshold-tuning.json: starts with a too-loose association threshold (2 m) that merges
   neighbouring objects; bookmarks where a 1 m threshold associates differently;
 - tum-pioneer-template.json: a template for a real freiburg2 pioneer sequence (edit "sequence");
+- association-threshold.json: a too-tight (0.1 m) and a too-loose (4 m) threshold scored against the
+  simulator's truth: bookmarks on the first splits it opens with, and on the frames where 4 m merges;
 - lstm-correction.json: a paper-preset demo drive (seed 7007, none the shipped model trained or
   validated on) with the shipped paper-room model, bookmarking where the correction helps most.
 
@@ -80,7 +82,47 @@ def main() -> None:
                                    "in for the wheel odometry the folders lack, and the ATE is after SE(2) alignment.")
     _write(template, "tum-pioneer-template.json")
 
+    _write(association_threshold(), "association-threshold.json")
     _write(lstm_correction(), "lstm-correction.json")
+
+
+def _scored(state: AppState, threshold: float) -> tuple[str, list]:
+    """The state re-solved at `threshold`: its figures in a sentence, and its wrong decisions."""
+    state.retune(replace(state.tuning, threshold=threshold))
+    found = state.findings()
+    sc = found.score
+    said = (f"at {threshold:g} m: mean ATE {state.mean_ate(state.solution.trajectory):.3f} m, "
+            f"{len(state.solution.landmarks)} landmarks, {sc.merges} merges, {sc.splits} splits, "
+            f"match precision {sc.precision:.2f}, recall {sc.recall:.2f}")
+    return said, [d for d in found.decisions if d.wrong]
+
+
+def association_threshold(keep: int = 4) -> Session:
+    """Too tight, then too loose, each decision scored against the truth (slam.eval.association)."""
+    state = AppState.open(demo_sequence(**DEMO))
+    loose, merges = _scored(state, 4.0)
+    good, _ = _scored(state, 1.0)
+    tight, splits = _scored(state, 0.1)  # the state the session opens with
+    first_splits = [d for k, d in enumerate(splits) if k == 0 or d.frame > splits[k - 1].frame + 30][:keep]
+    first_merges = [d for k, d in enumerate(merges) if d.kind == "merge" and (k == 0 or d.frame > merges[k - 1].frame + 30)]
+    state.bookmarks = [Bookmark(d.frame, f"0.1 m splits here: object {d.truth} (detection {d.detection}, highlighted) "
+                                f"already has landmark #{d.home}, but its centroid fell more than 0.1 m from it, so "
+                                f"a new landmark #{d.landmark} was made for the same object", d.detection)
+                       for d in first_splits]
+    state.bookmarks += [Bookmark(d.frame, f"set the threshold to 4 m, then look here: object {d.truth} is matched to "
+                                 f"the landmark of object {d.owner} (a merge; the row is marked in the frame table)",
+                                 d.detection) for d in first_merges[:keep]]
+    state.bookmarks.sort(key=lambda b: b.frame)
+    state.frame = first_splits[0].frame if first_splits else 0
+    return session_of(state, {"demo": DEMO}, layers={"true_objects": True},
+                      title="Too tight, too loose: the association threshold against the truth",
+                      description=f"Opens at a 0.1 m threshold. The simulator knows each cluster's true object, so "
+                                  f"every association is scored: a split makes a second landmark for an object, a merge "
+                                  f"matches an object to another's landmark. {tight[0].upper()}{tight[1:]}; {good}; "
+                                  f"{loose}. 'Next wrong association' steps through the splits (cyan rays and boxes); the "
+                                  "bookmarks name the objects. Open 'Sweep', sweep the threshold from 0.05 to 4 m and "
+                                  "look at the curves: splits fall and merges rise as it grows. 'Use the best' sets the "
+                                  "slider; then set 4 m and visit the merge bookmarks.")
 
 
 CORRECTION_DEMO = {"frames": 900, "seed": 7007, "trajectory": "random", "preset": "paper"}
