@@ -339,13 +339,13 @@ class ViewerGui:
 
     def show_meta(self, title: str, description: str) -> None:
         self.meta.content = panels.meta_text(title, description)
-        with self._syncing():
+        with self.syncing_widgets():
             self.title.value, self.description.value = title, description
 
     def show_landmark(self, h: LandmarkHistory | None, unknown: int | None = None) -> None:
         self.landmark_text.content = panels.landmark_text(h, unknown)
         self.landmark_plot.data = panels.landmark_plot_data(h)
-        with self._syncing():
+        with self.syncing_widgets():
             self.landmark_number.value = -1 if h is None else h.landmark.id
 
     def show_export(self, what: str | None, share: float = 0.0) -> None:
