@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -133,8 +134,9 @@ def rgb_digest(page) -> str:
     raise AssertionError("could not read the RGB image's data")
 
 
-# The ATE plot's uPlot chart (its x axis is the frame; the Sweep panel's plots are the value's).
-ATE_CHART = "Object.values(window.__viserTestpoints.uplots).map(u => u.chart).find(c => c.series[0].label === 'frame')"
+# The ATE plot's uPlot chart: the one with a SLAM curve (the Sweep panel's and the landmark's plots have none).
+ATE_CHART = ("Object.values(window.__viserTestpoints.uplots).map(u => u.chart)"
+             ".find(c => c.series.some(s => s.label === 'SLAM'))")
 
 
 def wait_until(condition: Callable[[], bool], what: str, timeout: float = 60.0) -> None:
@@ -240,7 +242,13 @@ def test_threshold_number_input_re_solves(browser, viewer, app_state: AppState, 
         redraws = viewer.redraws
         type_number(page, "association threshold (m)", 0.05)
         wait_until(lambda: tuning_done(viewer, app_state, redraws, threshold=0.05), "the re-solve at 0.05 m")
-        assert not np.allclose(trajectory, app_state.solution.trajectory)
+        # The page's answer is slamscope run's at 0.05 m (on this short loop the same associations as 1 m's).
+        from slam.backend.solve import solve
+
+        at = replace(app_state.settings.association, threshold=0.05)
+        assert np.allclose(solve(app_state.frontend, at, app_state.settings.backend).trajectory,
+                           app_state.solution.trajectory, atol=1e-6, rtol=0)
+        assert trajectory.shape == app_state.solution.trajectory.shape
         table = page.locator("table").filter(has_text="mean ATE")
         table.wait_for()
         text = table.inner_text()

@@ -21,7 +21,7 @@ import app.viewer.drawing as drawing
 import app.viewer.panels as panels
 from app.navigator import next_frame
 from app.state import AppState
-from app.viewer.scene import FrameView
+from app.viewer.frame_view import FrameView
 from slam.core.geometry import matrix_to_quat, quat_to_matrix
 from slam.core.progress import SILENT
 from slam.core.trajectory import TumTrajectory

@@ -21,8 +21,8 @@ from test_exact import same
 
 from app.demo import DemoSimulation, demo_settings
 from app.starting import Start
+from app.viewer.frame_view import FrameView
 from app.viewer.panels import ate_summary, status_line
-from app.viewer.scene import FrameView
 from slam.backend.solve import solve
 from slam.core.progress import SILENT
 from slam.io.sources import open_sequence

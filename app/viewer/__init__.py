@@ -2,6 +2,7 @@
 the server (`Viewer`, the actions), the GUI, the scene (one draw function per layer), the panels'
 texts, the workers (re-solve, player) and the drawing helpers."""
 
-from app.viewer.server import Viewer, open_server, serve, server_url
+from app.viewer.server import Viewer, serve
+from app.viewer.serving import open_server, server_url
 
 __all__ = ["Viewer", "open_server", "serve", "server_url"]

@@ -19,6 +19,7 @@ from slam.io.runfolder import Run
 if TYPE_CHECKING:
     from app.state import AppState
     from app.viewer.gui import ViewerGui
+    from app.viewer.reach import Reach
 
 
 def run_of_state(state: AppState) -> Run:
@@ -36,12 +37,22 @@ class PageExports:
     for it). `lock` is the viewer's: the run is taken under it, and an export of a sequence that may not
     be read beside the drawing (one reader: an archive, a bag) holds it while it reads."""
 
-    def __init__(self, lock: threading.RLock, state: Callable[[], AppState], gui: ViewerGui) -> None:
-        self.lock, self.state, self.gui = lock, state, gui
+    def __init__(self, lock: threading.RLock, state: Callable[[], AppState], gui: ViewerGui, reach: Reach) -> None:
+        self.lock, self.state, self.gui, self.reach = lock, state, gui, reach
         self.cancel = threading.Event()  # asks the running export to stop
         self.worker: LatestWorker[Callable[[], None]] = LatestWorker("export", lambda job: job(), self._failed)
 
+    def _reached(self, path: Path, what: str) -> Path | None:
+        """`path` if it lies under the page's folders (app.viewer.reach), else None, said in the page."""
+        try:
+            return self.reach.path(path, what)
+        except InputError as e:
+            self.gui.file_status.content = f"**not written:** {e}"
+            return None
+
     def rerun(self, path: Path) -> None:
+        if (path := self._reached(path, "rerun file")) is None:
+            return
         with self.lock:
             state = self.state()
             run = run_of_state(state)
@@ -51,6 +62,8 @@ class PageExports:
     def map(self, path: Path) -> None:
         """The map along the corrected trajectory where there is a model, else the estimate, as `export-map`
         writes it; the clouds' distances to the ground truth's go to the corrected map's panel."""
+        if (path := self._reached(path, "map folder")) is None:
+            return
         with self.lock:
             state = self.state()
             run = run_of_state(state)

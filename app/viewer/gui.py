@@ -15,7 +15,8 @@ import app.viewer.drawing as drawing
 import app.viewer.panels as panels
 from app.state import AppState
 from app.tuning import Tuning
-from app.viewer.scene import LAYERS, FrameView
+from app.viewer.frame_view import FrameView
+from app.viewer.scene import LAYERS
 from app.viewer.views import VIEWS
 
 if TYPE_CHECKING:

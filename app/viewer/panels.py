@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from app.inspection import LandmarkHistory
     from app.state import AppState, Bookmark
     from app.tuning import Change
-    from app.viewer.scene import FrameView
+    from app.viewer.frame_view import FrameView
     from app.viewer.workers import PlayRate
     from slam.core.types import FrameRecord
 

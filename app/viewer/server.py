@@ -23,14 +23,16 @@ import viser
 
 from app.inspection import Selection, landmark_of
 from app.navigator import next_frame
-from app.session import Session, read_session, session_of, write_session
 from app.state import AppState, Bookmark
 from app.tuning import Change, Tuning
 from app.viewer.exporting import PageExports
+from app.viewer.frame_view import FrameView
 from app.viewer.gui import NAVIGATION, ViewerGui
 from app.viewer.panels import bookmark_line, correction_line
 from app.viewer.reach import Reach
-from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, FrameView, Scene
+from app.viewer.scene import LAYERS, OFF_BY_DEFAULT, Scene
+from app.viewer.serving import open_server, server_url, session_meta
+from app.viewer.session_files import SessionFiles
 from app.viewer.sweep_panel import SweepPanel
 from app.viewer.views import follow, picked, top_down
 from app.viewer.workers import FrameReader, LatestWorker, Player, Superseded
@@ -40,7 +42,7 @@ from slam.core.sequence import Sequence
 from slam.core.types import FrontEnd, Solution
 
 
-class Viewer:
+class Viewer(SessionFiles):
     def __init__(self, state: AppState, source: str | dict, host: str = "127.0.0.1", port: int = 8080,
                  session_file: Path | None = None, layers: dict | None = None,
                  server: viser.ViserServer | None = None, reach: Reach | None = None) -> None:
@@ -66,7 +68,7 @@ class Viewer:
                              lambda rate: self.gui.show_rate(rate), self.reader.ahead)
         self.gui = ViewerGui(self.server, state, self.layers, session_file, self, self.title, self.description)
         self.sweep = SweepPanel(self.server.gui, lambda: self.state, list(self.gui.sliders), self.set_value)
-        self.exports = PageExports(self.lock, lambda: self.state, self.gui)
+        self.exports = PageExports(self.lock, lambda: self.state, self.gui, self.reach)
         with self.server.atomic():
             self.scene.draw_static(state)
         self.show(state.frame)
@@ -283,68 +285,11 @@ class Viewer:
             self.state.set_model("none")
             self.gui.model_status.content = f"**{e}**"
 
-    def save_session(self, path: Path) -> Session | None:
-        try:
-            path = self.reach.path(path, "session file")
-            with self.lock:
-                session = session_of(self.state, self.source, self.layers, self.title, self.description)
-                write_session(session, path)
-        except (InputError, OSError) as e:
-            self.gui.file_status.content = f"**not saved:** {e}"
-            return None
-        self.gui.file_status.content = f"saved {path}"
-        return session
-
-    def open_session(self, path: Path) -> Session | None:
-        """Reopen a saved session in this server: its sequence, parameters, model, bookmarks, frame, title
-        and description."""
-        from app.session import open_session
-
-        self.gui.file_status.content = f"_opening {path}…_"
-        try:
-            path = self.reach.path(path, "session file")
-            state, session = open_session(path, cache_dir=self.state.cache_dir)
-        except (InputError, OSError) as e:
-            self.gui.file_status.content = f"**not opened:** {e}"
-            return None
-        with self.lock:
-            self.state, self.source, self.session_file = state, session.sequence, path
-            self.reader.close()
-            self.reader = FrameReader(state.sequence)
-            self.player.ahead = self.reader.ahead
-            self.selection.id, self.bookmarked = None, None
-            self.gui.show_state(state, session.layers, self.layers)
-            self.set_meta(session.title, session.description)
-            self.gui.show_landmark(None)
-            self.scene.clear_labels()
-            with self.server.atomic():
-                self.scene.draw_static(state)
-            self.gui.show_bookmarks(state)
-            self.gui.show_ate(state)
-            self.gui.tuning_status.content = ""
-            self.show(state.frame, force=True)
-        self._update_correction()
-        self._prepare_live()
-        self.gui.file_status.content = f"opened {path}"
-        return session
-
     def export_rerun(self, path: Path) -> None:
-        reached = self._reached(path, "rerun file")
-        if reached is not None:
-            self.exports.rerun(reached)
+        self.exports.rerun(path)
 
     def export_map(self, path: Path) -> None:
-        reached = self._reached(path, "map folder")
-        if reached is not None:
-            self.exports.map(reached)
-
-    def _reached(self, path: Path, what: str) -> Path | None:
-        """`path` if it lies under the page's folders (app.viewer.reach), else None, said in the page."""
-        try:
-            return self.reach.path(path, what)
-        except InputError as e:
-            self.gui.file_status.content = f"**not written:** {e}"
-            return None
+        self.exports.map(path)
 
     def cancel_export(self) -> None:
         self.exports.cancel.set()
@@ -421,21 +366,6 @@ class Viewer:
             threading.Thread(target=self.state.live_frontend().prepare, daemon=True, name="live-front-end").start()
 
 
-def open_server(host: str, port: int) -> viser.ViserServer:
-    """The viser server the viewer draws on (made before the viewer where the page is to answer while the
-    app prepares: `slamscope app`)."""
-    server = viser.ViserServer(host=host, port=port, label="slamscope", verbose=False)
-    server.scene.set_up_direction("+z")
-    return server
-
-
-def server_url(server: viser.ViserServer) -> str:
-    """The address to open on this machine (loopback for a server on every interface; an IPv6 address
-    in brackets)."""
-    host = {"0.0.0.0": "127.0.0.1", "": "127.0.0.1", "::": "::1"}.get(server.get_host(), server.get_host())
-    return f"http://{f'[{host}]' if ':' in host else host}:{server.get_port()}"
-
-
 def serve(state: AppState, source: str | dict, host: str, port: int, session_file: Path | None = None,
           layers: dict | None = None, server: viser.ViserServer | None = None, reach: Reach | None = None) -> Viewer:
     viewer = Viewer(state, source, host, port, session_file, layers, server, reach)
@@ -443,14 +373,3 @@ def serve(state: AppState, source: str | dict, host: str, port: int, session_fil
     viewer.gui.show_bookmarks(state)
     viewer._update_correction()
     return viewer
-
-
-def session_meta(session_file: Path | None) -> tuple[str, str]:
-    """A session file's title and description ("" and "" for none, or one that cannot be read)."""
-    if session_file is None:
-        return "", ""
-    try:
-        session = read_session(session_file)
-    except InputError:
-        return "", ""
-    return session.title, session.description
