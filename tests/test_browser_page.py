@@ -43,10 +43,12 @@ def state(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> App
 
 
 @pytest.fixture(scope="module")
-def viewer(state: AppState, short_sequence: Path) -> Iterator:
+def viewer(state: AppState, short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator:
     from app.viewer import serve
+    from app.viewer.reach import Reach
 
-    v = serve(state, str(short_sequence), "127.0.0.1", free_port())
+    # The page may write under the tests' temporary folders (app.viewer.reach: else only the working folder).
+    v = serve(state, str(short_sequence), "127.0.0.1", free_port(), reach=Reach.of(tmp_path_factory.getbasetemp()))
     yield v
     v.close()
 

@@ -29,10 +29,12 @@ def state(short_sequence: Path, tmp_path_factory: pytest.TempPathFactory) -> App
 
 
 @pytest.fixture()
-def viewer(state: AppState) -> Iterator:
+def viewer(state: AppState, tmp_path_factory: pytest.TempPathFactory) -> Iterator:
     from app.viewer import serve
+    from app.viewer.reach import Reach
 
-    v = serve(state, "seq", "127.0.0.1", free_port())
+    # The page may write under the tests' temporary folders (app.viewer.reach: else only the working folder).
+    v = serve(state, "seq", "127.0.0.1", free_port(), reach=Reach.of(tmp_path_factory.getbasetemp()))
     yield v
     v.close()
     state.frame = 0
@@ -202,7 +204,9 @@ def test_saving_a_shipped_session_from_the_page_keeps_every_field(name: str, tmp
     path = SESSIONS / name
     shipped = json.loads(path.read_text())
     state, session = open_session(path)
-    viewer = serve(state, session.sequence, "127.0.0.1", free_port(), path, session.layers)
+    from app.viewer.reach import Reach
+
+    viewer = serve(state, session.sequence, "127.0.0.1", free_port(), path, session.layers, reach=Reach.of(tmp_path))
     try:
         assert session.title and viewer.gui.meta.content.startswith(f"### {session.title}")
         assert viewer.gui.title.value == session.title and viewer.gui.description.value == session.description

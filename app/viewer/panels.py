@@ -22,6 +22,7 @@ from app.style import (
     TRAJECTORY_COLOURS,
     TRUE_OBJECT,
     UNCLUSTERED,
+    WRONG,
     hex_colour,
     label_colour,
 )
@@ -265,7 +266,8 @@ def legend(s: AppState) -> str:
                 _chip(t["online"], "online estimate (rerun recordings)")]),
             "**detections** (boxes in the image, rays in the room): " + ", ".join([
                 _chip(MATCHED, "matched a landmark"), _chip(NEW, "made a new landmark"),
-                _chip(UNCLUSTERED, "no cluster"), _chip(OBSERVED, "observed, not associated")]),
+                _chip(UNCLUSTERED, "no cluster"), _chip(OBSERVED, "observed, not associated"),
+                _chip(WRONG, "a merge or a split by the simulator's truth")]),
             "**landmarks** (discs) by label: " + (", ".join(_chip(label_colour(k), k) for k in labels) or "none yet"),
             "**clusters** of this frame, one colour each: " + " ".join(_chip(c, "") for c in PALETTE),
             "**marks**: " + ", ".join([
