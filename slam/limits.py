@@ -127,7 +127,7 @@ LIMITS: dict[str, Rule] = {
     "backend.weak_sigma_theta": SIGMA,
     "backend.max_repairs": Range(0, whole=True),
     "backend.self_calibrate": FLAG,
-    "backend.calibration_sigma": Range(1e-6, 10.0, what="a sigma on a scale in [1e-06, 10]"),
+    "backend.calibration_sigma": Range(0.0, 10.0, lo_open=True, what="a sigma above 0 (at most 10)"),
     "align": Maybe(Choice(ALIGNMENTS)),
     "detector_name": TEXT,
     "yolo.input_size": Range(32, 4096, whole=True, what="a size in pixels from 32 to 4096"),

@@ -113,7 +113,8 @@ def test_export_rerun_is_small_passes_rerun_verify_and_opens_on_its_blueprint(sh
     run_dir, metrics = short_run
     frames = metrics["frames"]
     # With a corrected trajectory (the shipped model's), as the app's export writes one.
-    corrected = slamscope("correct", str(run_dir), "--out", str(run_dir / "corrected.txt"))  # the run's own odometry
+    # (--force: the short run's robot is not the one the shipped model learned, which correct refuses otherwise)
+    corrected = slamscope("correct", str(run_dir), "--out", str(run_dir / "corrected.txt"), "--force")  # its own odometry
     assert corrected.returncode == 0, corrected.stderr
     out = tmp_path / "run.rrd"
     r = slamscope("export-rerun", str(run_dir), "--out", str(out), "--quiet")
