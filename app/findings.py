@@ -42,7 +42,9 @@ class Findings:
         return None if e is None or np.isnan(e).all() else int(np.nanargmax(e))
 
 
-def findings(sequence: Sequence, solution: Solution, alignment: str) -> Findings:
+def findings(sequence: Sequence, solution: Solution, alignment: str, reading: bool = True) -> Findings:
+    """The decisions scored against the truth, the run's warnings (`reading`: with the reading's too, which
+    sample the sequence's frames), the odometry's and the steps' errors."""
     truth = has_truth(solution.records)
     found = decisions(solution.records) if truth else []
     gt = sequence.ground_truth
@@ -53,7 +55,7 @@ def findings(sequence: Sequence, solution: Solution, alignment: str) -> Findings
             odometry = aligned_poses(odometry, *planar_alignment(odometry, gt))
         errors = position_errors(odometry[:, :2], gt[:, :2])
         steps = step_errors(solution.trajectory, gt)
-    warnings = [*reading_warnings(sequence), *solution_warnings(sequence, solution)]
+    warnings = [*(reading_warnings(sequence) if reading else []), *solution_warnings(sequence, solution)]
     return Findings(found, score(found) if truth else None, warnings, errors, odometry, steps)
 
 

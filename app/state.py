@@ -116,7 +116,7 @@ class AppState:
     _ab_cache: tuple[Solution, Pinned, dict[int, set[int]]] | None = field(init=False, default=None, repr=False)
     _corrected_map: tuple[np.ndarray, MapAlong] | None = field(init=False, default=None, repr=False)
     _change_cache: tuple[Solution, Solution, dict[int, set[int]]] | None = field(init=False, default=None, repr=False)
-    _findings: list[tuple[Solution, Findings]] = field(init=False, default_factory=list, repr=False)  # newest first
+    _findings: list[tuple[Solution, bool, Findings]] = field(init=False, default_factory=list, repr=False)  # newest first
 
     def __post_init__(self) -> None:
         if self.frontend is None:
@@ -379,11 +379,13 @@ class AppState:
         """What the page says of a solution beyond its trajectory (app.findings): the current one's by
         default; kept for the last three (the current, the one before a change, B)."""
         solution = solution or self.solution
-        for made_for, found in self._findings:
-            if made_for is solution:
+        for made_for, complete, found in self._findings:
+            if made_for is solution and complete == self.complete:
                 return found
-        found = findings(self.sequence, solution, self.alignment)
-        self._findings = [(solution, found), *self._findings[:2]]
+        # A start that goes on has not written every frame yet: the reading's warnings (which sample the
+        # sequence's frames) come once it is complete.
+        found = findings(self.sequence, solution, self.alignment, reading=self.complete)
+        self._findings = [(solution, self.complete, found), *self._findings[:2]]
         return found
 
     def clamp(self, frame: int) -> int:

@@ -266,6 +266,10 @@ class Viewer(SessionFiles):
         the texts and the frame shown are redrawn; the last growth (`exact`) settles the solution."""
         with self.lock:
             self.state.grow(frontend, solution, exact, sequence)
+            if sequence is not None and sequence is not self.reader.sequence:  # the frames moved into place
+                self.reader.close()
+                self.reader = FrameReader(sequence)
+                self.player.ahead = self.reader.ahead
             self.gui.frame_slider.max = max(1, self.state.frames - 1)
             self.gui.show_ate(self.state)
             self.show(self.state.frame, force=True)
