@@ -59,7 +59,8 @@ class SweepPanel:
             self.truth_plot = gui.add_uplot(*self._empty(3), title="association vs truth", aspect=2.0, scales=_scales(1.05))
             self.pick = gui.add_slider("pick a value", 0, 1, 1, 0, disabled=True)
             self.pick.on_update(lambda _: self._show_pick())
-            self.use = gui.add_button_group("use", ("Use this value", "Use the best"), disabled=True)
+            # (viser's button groups cannot be disabled, nor enabled later: before a sweep they do nothing)
+            self.use = gui.add_button_group("use", ("Use this value", "Use the best"))
             self.use.on_click(lambda _: self._use(self.use.value == "Use the best"))
             self.readout = gui.add_markdown("")
 
@@ -134,7 +135,7 @@ class SweepPanel:
                                   uplot.Series(label="merges / 100", stroke="#d62728", width=1.0))
         self.truth_plot.data = (x, values_of(r.rows, "association_precision"), values_of(r.rows, "association_recall"),
                                 values_of(r.rows, "merges") / 100.0)
-        self.pick.max, self.pick.disabled, self.use.disabled = max(1, len(x) - 1), False, False
+        self.pick.max, self.pick.disabled = max(1, len(x) - 1), False
         self.pick.value = int(np.argmin(np.abs(x - current)))
         self._show_pick()
 
