@@ -207,7 +207,7 @@ def test_check_output_follows_links(tmp_path: Path) -> None:
 def test_the_apps_export_and_session_save_refuse_a_foreign_file(short_sequence: Path, tmp_path: Path) -> None:
     from app.session import session_of, write_session
     from app.state import AppState
-    from app.viewer.server import export_state_rerun
+    from app.viewer.exporting import export_state_rerun
     from slam.core.errors import InputError
 
     state = AppState.open(short_sequence, cache_dir=tmp_path / "cache")

@@ -62,6 +62,9 @@ def drift_frontend(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactor
     return sequence, frontend_for(sequence, settings, tmp_path_factory.mktemp("cache")), settings
 
 
+@pytest.mark.xfail(strict=True, reason="measured not to hold: on this drift sequence self-calibrated SLAM's mean ATE is "
+                   "0.180 m against plain SLAM's 0.106 m (also at the commits that added it); see "
+                   "model/results/self-calibration (worse than SLAM on 8 of 40 trajectories, 0.60x at +5 %/+2 %)")
 def test_self_calibration_takes_the_wheels_drift_out_of_slam(drift_frontend) -> None:
     sequence, frontend, settings = drift_frontend
     truth = sequence.ground_truth

@@ -25,6 +25,7 @@ from app.viewer.frame_view import FrameView
 from app.viewer.panels import ate_summary, status_line
 from slam.backend.solve import solve
 from slam.core.progress import SILENT
+from slam.frontend.segment import BoxPoints
 from slam.io.sources import open_sequence
 from slam.live import LiveFrontEnd
 from slam.pipeline import RunSettings, frontend_for
@@ -38,7 +39,8 @@ def _inputs_equal(a, b) -> None:
     assert a.points.keys() == b.points.keys()
     for box, p in a.points.items():
         q = b.points[box]
-        assert (p is None) == (q is None) and (p is None or np.array_equal(p.points, q.points))
+        assert type(p) is type(q)  # points, or why there are none (slam.frontend.segment.Unclustered)
+        assert np.array_equal(p.points, q.points) if isinstance(p, BoxPoints) else p == q
     if a.windows is not None:
         assert a.windows.rects == b.windows.rects
         assert all(np.array_equal(x, y) for x, y in zip(a.windows.pixels, b.windows.pixels, strict=True))

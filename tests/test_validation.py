@@ -229,8 +229,8 @@ def _session(tmp_path: Path, sequence: Path, **changes) -> Path:
 
 
 @pytest.mark.parametrize("changes,needles", [
-    ({"tuning__threshold": "abc"}, ["\"threshold\"", "0.05-3.0", "'abc'"]),
-    ({"tuning__threshold": -1}, ["\"threshold\"", "0.05-3.0", "-1"]),
+    ({"tuning__threshold": "abc"}, ["\"threshold\"", "0.05-4.0", "'abc'"]),
+    ({"tuning__threshold": -1}, ["\"threshold\"", "0.05-4.0", "-1"]),
     ({"tuning__threshold": math.nan}, ["\"threshold\"", "nan"]),
     ({"tuning__miss_rate": 2}, ["\"miss_rate\"", "0.0-0.9"]),
     ({"settings__association": {"threshold": "abc"}}, ["settings.association.threshold", "a distance above 0", "'abc'"]),
