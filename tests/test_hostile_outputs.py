@@ -460,7 +460,11 @@ def test_the_page_saves_and_exports_inside_its_folder(page) -> None:
     viewer, allowed, _ = page
     assert viewer.save_session(Path("mine.json")) is not None and (allowed / "mine.json").is_file()
     assert viewer.open_session(Path("mine.json")) is not None
-    assert viewer.export_rerun(Path("sub/run.rrd")) is not None and (allowed / "sub" / "run.rrd").is_file()
+    viewer.export_rerun(Path("sub/run.rrd"))  # the page's exports run on a worker of their own (app.viewer.exporting)
+    deadline = time.monotonic() + 120
+    while not viewer.gui.file_status.content.startswith("wrote ") and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert viewer.gui.file_status.content.startswith("wrote ") and (allowed / "sub" / "run.rrd").is_file()
     shipped = REPO / "model" / "shipped" / "pioneer.pt"
     for suffix in (".pt", ".json"):
         shutil.copy(shipped.with_suffix(suffix), allowed / f"m{suffix}")
