@@ -79,7 +79,9 @@ def test_playback_keeps_real_time_and_the_page_shows_the_rate_reached(browser, v
         time.sleep(2.0)
         t_b, f_b = time.perf_counter(), state.frame
         page.get_by_text(re.compile(r"play(ing|ed) at 20 fps: [\d.]+ frames/s shown")).wait_for()
-        box.uncheck()  # (or the player stopped at the last frame and unticked it)
+        # Stopped as the page's tick does (a click here can race the player's own untick at the last frame).
+        viewer.gui.play.value = False
+        viewer.set_playing(False)
         line = page.get_by_text(re.compile(r"played at 20 fps: [\d.]+ frames/s shown"))
         line.wait_for()
         reached = float(re.search(r"([\d.]+) frames/s", line.inner_text()).group(1))
