@@ -1,0 +1,194 @@
+"""Issue 19 §2's table: SLAM's self-calibration of the wheels (slam.backend.calibration, `run
+--self-calibrate`) on 5 robots (wheel errors) x 8 new trajectories each, beside plain SLAM, the
+shipped paper-room model's correction of the plain SLAM (forced onto the robots it did not learn:
+the point is what it does there), the calibration of its inputs (model.scoring's "calibration of
+its inputs": the shipped model's motion-calibration base, gain 0) and the shipped model applied on
+top of the self-calibrated SLAM. Each trajectory is simulated and its front-end run once; the
+self-calibrated and the plain SLAM are two back-end solves of that front-end (`slamscope dataset
+--self-calibrate --plain-out`). Mean ATE from the shipped model's window end (pose 29), as
+`slamscope score`. Nothing is tuned: the goals are checked and stated as they come out.
+
+Usage: .venv/bin/python scripts/self_calibration_table.py WORK_DIR OUT_DIR [--frames 900] [--count 8]
+(e.g. /tmp/selfcal model/results/self-calibration; WORK_DIR keeps the datasets, robot by robot: a
+second call scores those already made instead of simulating them again)
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+# (name, wheelbase error, wheel radius error): the paper preset's own wheels (slam.presets.PAPER_ODOMETRY) and four others.
+ROBOTS = (("paper wheels +10 %/+5 %", 0.10, 0.05), ("+5 %/+2 %", 0.05, 0.02), ("signs flipped -10 %/-5 %", -0.10, -0.05),
+          ("no wheel error 0/0", 0.0, 0.0), ("+10 %/-5 %", 0.10, -0.05))
+# Seeds 8000 + 100 k + j for robot k's trajectory j: none used elsewhere (the shipped model's 1000-1071, pioneer's
+# 2000-2023, office's 3000-3007, the new seeds 5000-5011 and 6000-6023, the demo drive 7007).
+SEED = 8000
+SLAM, SELF = "SLAM", "self-calibrated SLAM"
+LSTM, CALIBRATION = "shipped LSTM on SLAM", "trained calibration on SLAM"
+LSTM_SELF, CALIBRATION_SELF = "shipped LSTM on self-calibrated SLAM", "trained calibration on self-calibrated SLAM"
+METHODS = (SLAM, SELF, LSTM, CALIBRATION, LSTM_SELF, CALIBRATION_SELF)
+
+
+def make_datasets(work: Path, k: int, frames: int, count: int) -> tuple[Path, Path, float | None]:
+    """Robot k's self-calibrated and plain datasets in `work` (made unless there), and the seconds it took."""
+    from model.dataset import build_dataset
+
+    name, wheelbase, radius = ROBOTS[k]
+    selfcal, plain = work / f"robot{k}-self", work / f"robot{k}-plain"
+    if (selfcal / "dataset.json").is_file() and (plain / "dataset.json").is_file():
+        return selfcal, plain, None
+    print(f"robot {k} ({name}): {count} trajectories of {frames} frames, seeds {SEED + 100 * k}-{SEED + 100 * k + count - 1}",
+          flush=True)
+    began = time.perf_counter()
+    build_dataset(selfcal, "paper-room", count, frames, SEED + 100 * k, trajectory="mixed", workers=1,
+                  odometry_errors=(wheelbase, radius), preset="paper", self_calibrate=True, plain_out=plain)
+    return selfcal, plain, time.perf_counter() - began
+
+
+def score_robot(k: int, selfcal: list, plain: list, shipped, calibration) -> list[dict]:
+    """A row per trajectory of robot k: each method's mean ATE, and the scales the self-calibration found
+    beside the true ones (the inverse of slam.sim.odometry's s_trans and s_rot)."""
+    from model.correction import correct_poses
+    from model.gain import mean_ate
+
+    _, wheelbase, radius = ROBOTS[k]
+    start = shipped.settings.window - 1
+    rows = []
+    for s, p in zip(selfcal, plain, strict=True):
+        if s.name != p.name or not np.array_equal(s.ground_truth, p.ground_truth):
+            raise SystemExit(f"robot {k}: {s.name} and {p.name} are not the same trajectory")
+        ate = {SLAM: p.slam, SELF: s.slam, LSTM: correct_poses(shipped, p.slam, p.context),
+               CALIBRATION: calibration(p), LSTM_SELF: correct_poses(shipped, s.slam, s.context),
+               CALIBRATION_SELF: calibration(s)}
+        found = s.params["backend"]["calibration_estimate"]
+        rows.append({"robot": ROBOTS[k][0], "trajectory": s.name, **{m: mean_ate(ate[m], s.ground_truth, start) for m in METHODS},
+                     "distance scale": found["distance_scale"], "true distance scale": round(1 / (1 + radius), 6),
+                     "turn scale": found["turn_scale"], "true turn scale": round((1 + wheelbase) / (1 + radius), 6)})
+    return rows
+
+
+def summarise(rows: list[dict], seed: int = 0) -> list[dict]:
+    """Per robot: each method's mean ATE, its ratio to SLAM's mean, on how many trajectories it is worse
+    than SLAM, the self-calibration's largest per-trajectory ratio to SLAM, and the paired margin of
+    the shipped LSTM on top of the self-calibrated SLAM over that SLAM alone (model.paired)."""
+    from model.paired import paired_margin
+
+    out = []
+    for robot in dict.fromkeys(r["robot"] for r in rows):
+        mine = [r for r in rows if r["robot"] == robot]
+        slam = np.array([r[SLAM] for r in mine])
+        row: dict = {"robot": robot, "trajectories": len(mine)}
+        for m in METHODS:
+            v = np.array([r[m] for r in mine])
+            row[f"{m} (m)"] = float(v.mean())
+            if m != SLAM:
+                row[f"{m} / SLAM"] = float(v.mean() / slam.mean())
+                row[f"{m}: worse than SLAM"] = f"{int((v > slam).sum())} of {len(mine)}"
+        row["self-calibrated / SLAM, largest per trajectory"] = float(np.max([r[SELF] / r[SLAM] for r in mine]))
+        margin = paired_margin([r[LSTM_SELF] for r in mine], [r[SELF] for r in mine], seed)
+        lo, hi = margin["ci95_m"]
+        row["LSTM on self-calibrated minus self-calibrated (mm)"] = (
+            f"{1000 * margin['mean_m']:+.1f} [{1000 * lo:+.1f}, {1000 * hi:+.1f}], better on {margin['better']} of {len(mine)}")
+        out.append(row)
+    return out
+
+
+def goals(rows: list[dict], miscalibrated: set[str]) -> list[str]:
+    """Issue 19's two goals, each met or not, in words: self-calibrated SLAM never worse than SLAM, and at
+    most 0.5 x SLAM on the robots whose wheels are miscalibrated (per trajectory, and on the mean)."""
+    worse = [r for r in rows if r[SELF] > r[SLAM]]
+    lines = ["- Never worse than SLAM: " + (f"met, on all {len(rows)} trajectories." if not worse else
+             f"NOT met: worse on {len(worse)} of {len(rows)} trajectories (" + "; ".join(
+                 f"{r['trajectory']} ({r['robot']}): {r[SELF]:.3f} m against {r[SLAM]:.3f} m" for r in worse) + ").")]
+    for robot in dict.fromkeys(r["robot"] for r in rows if r["robot"] in miscalibrated):
+        mine = [r for r in rows if r["robot"] == robot]
+        ratios = np.array([r[SELF] / r[SLAM] for r in mine])
+        of_means = np.mean([r[SELF] for r in mine]) / np.mean([r[SLAM] for r in mine])
+        above = int((ratios > 0.5).sum())
+        verdict = "met" if above == 0 else ("met on the mean, not on every trajectory" if of_means <= 0.5 else "NOT met")
+        lines.append(f"- At most 0.5 x SLAM, {robot}: {verdict} (mean {of_means:.2f} x SLAM; per trajectory "
+                     f"{ratios.min():.2f}-{ratios.max():.2f} x, above 0.5 x on {above} of {len(mine)}).")
+    return lines
+
+
+def markdown(rows: list[dict], summary: list[dict], title: str, notes: list[str]) -> str:
+    """table.md: the title, the goals' verdicts and other notes, the per-robot summary, the per-trajectory rows."""
+    def table(items: list[dict]) -> list[str]:
+        keys = list(items[0])
+        fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)  # noqa: E731
+        return ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys),
+                *("| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in items)]
+
+    return "\n".join([f"**{title}**", "", *notes, "", "**Per robot** (mean ATE in metres; ratios of the means)", "",
+                      *table(summary), "", "**Per trajectory** (mean ATE in metres)", "", *table(rows)]) + "\n"
+
+
+def write(out: Path, rows: list[dict], notes: list[str], command: list[str], inputs: list[Path]) -> None:
+    """table.md, table.csv (the per-trajectory rows, then the per-robot summary) and command.txt, atomically."""
+    import csv
+
+    from slam.io.outputs import OutputKind, atomic_directory, register_output
+
+    kind = register_output(OutputKind("self-calibration", "a self-calibration table", ("table.md", "table.csv")))
+    summary = summarise(rows)
+    miscalibrated = {name for name, b, r in ROBOTS if b or r}
+    title = (f"Self-calibrated SLAM on {len(summary)} robots x {len(rows) // len(summary)} new paper-room trajectories "
+             "(preset paper), beside SLAM, the shipped paper-room model (forced onto the robots it did not learn) and "
+             "the calibration of its inputs")
+    with atomic_directory(out, kind, inputs) as tmp:
+        (tmp / "table.md").write_text(markdown(rows, summary, title, ["**Goals (issue 19)**", "", *goals(rows, miscalibrated),
+                                                                      "", *notes]))
+        with open(tmp / "table.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+            f.write("\n")
+            w = csv.DictWriter(f, list(summary[0]))
+            w.writeheader()
+            w.writerows(summary)
+        (tmp / "command.txt").write_text("\n".join(command) + "\n")
+
+
+def main(argv: list[str] | None = None) -> None:
+    from model.checkpoint import load_checkpoint
+    from model.dataset import load_dataset
+    from model.scoring import _calibration_of_inputs
+    from model.shipped import shipped_model
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("work", type=Path)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--frames", type=int, default=900)
+    ap.add_argument("--count", type=int, default=8)
+    args = ap.parse_args(argv)
+    shipped = load_checkpoint(shipped_model("paper-room"))
+    calibration = _calibration_of_inputs(shipped)  # as `slamscope score` computes it
+    rows, timings, inputs = [], [], []
+    for k in range(len(ROBOTS)):
+        selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count)
+        inputs += [selfcal, plain]
+        made = f"datasets made in {seconds / 60:.1f} min" if seconds is not None else "datasets made by an earlier call"
+        timings.append(f"# robot {k} ({ROBOTS[k][0]}): seeds {SEED + 100 * k}-{SEED + 100 * k + args.count - 1}, {made}")
+        rows += score_robot(k, load_dataset(selfcal), load_dataset(plain), shipped, calibration)
+        print(timings[-1], flush=True)
+    frames = {p.params["simulation"]["frames"] for p in load_dataset(inputs[0])}
+    command = [".venv/bin/python " + " ".join(shlex.quote(a) for a in ["scripts/self_calibration_table.py", *sys.argv[1:]]),
+               f"# {args.count} trajectories per robot ('mixed': loop and random in turn) of {sorted(frames)} frames, "
+               "paper-room, --preset paper, the robot's --wheelbase-error/--wheel-radius-error, --self-calibrate "
+               "--plain-out (one front-end, two solves), --workers 1, niced, on the 2-core machine shared with a test run",
+               *timings]
+    notes = ["The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
+             "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets."]
+    write(args.out, rows, notes, command, inputs)
+    print((args.out / "table.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
