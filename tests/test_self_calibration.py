@@ -93,3 +93,23 @@ def test_off_it_changes_nothing(short_sequence: Path, tmp_path: Path) -> None:
     on = BackendSettings(self_calibrate=True, **PAPER_BACKEND)
     assert settings_record(on)["self_calibrate"] is True
 
+
+
+def test_the_self_calibration_table_states_its_goals_as_they_come_out() -> None:
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "self_calibration_table.py"
+    spec = importlib.util.spec_from_file_location("self_calibration_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    made = lambda robot, slam, selfcal: {"robot": robot, "trajectory": f"t{slam}", **dict.fromkeys(table.METHODS, 0.2),  # noqa: E731
+                                         table.SLAM: slam, table.SELF: selfcal}
+    rows = [made("bad wheels", 0.4, 0.1), made("bad wheels", 0.2, 0.15), made("good wheels", 0.1, 0.12)]
+    summary = table.summarise(rows)
+    assert [s["robot"] for s in summary] == ["bad wheels", "good wheels"]
+    assert summary[0]["self-calibrated SLAM (m)"] == pytest.approx(0.125)
+    assert summary[0]["self-calibrated SLAM / SLAM"] == pytest.approx(0.125 / 0.3)
+    assert summary[1]["self-calibrated SLAM: worse than SLAM"] == "1 of 1"
+    lines = table.goals(rows, {"bad wheels"})
+    assert lines[0].startswith("- Never worse than SLAM: NOT met: worse on 1 of 3") and "good wheels" in lines[0]
+    assert "met on the mean, not on every trajectory" in lines[1] and "above 0.5 x on 1 of 2" in lines[1]
