@@ -37,19 +37,21 @@ METHODS = (SLAM, SELF, LSTM, CALIBRATION, LSTM_SELF, CALIBRATION_SELF)
 
 
 def make_datasets(work: Path, k: int, frames: int, count: int) -> tuple[Path, Path, float | None]:
-    """Robot k's self-calibrated and plain datasets in `work` (made unless there), and the seconds it took."""
+    """Robot k's self-calibrated and plain datasets in `work` (made unless there), and the seconds that took (None: unknown)."""
     from model.dataset import build_dataset
 
     name, wheelbase, radius = ROBOTS[k]
-    selfcal, plain = work / f"robot{k}-self", work / f"robot{k}-plain"
+    selfcal, plain, took = work / f"robot{k}-self", work / f"robot{k}-plain", work / f"robot{k}-minutes.txt"
     if (selfcal / "dataset.json").is_file() and (plain / "dataset.json").is_file():
-        return selfcal, plain, None
+        return selfcal, plain, float(took.read_text()) * 60 if took.is_file() else None
     print(f"robot {k} ({name}): {count} trajectories of {frames} frames, seeds {SEED + 100 * k}-{SEED + 100 * k + count - 1}",
           flush=True)
     began = time.perf_counter()
     build_dataset(selfcal, "paper-room", count, frames, SEED + 100 * k, trajectory="mixed", workers=1,
                   odometry_errors=(wheelbase, radius), preset="paper", self_calibrate=True, plain_out=plain)
-    return selfcal, plain, time.perf_counter() - began
+    seconds = time.perf_counter() - began
+    took.write_text(f"{seconds / 60:.1f}\n")  # for command.txt when a later call scores them again
+    return selfcal, plain, seconds
 
 
 def score_robot(k: int, selfcal: list, plain: list, shipped, calibration) -> list[dict]:
@@ -77,7 +79,8 @@ def score_robot(k: int, selfcal: list, plain: list, shipped, calibration) -> lis
 def summarise(rows: list[dict], seed: int = 0) -> list[dict]:
     """Per robot: each method's mean ATE, its ratio to SLAM's mean, on how many trajectories it is worse
     than SLAM, the self-calibration's largest per-trajectory ratio to SLAM, and the paired margin of
-    the shipped LSTM on top of the self-calibrated SLAM over that SLAM alone (model.paired)."""
+    the shipped LSTM on top of the self-calibrated SLAM over that SLAM alone and over the calibration of
+    its inputs on it (model.paired: mean, bootstrap 95 % interval, on how many it is better)."""
     from model.paired import paired_margin
 
     out = []
@@ -92,10 +95,11 @@ def summarise(rows: list[dict], seed: int = 0) -> list[dict]:
                 row[f"{m} / SLAM"] = float(v.mean() / slam.mean())
                 row[f"{m}: worse than SLAM"] = f"{int((v > slam).sum())} of {len(mine)}"
         row["self-calibrated / SLAM, largest per trajectory"] = float(np.max([r[SELF] / r[SLAM] for r in mine]))
-        margin = paired_margin([r[LSTM_SELF] for r in mine], [r[SELF] for r in mine], seed)
-        lo, hi = margin["ci95_m"]
-        row["LSTM on self-calibrated minus self-calibrated (mm)"] = (
-            f"{1000 * margin['mean_m']:+.1f} [{1000 * lo:+.1f}, {1000 * hi:+.1f}], better on {margin['better']} of {len(mine)}")
+        for against, label in ((SELF, "self-calibrated"), (CALIBRATION_SELF, "trained calibration on self-calibrated")):
+            margin = paired_margin([r[LSTM_SELF] for r in mine], [r[against] for r in mine], seed)
+            lo, hi = margin["ci95_m"]
+            mean, better = f"{1000 * margin['mean_m']:+.1f}", f"better on {margin['better']} of {len(mine)}"
+            row[f"LSTM on self-calibrated minus {label} (mm)"] = f"{mean} [{1000 * lo:+.1f}, {1000 * hi:+.1f}], {better}"
         out.append(row)
     return out
 
@@ -174,7 +178,7 @@ def main(argv: list[str] | None = None) -> None:
     for k in range(len(ROBOTS)):
         selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count)
         inputs += [selfcal, plain]
-        made = f"datasets made in {seconds / 60:.1f} min" if seconds is not None else "datasets made by an earlier call"
+        made = f"datasets made in {seconds / 60:.1f} min" if seconds is not None else "datasets made earlier, time unknown"
         timings.append(f"# robot {k} ({ROBOTS[k][0]}): seeds {SEED + 100 * k}-{SEED + 100 * k + args.count - 1}, {made}")
         rows += score_robot(k, load_dataset(selfcal), load_dataset(plain), shipped, calibration)
         print(timings[-1], flush=True)
@@ -183,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
                f"# {args.count} trajectories per robot ('mixed': loop and random in turn) of {sorted(frames)} frames, "
                "paper-room, --preset paper, the robot's --wheelbase-error/--wheel-radius-error, --self-calibrate "
                "--plain-out (one front-end, two solves), --workers 1, niced, on the 2-core machine shared with a test run",
-               *timings]
+               *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]
     notes = ["The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
              "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets."]
     write(args.out, rows, notes, command, inputs)
