@@ -1,6 +1,6 @@
 """Reference outputs of every command, to show that a change of the code's layout changes no result.
 
-    python scripts/reference_outputs.py make OUT      # run every command into OUT, write OUT/manifest.json
+    python scripts/reference_outputs.py make OUT [--tum-data DIR]   # every command into OUT, OUT/manifest.json
     python scripts/reference_outputs.py compare A B   # the files whose content differs between two manifests
 
 Each command runs as a user runs it (`python -m app.cli ...`) on small inputs made here: a simulated
@@ -72,10 +72,12 @@ def _digest(path: Path) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def make(out: Path) -> None:
+def make(out: Path, tum_data: Path | None = None) -> None:
+    """Every command into `out`; with `tum_data` (a folder of TUM ground truths and RGBD-SLAM estimates,
+    e.g. freiburg2_pioneer_360's) evaluate on a real estimate too."""
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    gt = Path("/work/shared/data/tum")
+    gt = tum_data.resolve() if tum_data is not None else None
     c = lambda *a: _slamscope(*a, cwd=out)  # noqa: E731
     c("simulate", "--world", "paper-room", "--trajectory", "loop", "--seed", "3", "--frames", "120", "--out", "seq")
     c("simulate", "--world", "paper-room", "--trajectory", "loop", "--seed", "4", "--frames", "120", "--preset",
@@ -96,7 +98,7 @@ def make(out: Path) -> None:
     c("experiment", "dataset", "--out", "experiment", "--methods", "stacked-stream,shallow,svr", "--epochs", "2",
       "--test", "paper-room-loop-seed13")
     c("score", "dataset", "--model", f"pioneer={ROOT / 'model/shipped/pioneer.pt'}", "--out", "scores")
-    if gt.is_dir():
+    if gt is not None:
         est, truth = gt / "freiburg2_pioneer_360-rgbdslam.txt", gt / "rgbd_dataset_freiburg2_pioneer_360-groundtruth.txt"
         if est.exists() and truth.exists():
             (out / "evaluate-tum.txt").write_text(c("evaluate", str(truth), str(est), "--align", "se3", "--json"))
@@ -163,13 +165,18 @@ def compare(a: Path, b: Path) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="what", required=True)
-    sub.add_parser("make").add_argument("out", type=Path)
+    mk = sub.add_parser("make")
+    mk.add_argument("out", type=Path)
+    mk.add_argument("--tum-data", type=Path, help="a folder holding freiburg2_pioneer_360-rgbdslam.txt and its "
+                    "ground truth: evaluate on that real estimate too")
     cmp = sub.add_parser("compare")
     cmp.add_argument("a", type=Path)
     cmp.add_argument("b", type=Path)
     args = parser.parse_args()
     if args.what == "make":
-        make(args.out)
+        if args.tum_data is not None and not args.tum_data.is_dir():
+            parser.error(f"--tum-data {args.tum_data}: no such folder")
+        make(args.out, args.tum_data)
         return 0
     return compare(args.a, args.b)
 
