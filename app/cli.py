@@ -44,6 +44,11 @@ def with_jemalloc() -> None:
 def main(argv: list[str] | None = None) -> int:
     if argv is None:
         with_jemalloc()
+    # Ray's C++ failure-signal handler (absl) is installed in the driver by ray.init, for the instants
+    # before model.cluster puts slamscope's SIGTERM handler back: a SIGTERM landing then printed
+    # "*** SIGTERM received" and ended `search` with SIGABRT (ray-project/ray#37288), not 143 and one
+    # line. Read when ray is imported, so set before. Its price: no C++ stack trace from a crashing worker.
+    os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
     parser = _Parser(prog="slamscope", description="Object-based semantic SLAM, inspected.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for command in COMMANDS:
@@ -114,11 +119,30 @@ def program() -> int:
     """main() as the program: a signal landing in the instants between its clean-up and the end (after
     its own handlers are done with) is dealt with as main deals with one."""
     try:
-        return main()
+        code = main()
     except KeyboardInterrupt:
         from slam.io.outputs import completed_outputs
 
-        return 0 if completed_outputs else 130
+        code = 0 if completed_outputs else 130
+    if "ray._raylet" in sys.modules:
+        _end_now(code)
+    return code
+
+
+def _end_now(code: int) -> None:
+    """End the process with `code` at once, past the interpreter's shutdown: once Ray's C++ core has been
+    in this process, its threads may abort in that shutdown (gRPC "Check failed: grpc_cq_begin_op",
+    SIGABRT) after a command that was over, `search` stopped by a SIGTERM 2 times in 3 here. Everything
+    the command writes is complete or removed by now; what is buffered is flushed first."""
+    import logging
+
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -73,7 +73,7 @@ def ray_session(address: str | None, **local: object) -> Iterator[None]:
             _init(ray, address, local)
         yield
     finally:
-        if started and ray.is_initialized():
+        if started:  # initialized or not: a signal inside ray.init may leave its core worker half made
             ray.shutdown()
         if reaper is not None:
             reaper.stdin.close()  # type: ignore[union-attr]

@@ -542,16 +542,23 @@ def test_the_demo_page_answers_at_once_and_shows_its_preparation(browser, tmp_pa
         wait_until(answers, "the page to answer", timeout=60)
         assert not made.exists()  # it answers before the sequence is there
         page.goto(url)
-        line = page.locator("p").filter(has_text=re.compile(rf"simulating the demo sequence.*frame \d+ / {frames}"))
-        line.first.wait_for()
-        first = int(re.search(rf"frame (\d+) / {frames}", line.first.inner_text()).group(1))
-        assert first < frames  # shown while the simulation was under way
+        # Its progress, frame by frame: the preparation's line while the first frames are made, then (the
+        # progressive start: issue 18) the viewer's own status line over the frames made so far. A fast
+        # machine may be past the first by the time the page loads.
+        progress = rf"simulating the demo sequence.*frame (\d+) / {frames}|the (\d+) frames made so far of {frames}"
+
+        def made_so_far() -> int | None:
+            k = re.search(progress, page.locator("body").inner_text())
+            return None if k is None else int(k.group(1) or k.group(2))
+
+        wait_until(lambda: made_so_far() is not None, "the start's progress shown", timeout=120)
+        first = made_so_far()
+        assert first is not None and first < frames  # shown while the simulation was under way
         shots(page, "06-preparing")
 
-        def moved_on() -> bool:  # a later frame of the simulation, or the next step
-            text = page.locator("body").inner_text()
-            k = re.search(rf"simulating the demo sequence.*frame (\d+) / {frames}", text)
-            return k is None or int(k.group(1)) > first
+        def moved_on() -> bool:  # a later frame of the simulation, or the start complete
+            now = made_so_far()
+            return now is None or now > first
 
         wait_until(moved_on, "the simulation's progress to move on", timeout=120)
         # The same tab turns into the debugger.

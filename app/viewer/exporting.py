@@ -93,6 +93,7 @@ class PageExports:
         def work() -> None:
             self.cancel.clear()
             self.gui.show_export(what, 0.0)
+            said_line = f"**export failed:** {what}"
             try:
                 if beside:
                     result = job(Progress(listen))
@@ -100,13 +101,15 @@ class PageExports:
                     with self.lock:
                         result = job(Progress(listen))
             except Cancelled:
-                self.gui.file_status.content = f"cancelled: {what} (nothing written)"
+                said_line = f"cancelled: {what} (nothing written)"
             except (InputError, OSError) as e:
-                self.gui.file_status.content = f"**not written:** {e}"
+                said_line = f"**not written:** {e}"
             else:
-                self.gui.file_status.content = said(result)
+                said_line = said(result)
             finally:
+                # The bar goes before the line comes: whoever reads the line finds the export over.
                 self.gui.show_export(None)
+                self.gui.file_status.content = said_line
 
         self.worker.submit(work)
 
