@@ -4,7 +4,10 @@ tolerance, the simulated detector's miss rate or jitter): the exact solve (`slam
 landmarks, their error against the true objects, the association decisions against the truth), so
 that a value is chosen by looking at the curves. Only what the value changes is re-run: a back-end
 value re-solves the one front-end, a front-end value re-runs the front-end from the live pass
-(slam.live) first. The solves run on every core here, or as tasks on a Ray cluster."""
+(slam.live) first. The association threshold, the value swept most, goes in rising order through a
+resumable solver per worker (slam.backend.solver: each value resumed where its decisions part from
+the last one that worker solved, the same answer bit for bit). The solves run on every core here, or
+as tasks on a Ray cluster."""
 
 from __future__ import annotations
 
@@ -20,10 +23,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from slam.backend.solve import solve
+from slam.backend.solver import Solver
 from slam.core.errors import InputError
 from slam.core.progress import SILENT, Progress
 from slam.core.sequence import Sequence
-from slam.core.types import FrontEnd
+from slam.core.types import FrontEnd, Solution
 from slam.eval.association import association_score, has_truth
 from slam.eval.report import alignment_for, landmark_errors, trajectory_errors
 from slam.pipeline import RunSettings, frontend_for
@@ -142,12 +146,17 @@ def sweep_over(frontend: FrontEnd, sequence: Sequence, base: RunSettings, flag: 
     """`sweep` over a front-end already made (the app's), a front-end value re-run from `live` where it
     covers it; `cancel` set stops it after the values solved so far (the rows it has)."""
     align = alignment_for(sequence, base.align, frontend.odometry_source)
+    cancel = cancel or threading.Event()
+    workers = workers or os.cpu_count() or 1
+    if flag == "assoc-threshold" and not base.association.mahalanobis and not address:
+        rows = _thresholds_here(base, lean(frontend), values, align, sequence.world, workers, progress, cancel)
+        return Sweep(flag, rows, has_truth(frontend.records), align)
     frontends = _frontends(sequence, base, flag, values, frontend, live, progress)
     jobs = [(settings_at(base, flag, v), lean(f)) for v, f in zip(values, frontends, strict=True)]
     if address:
         rows = _on_ray(jobs, align, sequence.world, address, progress)
     else:
-        rows = _here(jobs, align, sequence.world, workers or os.cpu_count() or 1, progress, cancel or threading.Event())
+        rows = _here(jobs, align, sequence.world, workers, progress, cancel)
     rows = [replace(r, value=v) for r, v in zip(rows, values, strict=False)]
     return Sweep(flag, rows, has_truth(frontend.records), align)
 
@@ -180,7 +189,11 @@ def lean(frontend: FrontEnd) -> FrontEnd:
 
 def solved_row(settings: RunSettings, frontend: FrontEnd, align: str, world: dict | None) -> SweepRow:
     """One value's exact solve, scored as the run's metrics.json scores it."""
-    solution = solve(frontend, settings.association, settings.backend)
+    return scored_row(solve(frontend, settings.association, settings.backend), align, world)
+
+
+def scored_row(solution: Solution, align: str, world: dict | None) -> SweepRow:
+    """A solution scored as the run's metrics.json scores it (its value filled in by the caller)."""
     errors = trajectory_errors(solution, align)
     landmarks = landmark_errors(solution, world) if align == "none" else None
     scored = association_score(solution.records)
@@ -188,6 +201,51 @@ def solved_row(settings: RunSettings, frontend: FrontEnd, align: str, world: dic
                     landmarks["mean"] if landmarks else None,
                     None if scored is None else scored.precision, None if scored is None else scored.recall,
                     None if scored is None else scored.merges, None if scored is None else scored.splits)
+
+
+# A worker process's resumable solver for a threshold sweep (made once per process by _start_solver).
+_solver: Solver | None = None
+
+
+def _start_solver(settings: RunSettings, frontend: FrontEnd) -> None:
+    global _solver
+    _solver = Solver(frontend, settings.association, settings.backend)
+
+
+def _threshold_row(threshold: float, align: str, world: dict | None) -> SweepRow:
+    """The exact solve at `threshold` by this process's solver, resumed from the last value it solved."""
+    assert _solver is not None, "_start_solver first"
+    return replace(scored_row(_solver.solve(threshold, pose_covariances=False), align, world), value=threshold)
+
+
+def _thresholds_here(base: RunSettings, frontend: FrontEnd, values: list[float], align: str, world: dict | None,
+                     workers: int, progress: Progress, cancel: threading.Event) -> list[SweepRow]:
+    """A threshold sweep: the values in rising order, each worker's solver resuming from the value it
+    solved before (two workers take every other value: each change is still a small one); the rows in
+    the order of `values`, as many as were solved before `cancel`."""
+    order = sorted(range(len(values)), key=lambda k: values[k])
+    rows: dict[int, SweepRow] = {}
+    with progress.step("sweep", len(values), "value") as advance:
+        if workers <= 1 or len(values) <= 2:
+            _start_solver(base, frontend)
+            for k in order:
+                if cancel.is_set():
+                    break
+                rows[k] = _threshold_row(values[k], align, world)
+                advance()
+        else:
+            # Spawned processes (the app has threads of its own); the front-end goes once to each.
+            with ProcessPoolExecutor(min(workers, len(values)), mp_context=get_context("spawn"),
+                                     initializer=_start_solver, initargs=(base, frontend)) as pool:
+                futures = {k: pool.submit(_threshold_row, values[k], align, world) for k in order}
+                for k in order:
+                    if cancel.is_set():
+                        for f in futures.values():
+                            f.cancel()
+                        break
+                    rows[k] = futures[k].result()
+                    advance()
+    return [rows[k] for k in range(len(values)) if k in rows]  # cancelled: the values solved so far
 
 
 def _here(jobs: list[tuple[RunSettings, FrontEnd]], align: str, world: dict | None, workers: int,

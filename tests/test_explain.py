@@ -160,6 +160,26 @@ def test_sweep_on_the_command_line(office: Path, tmp_path: Path) -> None:
     assert float(rows[1]["association_precision"]) == pytest.approx(metrics["association"]["precision"], abs=1e-9)
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_threshold_sweep_resumed_gives_each_values_own_solve(office: Path, tmp_path: Path, workers: int) -> None:
+    """A threshold sweep resumes each value from the one its worker solved before (slam.backend.solver);
+    every row is still that value's own solve from frame 0, whatever order the values come in."""
+    from slam.eval.report import alignment_for
+    from slam.io.sources import open_sequence
+    from slam.pipeline import frontend_for
+    from slam.sweep import lean, settings_at, solved_row, sweep_over
+
+    sequence, base = open_sequence(office), RunSettings()
+    frontend = frontend_for(sequence, base, tmp_path / "cache")
+    values = [0.3, 0.05, 1.0, 1.5, 1.52, 2.0, 3.0, 4.0, 0.5]
+    swept = sweep_over(frontend, sequence, base, "assoc-threshold", values, workers=workers)
+    align = alignment_for(sequence, base.align, frontend.odometry_source)
+    own = [replace(solved_row(settings_at(base, "assoc-threshold", v), lean(frontend), align, sequence.world), value=v)
+           for v in values]
+    assert [r.as_dict() for r in swept.rows] == [r.as_dict() for r in own]
+    assert len({r.landmarks for r in own}) >= 3  # the values decide differently: the resumes are tested
+
+
 @pytest.mark.parametrize(("args", "needle"), [
     (["--assoc-threshold", "3:1:0.1"], "STOP >= START"),
     (["--assoc-threshold", "0.1:3:0"], "STEP > 0"),
