@@ -166,3 +166,16 @@ def test_a_change_given_up_for_a_newer_one_leaves_a_labelled_preview(drift_state
         same(state.solution, solve(state.frontend, state.settings.association, state.settings.backend))
     finally:
         state.retune(base)
+
+
+def test_the_pages_self_calibration_is_the_runs(drift_sequence: Path, tmp_path: Path) -> None:
+    """The page's "self-calibrate wheels" toggle settles on what `slamscope run --self-calibrate` writes
+    (the wheels' calibration solved with the graph: slam.backend.calibration), on and off again."""
+    cache = tmp_path / "cache"
+    state = AppState.open(drift_sequence, cache_dir=cache)
+    for k, (on, threshold) in enumerate([(True, 1.0), (True, 2.0), (False, 2.0)]):
+        change = state.retune(replace(state.tuning, self_calibrate=on, threshold=threshold))
+        assert change.exact and state.exact and state.settings.backend.self_calibrate is on
+        run(drift_sequence, tmp_path / f"run-{k}", state.settings, cache_dir=cache, progress=SILENT)
+        _equals_run(state, tmp_path / f"run-{k}", tmp_path / f"page-{k}")
+        assert ("calibration_estimate" in state.solution.settings["backend"]) is on
