@@ -94,6 +94,29 @@ def test_outputs_of_another_kind_are_not_replaced(seq: Path, tmp_path: Path, cap
     assert tree_digest(run_dir) == before
 
 
+def test_sweep_refuses_what_it_did_not_write_and_replaces_its_own(seq: Path, tmp_path: Path, capsys) -> None:
+    """`slamscope sweep --out`: a folder of the user's files, a run folder and the input are refused and
+    left as they were; its own earlier sweep is replaced."""
+    cache = tmp_path / "cache"
+
+    def sweep_argv(out: Path) -> list[str]:
+        return ["sweep", str(seq), "--assoc-threshold", "0.5,1.0", "--out", str(out), "--quiet", "--cache-dir", str(cache)]
+
+    folder = precious(tmp_path / "precious")
+    run_dir = tmp_path / "run"
+    assert main(run_argv(seq, run_dir, cache)) == 0
+    before = {f: tree_digest(f) for f in (folder, run_dir, seq.parent)}
+    refused(capsys, sweep_argv(folder), str(folder), "not slamscope's output")
+    refused(capsys, sweep_argv(run_dir), "a run folder, not a sweep")
+    refused(capsys, sweep_argv(seq), "is the input")
+    assert {f: tree_digest(f) for f in before} == before
+    out = tmp_path / "sweep"
+    assert main(sweep_argv(out)) == 0
+    (out / "sweep.csv").write_text("changed\n")
+    assert main(sweep_argv(out)) == 0 and (out / "sweep.csv").read_text().startswith("value,")
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no partial folder left
+
+
 def test_export_map_refuses_a_folder_of_the_users_files(drift_run: tuple[Path, dict], tmp_path: Path, capsys) -> None:
     folder = precious(tmp_path / "precious2")
     before = tree_digest(folder)
