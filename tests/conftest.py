@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -18,6 +19,13 @@ from slam.core.geometry import wrap_angle
 from slam.core.progress import SILENT
 from slam.pipeline import RunSettings, run
 from slam.sim.simulate import SimulationSettings, simulate
+
+# A suite started as a background job of a script (`bash .ci/run &`, nohup) inherits SIGINT ignored, and
+# so would every command the tests start: Python installs its Ctrl-C handler only where SIGINT is not
+# ignored, and the tests that interrupt a command would see it run on. Handled here, the commands start
+# with the default action again (an exec resets handled signals, not ignored ones).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parent.parent
 SHARED_DATA = REPO.parent / "shared" / "data"
