@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
@@ -224,44 +225,38 @@ def _thresholds_here(base: RunSettings, frontend: FrontEnd, values: list[float],
     solved before (two workers take every other value: each change is still a small one); the rows in
     the order of `values`, as many as were solved before `cancel`."""
     order = sorted(range(len(values)), key=lambda k: values[k])
-    rows: dict[int, SweepRow] = {}
-    with progress.step("sweep", len(values), "value") as advance:
-        if workers <= 1 or len(values) <= 2:
-            _start_solver(base, frontend)
-            for k in order:
-                if cancel.is_set():
-                    break
-                rows[k] = _threshold_row(values[k], align, world)
-                advance()
-        else:
-            # Spawned processes (the app has threads of its own); the front-end goes once to each.
-            with ProcessPoolExecutor(min(workers, len(values)), mp_context=get_context("spawn"),
-                                     initializer=_start_solver, initargs=(base, frontend)) as pool:
-                futures = {k: pool.submit(_threshold_row, values[k], align, world) for k in order}
-                for k in order:
-                    if cancel.is_set():
-                        for f in futures.values():
-                            f.cancel()
-                        break
-                    rows[k] = futures[k].result()
-                    advance()
+    solved = _solved_rows(_threshold_row, [(values[k], align, world) for k in order], 1 if len(values) <= 2 else workers,
+                          progress, cancel, _start_solver, (base, frontend))
+    rows = dict(zip(order, solved, strict=False))
     return [rows[k] for k in range(len(values)) if k in rows]  # cancelled: the values solved so far
 
 
 def _here(jobs: list[tuple[RunSettings, FrontEnd]], align: str, world: dict | None, workers: int,
           progress: Progress, cancel: threading.Event) -> list[SweepRow]:
+    # Each value's front-end goes with its job.
+    return _solved_rows(solved_row, [(s, f, align, world) for s, f in jobs], workers, progress, cancel)
+
+
+def _solved_rows(call: Callable[..., SweepRow], calls: list[tuple], workers: int, progress: Progress,
+                 cancel: threading.Event, initializer: Callable[..., None] | None = None,
+                 initargs: tuple = ()) -> list[SweepRow]:
+    """`call(*args)` for each of `calls` in turn, here or on `workers` spawned processes (the app has
+    threads of its own), each set up first by `initializer(*initargs)`; the rows in the order of
+    `calls`, as many as were made before `cancel`."""
     out: list[SweepRow] = []
-    with progress.step("sweep", len(jobs), "value") as advance:
-        if workers <= 1 or len(jobs) <= 1:
-            for settings, frontend in jobs:
+    with progress.step("sweep", len(calls), "value") as advance:
+        if workers <= 1 or len(calls) <= 1:
+            if initializer is not None:
+                initializer(*initargs)
+            for args in calls:
                 if cancel.is_set():
                     break
-                out.append(solved_row(settings, frontend, align, world))
+                out.append(call(*args))
                 advance()
             return out
-        # Spawned processes (the app has threads of its own); each value's front-end goes with its job.
-        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(solved_row, s, f, align, world) for s, f in jobs]
+        with ProcessPoolExecutor(min(workers, len(calls)), mp_context=get_context("spawn"),
+                                 initializer=initializer, initargs=initargs) as pool:
+            futures = [pool.submit(call, *args) for args in calls]
             for future in futures:
                 if cancel.is_set():
                     for f in futures:
