@@ -11,11 +11,16 @@
 # machine's time.
 #
 # Usage: bash scripts/regimes_table.sh WORK_DIR [OUT_DIR]   (OUT_DIR default model/results)
+# (WORK_DIR keeps the datasets: a second call trains on them again. An OUT_DIR/regime-* folder holds
+# the command.txt this script adds (and regime.png, scripts/regime_figure.py), which `experiment` did
+# not write, so it refuses to replace the folder:
+# remove the folder to remake it.)
 set -euo pipefail
 WORK=${1:?usage: scripts/regimes_table.sh WORK_DIR [OUT_DIR]}
 OUT=${2:-model/results}
 SLAMSCOPE=${SLAMSCOPE:-slamscope}
 COUNT=36 FRAMES=900 TEST=12
+METHODS=calibration+odometry,stacked-calibrated+odometry:6,stacked:4
 
 regime() {
     local name=$1 seed=$2
@@ -24,16 +29,14 @@ regime() {
     [ -e "$data/dataset.json" ] || "$SLAMSCOPE" dataset --preset paper --world paper-room --trajectory mixed \
         --count "$COUNT" --frames "$FRAMES" --seed "$seed" "$@" --out "$data"
     local tests
-    tests=$(python3 -c "import json,sys; t=json.load(open(sys.argv[1]))['trajectories']; print(','.join(x['name'] if isinstance(x, dict) else x for x in t[-int(sys.argv[2]):]))" "$data/dataset.json" "$TEST")
-    OMP_NUM_THREADS=1 "$SLAMSCOPE" experiment "$data" --methods calibration+odometry,stacked-calibrated+odometry:6,stacked:4 \
-        --test "$tests" --patience 50 --out "$OUT/regime-$name"
+    tests=$(python3 -c "import json,sys; t=json.load(open(sys.argv[1]))['trajectories']; print(','.join(x['name'] for x in t[-int(sys.argv[2]):]))" "$data/dataset.json" "$TEST")
+    OMP_NUM_THREADS=1 "$SLAMSCOPE" experiment "$data" --methods "$METHODS" --test "$tests" --patience 50 \
+        --out "$OUT/regime-$name"
     {
         echo "$SLAMSCOPE dataset --preset paper --world paper-room --trajectory mixed --count $COUNT --frames $FRAMES --seed $seed $* --out $data"
-        echo "OMP_NUM_THREADS=1 $SLAMSCOPE experiment $data --methods calibration+odometry,stacked-calibrated+odometry:6,stacked:4 --test <the last $TEST> --patience 50 --out $OUT/regime-$name"
+        echo "OMP_NUM_THREADS=1 $SLAMSCOPE experiment $data --methods $METHODS --test <the last $TEST> --patience 50 --out $OUT/regime-$name"
         echo "# scripts/regimes_table.sh (issue 19 §4): $COUNT trajectories x $FRAMES frames, the last $TEST the test set; smaller than issue 9's scale"
-    } > "$OUT/regime-$name/command.txt.new"
-    cat "$OUT/regime-$name/command.txt" >> "$OUT/regime-$name/command.txt.new" 2>/dev/null || true
-    mv "$OUT/regime-$name/command.txt.new" "$OUT/regime-$name/command.txt"
+    } > "$OUT/regime-$name/command.txt"
 }
 
 regime turn-skid 9000 --turn-skid 0.5
