@@ -180,6 +180,33 @@ def test_a_threshold_sweep_resumed_gives_each_values_own_solve(office: Path, tmp
     assert len({r.landmarks for r in own}) >= 3  # the values decide differently: the resumes are tested
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_cancelled_threshold_sweep_keeps_the_rows_it_solved(office: Path, tmp_path: Path, workers: int) -> None:
+    """The page's "Cancel": set after the first value is solved, the sweep stops with fewer rows than
+    values, each the row of its own value."""
+    import threading
+
+    from slam.core.progress import Progress
+    from slam.io.sources import open_sequence
+    from slam.pipeline import frontend_for
+    from slam.sweep import sweep_over
+
+    sequence, base = open_sequence(office), RunSettings()
+    frontend = frontend_for(sequence, base, tmp_path / "cache")
+    values = [0.05, 0.3, 1.0, 1.5, 2.0, 3.0, 4.0]
+    full = {r.value: r.as_dict() for r in sweep_over(frontend, sequence, base, "assoc-threshold", values, workers=1).rows}
+    cancel = threading.Event()
+
+    def heard(step: str, share: float) -> None:
+        if step == "sweep" and share > 0:
+            cancel.set()
+
+    rows = sweep_over(frontend, sequence, base, "assoc-threshold", values, workers=workers, progress=Progress(heard),
+                      cancel=cancel).rows
+    assert 1 <= len(rows) < len(values)
+    assert all(r.as_dict() == full[r.value] for r in rows)
+
+
 @pytest.mark.parametrize(("args", "needle"), [
     (["--assoc-threshold", "3:1:0.1"], "STOP >= START"),
     (["--assoc-threshold", "0.1:3:0"], "STEP > 0"),
