@@ -8,7 +8,6 @@ import signal
 import sys
 from pathlib import Path
 
-from app.commands import COMMANDS
 from slam.core.errors import InputError
 
 
@@ -43,7 +42,9 @@ def with_jemalloc() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     if argv is None:
-        with_jemalloc()
+        with_jemalloc()  # before the commands' imports (1.4 s), which the process run again would repeat
+    from app.commands import COMMANDS
+
     # Ray's C++ failure-signal handler (absl) is installed in the driver by ray.init, for the instants
     # before model.cluster puts slamscope's SIGTERM handler back: a SIGTERM landing then printed
     # "*** SIGTERM received" and ended `search` with SIGABRT (ray-project/ray#37288), not 143 and one

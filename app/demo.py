@@ -94,6 +94,12 @@ class DemoSimulation:
         self._process.join(60)
         return open_sequence(self.out)
 
+    def stop(self) -> None:
+        """The simulation's process stopped where it still runs (its half-written folder goes with it)."""
+        if self._process.is_alive():
+            self._process.terminate()
+        self._process.join(10)
+
     def _next(self) -> int | None:
         """The next frame on disk (None: all written), telling the progress on the way."""
         while True:

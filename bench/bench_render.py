@@ -32,9 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_dataset import machine, timed_command  # noqa: E402
 
 from slam.core.camera import SIMULATED  # noqa: E402
-from slam.core.sequence import DEPTH_SCALE  # noqa: E402
 from slam.sim.render import Renderer  # noqa: E402
-from slam.sim.simulate import SimulationSettings, _write_png, make_trajectory  # noqa: E402
+from slam.sim.simulate import PNG_PARAMETERS, SimulationSettings, _images, _write_png, make_trajectory  # noqa: E402
 from slam.sim.world import load_world  # noqa: E402
 
 GOAL_FPS = 30.0
@@ -100,10 +99,9 @@ def breakdown(renderer: Renderer, poses: list[np.ndarray], index: list[int], see
             rgb, depth, instances = renderer.render(pose, np.random.default_rng([seed, 1, i]))
             total += time.process_time() - start
             # The three images as slam.sim.simulate writes them (its conversions, its encoder settings).
-            for name, image in (("rgb", rgb[:, :, ::-1]), ("depth", np.rint(depth * DEPTH_SCALE).astype(np.uint16)),
-                                ("instances", instances)):
+            for name, image in _images(rgb, depth, instances):
                 start = time.process_time()
-                _write_png(Path(tmp) / f"{name}.png", image)
+                _write_png(Path(tmp) / f"{name}.png", image, PNG_PARAMETERS[name])
                 spent[f"PNG {name}"] += time.process_time() - start
     return spent, total
 

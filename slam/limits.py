@@ -21,6 +21,20 @@ PRESET_NAMES = ("paper",)  # slam.presets.PRESETS (checked equal by the tests)
 # stamps to the microsecond and match them within a millisecond (slam.io.runfolder.STAMP_MATCH).
 MAX_RESTAMP_HZ = 1000.0
 
+# Each value `slamscope sweep` and the page's sweep panel sweep (slam.sweep): its flag, where it lives in
+# the run settings, its range, and whether a change re-runs the front-end (segmentation, the simulated
+# detector) or only the back-end.
+SWEEP_PARAMETERS = {
+    "assoc-threshold": (("association", "threshold"), (1e-3, 20.0), False),
+    "gate": (("association", "gate"), (0.1, 100.0), False),
+    "odometry-scale": (("backend", "odometry_scale"), (1e-3, 1e3), False),
+    "measurement-scale": (("backend", "measurement_scale"), (1e-3, 1e3), False),
+    "min-confidence": (("association", "min_confidence"), (0.0, 1.0), False),
+    "cluster-tolerance": (("segmentation", "cluster_tolerance"), (1e-3, 1.0), True),
+    "miss-rate": (("detector", "miss_rate"), (0.0, 1.0), True),
+    "box-jitter": (("detector", "box_jitter"), (0.0, 50.0), True),
+}
+
 
 @dataclass(frozen=True)
 class Choice:

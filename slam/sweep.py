@@ -31,23 +31,12 @@ from slam.core.sequence import Sequence
 from slam.core.types import FrontEnd, Solution
 from slam.eval.association import association_score, has_truth
 from slam.eval.report import alignment_for, landmark_errors, trajectory_errors
+from slam.limits import SWEEP_PARAMETERS as PARAMETERS
 from slam.pipeline import RunSettings, frontend_for
 
 if TYPE_CHECKING:
     from slam.live import LiveFrontEnd
 
-# Each sweepable value: its flag, where it lives in the run settings, its range, and whether a change
-# re-runs the front-end (segmentation, the simulated detector) or only the back-end.
-PARAMETERS = {
-    "assoc-threshold": (("association", "threshold"), (1e-3, 20.0), False),
-    "gate": (("association", "gate"), (0.1, 100.0), False),
-    "odometry-scale": (("backend", "odometry_scale"), (1e-3, 1e3), False),
-    "measurement-scale": (("backend", "measurement_scale"), (1e-3, 1e3), False),
-    "min-confidence": (("association", "min_confidence"), (0.0, 1.0), False),
-    "cluster-tolerance": (("segmentation", "cluster_tolerance"), (1e-3, 1.0), True),
-    "miss-rate": (("detector", "miss_rate"), (0.0, 1.0), True),
-    "box-jitter": (("detector", "box_jitter"), (0.0, 50.0), True),
-}
 COLUMNS = ("value", "slam_ate_mean", "landmarks", "landmark_error_mean", "association_precision", "association_recall",
            "merges", "splits")
 MAX_VALUES = 200

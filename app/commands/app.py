@@ -38,9 +38,6 @@ def run(args: argparse.Namespace) -> int:
     """Refuse bad input first (one line, before the server starts); then the server, whose page answers
     at once and shows the preparation (the demo's simulation on first use, the front-end) until the
     viewer takes the page over."""
-    from app.session import checked_session
-    from app.viewer import server_url
-
     remote = _checked_host(args.host, args.allow_remote)
     if args.model:
         from model.correction import load_model
@@ -53,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
     if args.target is None:
         kind, what, frames = "demo", f"the built-in paper-room demo ({args.demo_frames} frames)", args.demo_frames
     elif args.target.suffix == ".json" and args.target.is_file():
+        from app.session import checked_session
+
         checked_session(args.target)
         kind, what, frames = "session", str(args.target), None
     elif not args.target.exists():
@@ -60,6 +59,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         kind, what, frames = "path", str(args.target), None
     reach = _reach(args, session_file=args.target if kind == "session" else None)
+    simulation = _demo_simulation(args) if kind == "demo" else None
+    try:
+        return _listening_and_served(args, kind, what, frames, remote, reach, simulation)
+    finally:
+        if simulation is not None:
+            simulation.stop()  # (after the start took every frame: nothing left to stop)
+
+
+def _listening_and_served(args: argparse.Namespace, kind: str, what: str, frames: int | None, remote: bool, reach,
+                          simulation) -> int:
+    from app.viewer import server_url
+
     server = _listening(args.host, args.port)
     url = server_url(server)
     if remote:
@@ -71,14 +82,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"slamscope app: open {url} in a browser (it shows the preparation until the debugger is ready; "
           f"Ctrl-C stops); the page may save and open files under {reach.describe()}", flush=True)
     try:
-        return _serve(args, kind, what, frames, server, url, reach)
+        return _serve(args, kind, what, frames, server, url, reach, simulation)
     except KeyboardInterrupt:  # Ctrl-C (or SIGTERM) is how the app stops: nothing it wrote is in question
         _quiet_threads()
         print("slamscope app: stopped", flush=True)
         return 0
 
 
-def _serve(args: argparse.Namespace, kind: str, what: str, frames: int | None, server, url: str, reach) -> int:
+def _serve(args: argparse.Namespace, kind: str, what: str, frames: int | None, server, url: str, reach,
+           simulation) -> int:
     import time
 
     from app.viewer.gui import PreparationGui
@@ -88,7 +100,8 @@ def _serve(args: argparse.Namespace, kind: str, what: str, frames: int | None, s
     try:
         preparing = PreparationGui(server, what, frames)
         t0 = time.perf_counter()
-        state, source, session_file, layers, start = _prepared(args, kind, Progress(preparing.show, bar=True))
+        state, source, session_file, layers, start = _prepared(args, kind, Progress(preparing.show, bar=True),
+                                                                simulation)
         preparing.show("opening the viewer", 0.0)
         viewer = _viewer(args, server, state, source, session_file, layers, start, reach)
         took = preparing.timings()
@@ -193,7 +206,7 @@ def _steppable(start, url: str, t0: float) -> str:
     return f"steppable after {steppable:.1f} s, every frame made and solved as it came"
 
 
-def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
+def _prepared(args: argparse.Namespace, kind: str, progress: Progress, simulation=None) -> tuple:
     """What the app opens, prepared (the demo simulated on first use, the front-end, the first solve;
     `progress` on the page and the terminal), with its model: the state, what to save in sessions as
     its source, the session file and its layers, and the Start that still makes its frames (None: all in)."""
@@ -203,7 +216,7 @@ def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
     session_file, layers, start = None, None, None
     if kind == "demo":
         source: str | dict = {"demo": {"frames": args.demo_frames, "seed": args.demo_seed}}
-        state, start = _demo(args.demo_frames, args.demo_seed, progress)
+        state, start = _demo(args.demo_frames, args.demo_seed, progress, simulation)
     elif kind == "session":
         state, session = open_session(args.target, progress=progress)
         source, session_file, layers = session.sequence, args.target, session.layers
@@ -225,19 +238,33 @@ def _prepared(args: argparse.Namespace, kind: str, progress: Progress) -> tuple:
     return state, source, session_file, layers, start
 
 
-def _demo(frames: int, seed: int, progress: Progress) -> tuple:
+def _demo_simulation(args: argparse.Namespace):
+    """The demo's simulation, started before anything else where its sequence is not cached: its process
+    imports and renders while this one imports the server and the page starts (3-4 s of a first start)."""
+    from app.demo import DemoSimulation, demo_path, demo_settings
+
+    path = demo_path(args.demo_frames, args.demo_seed)
+    if (path / "simulation.json").exists():
+        return None
+    return DemoSimulation(demo_settings(args.demo_frames, args.demo_seed), path)
+
+
+def _demo(frames: int, seed: int, progress: Progress, simulation=None) -> tuple:
     """The demo's state (and the Start still making it): its cached sequence opened, else simulated into
-    the cache by a process of its own while the frames made so far step."""
+    the cache by a process of its own (`simulation`, started already, else now) while the frames made so
+    far step."""
     from app.demo import DemoSimulation, demo_path, demo_settings
     from app.starting import Start, opened
     from slam.pipeline import RunSettings
 
     path = demo_path(frames, seed)
-    if (path / "simulation.json").exists():
+    if simulation is None and (path / "simulation.json").exists():
         return opened(path, default_cache_dir(), progress)
     print(f"simulating the demo sequence into {path} (once; later runs reuse it); its frames step as they come",
           flush=True)
-    simulation = DemoSimulation(demo_settings(frames, seed), path, progress)
+    if simulation is None:
+        simulation = DemoSimulation(demo_settings(frames, seed), path, progress)
+    simulation.progress = progress
     start = Start(simulation.sequence(), RunSettings(), default_cache_dir(), simulation.frames(), simulation.final)
     return start.start().first_state(), start
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from app.argtypes import COUNT
 from slam.core.errors import InputError
+from slam.limits import SWEEP_PARAMETERS
 from slam.presets import PRESETS
-from slam.sweep import PARAMETERS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -16,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "each value, its ATE, landmark error and association scores as curves (CSV, JSON, PNG)")
     p.add_argument("target", type=Path, help="a sequence (TUM folder, .tgz, ROS bag) or a run folder (its settings)")
     values = p.add_argument_group("the value to sweep (one of), as START:STOP:STEP or a list a,b,c")
-    for flag in PARAMETERS:
+    for flag in SWEEP_PARAMETERS:
         values.add_argument(f"--{flag}", metavar="RANGE")
     p.add_argument("--out", type=Path, required=True, help="folder for sweep.csv, sweep.json and sweep.png")
     p.add_argument("--preset", choices=PRESETS, help="a sequence's run settings start from this preset")
@@ -34,9 +34,9 @@ def run(args: argparse.Namespace) -> int:
     from slam.io.cache import default_cache_dir
     from slam.sweep import parse_range
 
-    given = [flag for flag in PARAMETERS if getattr(args, flag.replace("-", "_")) is not None]
+    given = [flag for flag in SWEEP_PARAMETERS if getattr(args, flag.replace("-", "_")) is not None]
     if len(given) != 1:
-        names = ", ".join(f"--{f}" for f in PARAMETERS)
+        names = ", ".join(f"--{f}" for f in SWEEP_PARAMETERS)
         raise InputError(f"sweep: expected exactly one value to sweep ({names}), found {len(given) or 'none'}")
     flag = given[0]
     values = parse_range(getattr(args, flag.replace("-", "_")), flag)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Protocol
 
+import cv2
 import numpy as np
 
 from slam.core.errors import InputError
@@ -54,6 +55,12 @@ class SimulatedDetector:
         self.labels = labels
         self.settings = settings or SimulatedDetectorSettings()
         self.label_names = sorted(set(labels.values()))
+        # The last image `visible` read and what it found: a frame's pass and its live inputs ask for the
+        # same (decoded once) image in turn. Replaced as one tuple, so a reader on another thread sees a pair.
+        self._last_visible: tuple[np.ndarray, list[VisiblePart]] | None = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_last_visible": None}  # a detector sent to a worker goes without the last image
 
     def settings_dict(self) -> dict:
         return {"name": self.name, **asdict(self.settings)}
@@ -68,16 +75,27 @@ class SimulatedDetector:
     def visible(self, instances: np.ndarray) -> list[VisiblePart]:
         """The objects large enough to detect, in id order, each with its visible part's box: what
         the frame shows, before any of the detector's noise (which `detect_visible` adds)."""
-        ids, counts = np.unique(instances, return_counts=True)
+        last = self._last_visible
+        if last is not None and last[0] is instances:
+            return list(last[1])
+        # Counted by id, not sorted (np.unique): 1.0 ms a frame from 4.5 with OpenCV's histogram of the
+        # 16-bit ids (float32 counts, exact up to 2^24 pixels).
+        if instances.dtype == np.uint16 and instances.size < 1 << 24:
+            top = int(instances.max()) + 1
+            counts = cv2.calcHist([np.ascontiguousarray(instances)], [0], None, [top], [0, top]).ravel().astype(np.int64)
+        else:
+            counts = np.bincount(instances.reshape(-1))
         out = []
-        for obj, count in zip(ids.tolist(), counts.tolist(), strict=True):
+        for obj in np.flatnonzero(counts).tolist():
+            count = int(counts[obj])
             if obj == 0 or count < self.settings.min_pixels or obj not in self.labels:
                 continue
             mask = instances == obj
-            rows = np.nonzero(np.any(mask, axis=1))[0]
-            cols = np.nonzero(np.any(mask[rows[0]:rows[-1] + 1], axis=0))[0]  # only the rows it is on
+            rows = np.flatnonzero(mask.any(axis=1))
+            cols = np.flatnonzero(mask[rows[0]:rows[-1] + 1].any(axis=0))  # only the rows it is on
             out.append(VisiblePart(obj, count, (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)))
-        return out
+        self._last_visible = (instances, out)
+        return list(out)
 
     def detect_visible(self, visible: list[VisiblePart], index: int, shape: tuple[int, ...]) -> list[Detection]:
         """Frame `index`'s detections of its visible parts (image `shape`, rows and columns): misses,

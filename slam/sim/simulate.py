@@ -25,7 +25,14 @@ from slam.sim.render import DepthNoise, Renderer
 from slam.sim.trajectory import CAMERA_RATE, TRAJECTORY_KINDS, loop_trajectory, random_trajectory, trajectory_from_tum
 from slam.sim.world import World, generate_world_around, load_world
 
-PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+# zlib's fastest level and one fixed PNG filter per image kind: libpng's default tries all five filters on
+# every row, most of the encoding's time. The pixels are the same (every PNG is lossless); on the demo's
+# frames (bench/bench_render.py) encoding takes 12.5 ms a frame from 36, decoding 6.4 ms from 8.7, and the
+# files are no larger (colour 13 kB, depth 269 kB, instances 5 kB).
+PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
+PNG_DEPTH = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
+             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]  # noisy 16-bit depth: each row against the one above
+PNG_PARAMETERS = {"rgb": PNG_FAST, "depth": PNG_DEPTH, "instances": PNG_FAST}  # by the folder each kind goes to
 
 
 SEQUENCE = register_output(OutputKind("sequence", "a simulated sequence", ("simulation.json", "rgb.txt", "depth.txt")))
@@ -111,10 +118,8 @@ def simulate(settings: SimulationSettings, out: str | Path, progress: Progress =
 
             for i in range(len(poses)):
                 rgb, depth, instances = renderer.render(poses[i], np.random.default_rng([settings.seed, 1, i]))
-                pending.append((i, [writer.submit(_write_png, path, image) for path, image in (
-                    (tmp / "rgb" / names[i], rgb[:, :, ::-1]),
-                    (tmp / "depth" / names[i], np.rint(depth * DEPTH_SCALE).astype(np.uint16)),
-                    (tmp / "instances" / names[i], instances))]))
+                pending.append((i, [writer.submit(_write_png, tmp / kind / names[i], image, PNG_PARAMETERS[kind])
+                                    for kind, image in _images(rgb, depth, instances)]))
                 while len(pending) > 2:  # two frames in flight at most: memory stays flat
                     written()
                 advance()
@@ -141,10 +146,15 @@ def _write_texts(folder: Path, stamps: np.ndarray, names: list[str], poses: np.n
     (folder / "camera.json").write_text(to_json(camera.as_dict()))
 
 
-def _write_png(path: Path, image: np.ndarray) -> None:
-    """Encoded in memory, written by Python: a full disk is one OSError, where cv2.imwrite's libpng
-    printed lines of its own and returned False."""
-    ok, data = cv2.imencode(".png", image, PNG_FAST)
+def _images(rgb: np.ndarray, depth: np.ndarray, instances: np.ndarray) -> list[tuple[str, np.ndarray]]:
+    """A rendered frame's three images as their PNGs hold them (OpenCV's BGR; depth in 1/DEPTH_SCALE m)."""
+    return [("rgb", rgb[:, :, ::-1]), ("depth", np.rint(depth * DEPTH_SCALE).astype(np.uint16)), ("instances", instances)]
+
+
+def _write_png(path: Path, image: np.ndarray, how: list[int] = PNG_FAST) -> None:
+    """Encoded in memory (`how`: OpenCV's PNG parameters), written by Python: a full disk is one OSError,
+    where cv2.imwrite's libpng printed lines of its own and returned False."""
+    ok, data = cv2.imencode(".png", image, how)
     if not ok:
         raise OSError(f"{path}: OpenCV could not encode the image")
     path.write_bytes(data.tobytes())
