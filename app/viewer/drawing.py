@@ -72,11 +72,17 @@ def _covered(r: tuple[int, int, int, int], boxes: list) -> int:
     return sum(max(0, min(r[2], b[2]) - max(r[0], b[0])) * max(0, min(r[3], b[3]) - max(r[1], b[1])) for b in boxes)
 
 
+# OpenCV's turbo colour map as an RGB lookup table (applyColorMap's colours, in the page's channel order).
+TURBO_RGB = np.ascontiguousarray(cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, :, ::-1])
+
+
 def coloured_depth(depth: np.ndarray, max_depth: float = 5.0) -> np.ndarray:
+    """Depth (metres) in turbo colours up to `max_depth`, black where there is no reading: the colours
+    applyColorMap gives, looked up in RGB and the misses masked by OpenCV (1 ms a half-size frame, from 4.9:
+    a boolean assignment through a channel-reversed view was most of it)."""
     scaled = np.clip(depth / max_depth * 255, 0, 255).astype(np.uint8)
-    out = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)[:, :, ::-1]
-    out[depth <= 0] = 0
-    return np.ascontiguousarray(out)
+    out = cv2.LUT(cv2.merge([scaled] * 3), TURBO_RGB)
+    return cv2.bitwise_and(out, out, mask=(depth > 0).astype(np.uint8))
 
 
 def camera_in_world(pose: np.ndarray) -> np.ndarray:

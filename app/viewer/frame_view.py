@@ -37,8 +37,7 @@ class FrameView:
     def poses(self) -> dict[str, np.ndarray | None]:
         s = self.state
         # The odometry by its own alignment where the run is aligned (it starts in a frame of its own).
-        odometry = s.aligned(s.solution.odometry) if s.alignment == "none" else s.findings().odometry_aligned
-        return {"odometry": odometry,
+        return {"odometry": s.odometry_poses(),
                 "estimate": s.aligned(s.solution.trajectory),
                 "corrected": None if s.corrected is None else s.aligned(s.corrected),
                 "ground_truth": s.ground_truth}
