@@ -325,7 +325,9 @@ class ViewerGui:
         self.table.content = drawing.frame_table(v.record, v.pinned_record, v.differs, before, changed, v.decided,
                                                  v.highlight)
         self.ate_plot.data = panels.plot_data(v.state)
-        self.ate_plot.scales = panels.plot_scales(v.state)
+        scales = panels.plot_scales(v.state)
+        if scales != self.ate_plot.scales:  # (viser sends a dict whether or not it changed)
+            self.ate_plot.scales = scales
         self.status.content = panels.status_line(v)
 
     def show_ate(self, s: AppState) -> None:
