@@ -440,3 +440,23 @@ def test_the_corrected_map_follows_the_model_and_says_when_there_is_none(state: 
     assert table.count("\n| ") == len(along.scored) + 2  # header, the landmarks, the mean
     state.retune(replace(state.tuning, threshold=0.6))  # a new solution: a new correction, a new map
     assert state.corrected_map() is not along
+
+
+def test_a_frames_errors_are_kept_per_solution_and_made_again_after_a_change(state: AppState) -> None:
+    """AppState keeps a frame's errors and the odometry's poses while the solution is the current one
+    (read-only: a caller cannot change what the next frame reads), and makes them again for another."""
+    first = state.errors(state.solution.trajectory)
+    assert first is state.errors(state.solution.trajectory) and not first.flags.writeable
+    with pytest.raises(ValueError):
+        first[0] = 0.0
+    odometry = state.odometry_poses()
+    assert odometry is state.odometry_poses() and np.array_equal(odometry, state.solution.odometry)
+    base = state.tuning
+    state.retune(replace(base, threshold=0.3))
+    again = state.errors(state.solution.trajectory)
+    assert again is not first
+    from slam.eval.metrics import position_errors
+
+    assert np.array_equal(again, position_errors(state.aligned(state.solution.trajectory)[:, :2], state.ground_truth[:, :2]),
+                          equal_nan=True)
+    state.retune(base)

@@ -112,3 +112,40 @@ def test_detector_refuses_a_sequence_without_instances(tmp_path: Path, short_seq
     seq = open_sequence(copy)
     with pytest.raises(InputError, match="instance ids"):
         SimulatedDetector({1: "bottle"}).detect(seq.frame(0))
+
+
+def test_the_visible_parts_are_counted_as_a_sort_would_count_them() -> None:
+    """`visible` counts ids by OpenCV's histogram (not np.unique's sort) and keeps the last image's answer:
+    against np.unique on an image with ids up to 16 bits' top, one at the pixel limit and one below it,
+    and an id the world does not know; a changed copy gets its own answer."""
+    rng = np.random.default_rng(3)
+    image = np.zeros((48, 64), np.uint16)
+    image[5:20, 3:13] = 7  # 150 pixels: at min_pixels
+    image[30:44, 40:50] = 65535  # 140: below it
+    image[2:40, 50:60] = 11
+    image[25:30, 0:40] = 12  # not in the world
+    image[rng.integers(44, 48, 40), rng.integers(0, 64, 40)] = 11  # scattered pixels below the rest widen its box
+    labels = {7: "bottle", 11: "tvmonitor", 65535: "bottle"}
+    detector = SimulatedDetector(labels, SimulatedDetectorSettings(min_pixels=150))
+
+    def by_sort(img: np.ndarray) -> list[tuple[int, int, tuple[int, int, int, int]]]:
+        ids, counts = np.unique(img, return_counts=True)
+        out = []
+        for obj, count in zip(ids.tolist(), counts.tolist(), strict=True):
+            if obj != 0 and count >= 150 and obj in labels:
+                rows, cols = np.nonzero(img == obj)
+                out.append((obj, count, (int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1)))
+        return out
+
+    found = [(p.id, p.pixels, p.box) for p in detector.visible(image)]
+    assert found == by_sort(image) and [f[0] for f in found] == [7, 11]
+    assert detector.visible(image) == detector.visible(image)  # the kept answer, as a list of its own
+    detector.visible(image).clear()
+    assert [(p.id, p.pixels, p.box) for p in detector.visible(image)] == found
+    changed = image.copy()
+    changed[30:44, 38:50] = 65535  # now 168 pixels
+    assert [(p.id, p.pixels, p.box) for p in detector.visible(changed)] == by_sort(changed)
+    assert 65535 in [p.id for p in detector.visible(changed)]
+    import pickle
+
+    assert pickle.loads(pickle.dumps(detector))._last_visible is None  # a worker gets the detector, not the image

@@ -245,3 +245,19 @@ def test_an_export_from_the_page_can_be_cancelled_and_writes_nothing(viewer, tmp
     while not viewer.gui.file_status.content.startswith("wrote ") and time.monotonic() < deadline:
         time.sleep(0.05)
     assert out.is_file(), viewer.gui.file_status.content
+
+
+def test_the_depth_image_is_turbo_coloured_and_black_without_a_reading() -> None:
+    import cv2
+
+    from app.viewer.drawing import coloured_depth
+
+    depth = np.linspace(0.0, 6.0, 48 * 64, dtype=np.float32).reshape(48, 64)[::2, ::2]  # a strided view, as the page's
+    depth[3, 4], depth[5, 6] = np.nan, -1.0
+    out = coloured_depth(depth)
+    assert out.shape == (*depth.shape, 3) and out.dtype == np.uint8 and out.flags.c_contiguous
+    scaled = np.clip(np.nan_to_num(depth) / 5.0 * 255, 0, 255).astype(np.uint8)
+    turbo = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)[:, :, ::-1]
+    reading = depth > 0
+    assert np.array_equal(out[reading], turbo[reading])
+    assert not out[~reading].any() and (~reading).sum() >= 3  # the first pixel (0 m), the nan, the negative

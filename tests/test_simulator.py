@@ -161,3 +161,29 @@ def test_in_memory_sequence_equals_the_written_one(short_sequence: Path) -> None
         assert np.array_equal(a.rgb(), b.rgb())
         assert np.allclose(a.depth(), b.depth(), atol=1e-6)
         assert np.array_equal(a.instances(), b.instances())
+
+
+def test_the_written_pngs_hold_the_rendered_pixels_with_their_fixed_filters(tmp_path: Path) -> None:
+    """simulate's PNGs (one fixed filter per kind, RLE for depth) decode to exactly what the renderer
+    drew: colour, depth in 1/DEPTH_SCALE m, instance ids."""
+    import cv2
+
+    from slam.core.camera import SIMULATED
+    from slam.core.sequence import DEPTH_SCALE
+    from slam.sim.render import Renderer
+    from slam.sim.simulate import PNG_PARAMETERS, SimulationSettings, _images, _write_png, make_trajectory
+    from slam.sim.world import load_world
+
+    settings = SimulationSettings(frames=40, seed=5)
+    world = load_world(settings.world)
+    _, poses = make_trajectory(settings, world)
+    renderer = Renderer(world, SIMULATED, settings.depth_noise)
+    for i in (0, 25):
+        rgb, depth, instances = renderer.render(poses[i], np.random.default_rng([settings.seed, 1, i]))
+        for kind, image in _images(rgb, depth, instances):
+            path = tmp_path / f"{kind}{i}.png"
+            _write_png(path, image, PNG_PARAMETERS[kind])
+            back = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+            assert back.dtype == image.dtype and np.array_equal(back, image), kind
+        held = cv2.imread(str(tmp_path / f"depth{i}.png"), cv2.IMREAD_UNCHANGED)
+        assert np.array_equal(held, np.rint(depth * DEPTH_SCALE).astype(np.uint16)) and held.any()

@@ -80,7 +80,8 @@ def coloured_depth(depth: np.ndarray, max_depth: float = 5.0) -> np.ndarray:
     """Depth (metres) in turbo colours up to `max_depth`, black where there is no reading: the colours
     applyColorMap gives, looked up in RGB and the misses masked by OpenCV (1 ms a half-size frame, from 4.9:
     a boolean assignment through a channel-reversed view was most of it)."""
-    scaled = np.clip(depth / max_depth * 255, 0, 255).astype(np.uint8)
+    with np.errstate(invalid="ignore"):  # a nan becomes some colour here, and black below
+        scaled = np.clip(depth / max_depth * 255, 0, 255).astype(np.uint8)
     out = cv2.LUT(cv2.merge([scaled] * 3), TURBO_RGB)
     return cv2.bitwise_and(out, out, mask=(depth > 0).astype(np.uint8))
 
