@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.findings import Findings, findings
+from app.memo import Kept
 from app.navigator import association_differences
 from app.solving import PREVIEW_AFTER_S, Solves
 from app.tuning import Change, Tuning
@@ -117,9 +118,7 @@ class AppState:
     _corrected_map: tuple[np.ndarray, MapAlong] | None = field(init=False, default=None, repr=False)
     _change_cache: tuple[Solution, Solution, dict[int, set[int]]] | None = field(init=False, default=None, repr=False)
     _findings: list[tuple[Solution, bool, Findings]] = field(init=False, default_factory=list, repr=False)  # newest first
-    # What a frame's drawing asks of the current solution again and again (its errors, the odometry's
-    # poses), kept while that solution and alignment are the current ones (see `_kept`).
-    _memo: dict = field(init=False, default_factory=dict, repr=False)
+    _kept: Kept = field(init=False, default_factory=Kept, repr=False)  # what each frame's drawing asks again
 
     def __post_init__(self) -> None:
         if self.frontend is None:
@@ -202,30 +201,12 @@ class AppState:
         return aligned_poses(poses, *self._alignment())
 
     def errors(self, poses: np.ndarray | None) -> np.ndarray | None:
-        """Per-frame position error (m) against ground truth after the alignment; nan where none (read-only:
-        kept for the next frame's drawing while the solution is the current one)."""
-        if poses is None:
-            return None
-        return self._kept(("errors", id(poses)), poses, lambda: _read_only(self._errors(poses, self._alignment())))
+        """Per-frame position error (m) against ground truth after the alignment; nan where none (read-only)."""
+        return None if poses is None else self.kept(("errors", id(poses)), poses, lambda: self._errors(poses, self._alignment()))
 
-    def odometry_poses(self) -> np.ndarray | None:
-        """The current solution's odometry as the view draws it: by the estimate's alignment where the run is
-        not aligned, else by its own (Findings.odometry_aligned; None without ground truth)."""
-        if self.alignment != "none":
-            return self.findings().odometry_aligned
-        return self._kept(("odometry",), None, lambda: _read_only(self.aligned(self.solution.odometry)))
-
-    def _kept(self, key: tuple, of: object, make: Callable[[], np.ndarray | None]) -> np.ndarray | None:
-        """`make()`, made once while the solution and the alignment are the current ones (`of`: the object
-        the key's id() stands for, kept with the answer, so that the id cannot be another's meanwhile)."""
-        memo = self._memo
-        if memo.get("solution") is not self.solution or memo.get("alignment") != self.alignment:
-            memo.clear()
-            memo.update(solution=self.solution, alignment=self.alignment)
-        kept = memo.get(key)
-        if kept is None or kept[0] is not of:
-            kept = memo[key] = (of, make())
-        return kept[1]
+    def kept(self, key: tuple, of: object, make: Callable[[], np.ndarray | None]) -> np.ndarray | None:
+        """`make()`, made once while the solution and the alignment are the current ones (app.memo)."""
+        return self._kept.get((self.solution, self.alignment), key, of, make)
 
     def _errors(self, poses: np.ndarray, alignment: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
         if self.ground_truth is None:
@@ -415,9 +396,3 @@ class AppState:
 
     def clamp(self, frame: int) -> int:
         return int(min(max(frame, 0), self.frames - 1))
-
-
-def _read_only(a: np.ndarray | None) -> np.ndarray | None:
-    if a is not None:
-        a.setflags(write=False)
-    return a

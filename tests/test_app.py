@@ -449,8 +449,10 @@ def test_a_frames_errors_are_kept_per_solution_and_made_again_after_a_change(sta
     assert first is state.errors(state.solution.trajectory) and not first.flags.writeable
     with pytest.raises(ValueError):
         first[0] = 0.0
-    odometry = state.odometry_poses()
-    assert odometry is state.odometry_poses() and np.array_equal(odometry, state.solution.odometry)
+    from app.viewer.frame_view import FrameView
+
+    odometry = FrameView(state, 3).poses["odometry"]
+    assert odometry is FrameView(state, 4).poses["odometry"] and np.array_equal(odometry, state.solution.odometry)
     base = state.tuning
     state.retune(replace(base, threshold=0.3))
     again = state.errors(state.solution.trajectory)

@@ -208,7 +208,7 @@ def test_stopping_the_app_after_an_export_says_it_stopped(small_run: dict[str, P
     import app.commands.app as command
     from slam.io import outputs
 
-    def exported_then_stopped(args, kind, what, frames, server, url, reach) -> int:
+    def exported_then_stopped(args, kind, what, frames, server, url, reach, simulation) -> int:
         server.stop()
         monkeypatch.setattr(outputs, "completed_outputs", [tmp_path / "export.rrd"])
         raise KeyboardInterrupt

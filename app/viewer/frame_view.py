@@ -37,7 +37,9 @@ class FrameView:
     def poses(self) -> dict[str, np.ndarray | None]:
         s = self.state
         # The odometry by its own alignment where the run is aligned (it starts in a frame of its own).
-        return {"odometry": s.odometry_poses(),
+        odometry = (s.kept(("odometry",), None, lambda: s.aligned(s.solution.odometry)) if s.alignment == "none"
+                    else s.findings().odometry_aligned)
+        return {"odometry": odometry,
                 "estimate": s.aligned(s.solution.trajectory),
                 "corrected": None if s.corrected is None else s.aligned(s.corrected),
                 "ground_truth": s.ground_truth}
