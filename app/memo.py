@@ -15,9 +15,9 @@ class Kept:
         self._made: dict[Hashable, tuple[object, np.ndarray | None]] = {}
 
     def get(self, current: tuple, key: Hashable, of: object, make: Callable[[], np.ndarray | None]) -> np.ndarray | None:
-        """`make()` for `key` while `current` holds (item by item the same objects; strings equal); `of`: the
-        object that the key's id() stands for, kept with the answer so that the id cannot be another's."""
-        if not _same(current, self._current):
+        """`make()` for `key` while `current` holds (`same_objects`); `of`: the object that the key's id()
+        stands for, kept with the answer so that the id cannot be another's."""
+        if not same_objects(self._current, current):
             self._current, self._made = current, {}
         made = self._made.get(key)
         if made is None or made[0] is not of:
@@ -28,6 +28,9 @@ class Kept:
         return made[1]
 
 
-def _same(a: tuple, b: tuple) -> bool:
-    # By identity: a solution's == would compare every record (and its arrays).
-    return len(a) == len(b) and all(x is y or (isinstance(x, str) and x == y) for x, y in zip(a, b, strict=True))
+def same_objects(a: tuple | None, b: tuple) -> bool:
+    """Whether two keys hold the same objects item by item (numbers, strings and None by value): by identity,
+    because a solution's == would compare every record and its arrays."""
+    return a is not None and len(a) == len(b) and all(
+        x is y or (isinstance(x, int | str | None) and isinstance(y, int | str | None) and x == y)
+        for x, y in zip(a, b, strict=True))

@@ -250,20 +250,18 @@ def _demo_simulation(args: argparse.Namespace):
 
 
 def _demo(frames: int, seed: int, progress: Progress, simulation=None) -> tuple:
-    """The demo's state (and the Start still making it): its cached sequence opened, else simulated into
-    the cache by a process of its own (`simulation`, started already, else now) while the frames made so
-    far step."""
-    from app.demo import DemoSimulation, demo_path, demo_settings
+    """The demo's state (and the Start still making it): its cached sequence opened (`simulation` None:
+    `_demo_simulation` found it cached), else simulated into the cache by that process of its own while
+    the frames made so far step."""
+    from app.demo import demo_path
     from app.starting import Start, opened
     from slam.pipeline import RunSettings
 
     path = demo_path(frames, seed)
-    if simulation is None and (path / "simulation.json").exists():
+    if simulation is None:
         return opened(path, default_cache_dir(), progress)
     print(f"simulating the demo sequence into {path} (once; later runs reuse it); its frames step as they come",
           flush=True)
-    if simulation is None:
-        simulation = DemoSimulation(demo_settings(frames, seed), path, progress)
     simulation.progress = progress
     start = Start(simulation.sequence(), RunSettings(), default_cache_dir(), simulation.frames(), simulation.final)
     return start.start().first_state(), start

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 import app.viewer.drawing as drawing
+from app.memo import same_objects
 from app.style import CAMERA, CENTROID, ELLIPSE, SELECTED, TRAJECTORY_COLOURS, TRUE_OBJECT, label_colour
 from app.viewer.frame_view import FrameView
 from app.viewer.views import labelled
@@ -60,11 +61,6 @@ KEYS: dict[str, Callable[[FrameView], tuple]] = {
     "corrected_map": lambda v: (v.state.solution, v.state.corrected, _made(v)),
     "selected": lambda v: (v.state.solution, v.selected),
 }
-
-
-def _same(a: tuple | None, b: tuple) -> bool:
-    return a is not None and len(a) == len(b) and all(
-        x is y or (isinstance(x, int | None) and isinstance(y, int | None) and x == y) for x, y in zip(a, b, strict=True))
 
 
 class Scene:
@@ -149,7 +145,7 @@ class Scene:
                 _visible(node, True)
         else:
             key = KEYS[layer](v)
-            if not _same(self.drawn.get(layer), key):
+            if not same_objects(self.drawn.get(layer), key):
                 self.nodes[layer] = self.DRAW[layer](self, v)
                 self.drawn[layer] = key
 
@@ -229,7 +225,8 @@ class Scene:
     def landmarks(self, v: FrameView) -> list:
         made, xy = v.landmarks
         node = self.handles.get("/map/landmarks")
-        if node is None or not _same(self.landmarks_drawn, (v.state.solution, len(made))):  # the map, not the labels, changed
+        # The map, not the labels, changed:
+        if node is None or not same_objects(self.landmarks_drawn, (v.state.solution, len(made))):
             pts = np.column_stack([xy, np.full(len(xy), Z_LANDMARK)])
             cols = np.array([label_colour(lm.label) for lm in made], np.uint8).reshape(-1, 3)
             node = self._cloud("/map/landmarks", pts, cols, point_size=0.15, point_shape="circle")
