@@ -15,7 +15,7 @@ import math
 import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
@@ -210,44 +210,14 @@ def _threshold_row(threshold: float, align: str, world: dict | None) -> SweepRow
 
 def _thresholds_here(base: RunSettings, frontend: FrontEnd, values: list[float], align: str, world: dict | None,
                      workers: int, progress: Progress, cancel: threading.Event) -> list[SweepRow]:
-    """A threshold sweep: the values in rising order, cut into one run of neighbouring values per worker,
-    each worker's solver resuming from the value it solved before (each change a small one, as in one
-    process: dealt out in turn, every change spans two steps and the two workers were slower than one);
-    the rows in the order of `values`, as many as were solved before `cancel`."""
+    """A threshold sweep: the values in rising order, each worker's solver resuming from the value it
+    solved before (two workers take every other value: each change is still a small one); the rows in
+    the order of `values`, as many as were solved before `cancel`."""
     order = sorted(range(len(values)), key=lambda k: values[k])
-    runs = [list(run) for run in np.array_split(order, min(workers, max(1, len(values) // 2))) if len(run)]
-    solved = _solved_runs(_threshold_row, [[(values[k], align, world) for k in run] for run in runs], progress,
-                          cancel, _start_solver, (base, frontend))
-    rows = {k: row for run, rows_of_run in zip(runs, solved, strict=True) for k, row in zip(run, rows_of_run, strict=False)}
+    solved = _solved_rows(_threshold_row, [(values[k], align, world) for k in order], 1 if len(values) <= 2 else workers,
+                          progress, cancel, _start_solver, (base, frontend))
+    rows = dict(zip(order, solved, strict=False))
     return [rows[k] for k in range(len(values)) if k in rows]  # cancelled: the values solved so far
-
-
-def _solved_runs(call: Callable[..., SweepRow], runs: list[list[tuple]], progress: Progress, cancel: threading.Event,
-                 initializer: Callable[..., None], initargs: tuple) -> list[list[SweepRow]]:
-    """`call(*args)` for each of each run's calls in the run's order: one run here, or each run on a spawned
-    process of its own (set up first by `initializer(*initargs)`), a call handed over when the one before
-    it is back (so that `cancel` waits for one call a process at most); per run, the rows made before
-    `cancel`."""
-    if len(runs) == 1:
-        return [_solved_rows(call, runs[0], 1, progress, cancel, initializer, initargs)]
-    out: list[list[SweepRow]] = [[] for _ in runs]
-    pools = [ProcessPoolExecutor(1, mp_context=get_context("spawn"), initializer=initializer, initargs=initargs)
-             for _ in runs]
-    try:
-        with progress.step("sweep", sum(len(run) for run in runs), "value") as advance:
-            running = {pool.submit(call, *run[0]): i for i, (pool, run) in enumerate(zip(pools, runs, strict=True))}
-            while running and not cancel.is_set():
-                done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
-                for future in done:
-                    i = running.pop(future)
-                    out[i].append(future.result())
-                    advance()
-                    if len(out[i]) < len(runs[i]) and not cancel.is_set():
-                        running[pools[i].submit(call, *runs[i][len(out[i])])] = i
-    finally:
-        for pool in pools:
-            pool.shutdown(wait=True, cancel_futures=True)
-    return out
 
 
 def _here(jobs: list[tuple[RunSettings, FrontEnd]], align: str, world: dict | None, workers: int,
