@@ -17,7 +17,8 @@
 # (WORK_DIR keeps the datasets: a second call trains on them again. An OUT_DIR/regime-* folder holds
 # the command.txt this script adds (and regime.png, scripts/regime_figure.py), which `experiment` did
 # not write, so it refuses to replace the folder:
-# remove the folder to remake it.)
+# remove the folder to remake it. The networks' checkpoints and per-trajectory plots it writes are not
+# committed in model/results.)
 set -euo pipefail
 WORK=${1:?usage: scripts/regimes_table.sh WORK_DIR [OUT_DIR]}
 OUT=${2:-model/results}
