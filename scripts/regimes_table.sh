@@ -35,27 +35,30 @@ else
     SCALE_NOTE="smaller than issue 9's scale"
 fi
 
+declare -A FLAGS=([turn-skid]="--turn-skid 0.5" [slip-patches]="--slip-patches 8 --slip 0.3")
+declare -A SEED_OF=([turn-skid]=${SEEDS[0]} [slip-patches]=${SEEDS[1]})
+for name in $REGIMES; do  # every name checked before the first hour of work
+    [ -n "${FLAGS[$name]:-}" ] || { echo "scripts/regimes_table.sh: REGIMES: unknown regime '$name' (turn-skid, slip-patches)" >&2; exit 2; }
+done
+
 regime() {
-    local name=$1 seed=$2
-    shift 2
-    local data="$WORK/$name"
-    [ -e "$data/dataset.json" ] || "$SLAMSCOPE" dataset --preset paper --world paper-room --trajectory mixed \
-        --count "$COUNT" --frames "$FRAMES" --seed "$seed" --workers "$WORKERS" "$@" --out "$data"
+    local name=$1 seed=${SEED_OF[$1]} data="$WORK/$1" out="$OUT/regime-$1$SUFFIX"
+    local flags
+    read -ra flags <<< "${FLAGS[$name]}"
+    local dataset=("$SLAMSCOPE" dataset --preset paper --world paper-room --trajectory mixed --count "$COUNT"
+                   --frames "$FRAMES" --seed "$seed" --workers "$WORKERS" "${flags[@]}" --out "$data")
+    [ -e "$data/dataset.json" ] || "${dataset[@]}"
     local tests
     tests=$(python3 -c "import json,sys; t=json.load(open(sys.argv[1]))['trajectories']; print(','.join(x['name'] for x in t[-int(sys.argv[2]):]))" "$data/dataset.json" "$TEST")
-    OMP_NUM_THREADS=1 "$SLAMSCOPE" experiment "$data" --methods "$METHODS" --test "$tests" --patience 50 \
-        --stride "$STRIDE" --out "$OUT/regime-$name$SUFFIX"
+    local experiment=(experiment "$data" --methods "$METHODS" --patience 50 --stride "$STRIDE" --out "$out")
+    OMP_NUM_THREADS=1 "$SLAMSCOPE" "${experiment[@]}" --test "$tests"
     {
-        echo "$SLAMSCOPE dataset --preset paper --world paper-room --trajectory mixed --count $COUNT --frames $FRAMES --seed $seed --workers $WORKERS $* --out $data"
-        echo "OMP_NUM_THREADS=1 $SLAMSCOPE experiment $data --methods $METHODS --test <the last $TEST> --patience 50 --stride $STRIDE --out $OUT/regime-$name$SUFFIX"
+        echo "${dataset[*]}"
+        echo "OMP_NUM_THREADS=1 $SLAMSCOPE ${experiment[*]} --test <the last $TEST>"
         echo "# scripts/regimes_table.sh (issue 19 §4): $COUNT trajectories x $FRAMES frames, the last $TEST the test set; $SCALE_NOTE"
-    } > "$OUT/regime-$name$SUFFIX/command.txt"
+    } > "$out/command.txt"
 }
 
 for name in $REGIMES; do
-    case $name in
-        turn-skid) regime turn-skid "${SEEDS[0]}" --turn-skid 0.5 ;;
-        slip-patches) regime slip-patches "${SEEDS[1]}" --slip-patches 8 --slip 0.3 ;;
-        *) echo "scripts/regimes_table.sh: REGIMES: unknown regime '$name' (turn-skid, slip-patches)" >&2; exit 2 ;;
-    esac
+    regime "$name"
 done

@@ -70,17 +70,14 @@ def test_the_readme_is_a_newcomers_page() -> None:
         assert (ROOT / "docs" / page).is_file(), page
 
 
-@pytest.mark.parametrize(("regime", "network"), [
-    ("regime-turn-skid-72", "Stacked LSTM (stream, on the calibration) + odometry"),
-    ("regime-slip-patches-72", "Stacked LSTM (stream, on the calibration) + odometry"),
-])
-def test_the_readmes_regime_margins_are_the_results_files(regime: str, network: str) -> None:
+@pytest.mark.parametrize("regime", ["regime-turn-skid-72", "regime-slip-patches-72"])
+def test_the_readmes_regime_margins_are_the_results_files(regime: str) -> None:
     """Issue 19 §5: the headline's figures for the two error regimes are the paired margins (mean and
     interval, mm, one decimal) that `experiment` wrote into model/results."""
     import csv
 
     rows = {r["network"]: r for r in csv.DictReader((ROOT / "model" / "results" / regime / "paired.csv").open())}
-    row = rows[network]
+    row = rows["Stacked LSTM (stream, on the calibration) + odometry"]  # the headline's network
     lo, hi = (float(x) for x in row["95 % interval (mm)"].strip("[]").split(","))
     quoted = f"{float(row['mean (mm)']):+.1f} mm [{lo:+.1f}, {hi:+.1f}]"
     readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
