@@ -83,8 +83,7 @@ class Solves:
     def complete(self, solution: Solution) -> None:
         """The poses' marginals of an exact solution shown without them (the last solve's)."""
         solver = self.solver
-        if solution.pose_covariances is None and solver is not None and solver.last is not None \
-                and solver.last.solution is solution:
+        if solution.pose_covariances is None and solver is not None and solver.answer is solution:
             solver.pose_covariances()
 
     @staticmethod

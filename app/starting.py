@@ -23,8 +23,9 @@ from pathlib import Path
 
 from app.state import AppState
 from slam.backend.associate import NearestNeighbourAssociator
+from slam.backend.calibration import guarded
 from slam.backend.isam2 import ISAM2Backend
-from slam.backend.solve import Incremental, confident, confident_record
+from slam.backend.solve import Incremental, confident, confident_record, solve
 from slam.core.progress import SILENT, Progress
 from slam.core.sequence import Frame, Sequence
 from slam.core.types import FrontEnd, Solution
@@ -122,6 +123,8 @@ class Start:
             self._grow(FrontEnd(list(records), pass_.settings, ""), solving.so_far(), False, final)
         frontend = pass_.saved(records, final)
         solution = solving.finish(confident(frontend, s.association.min_confidence))
+        if s.backend.self_calibrate:  # as `solve` gives it: plain SLAM's where the calibration is not beyond chance
+            solution = guarded(solution, lambda: solve(frontend, s.association, replace(s.backend, self_calibrate=False)))
         self._grow(frontend, solution, True, final, self._live(final, frontend, inputs))
         self.seconds["every frame"] = time.monotonic() - self._t0
 

@@ -263,7 +263,8 @@ class AppState:
             self.settings, self.frontend = settings, frontend
             self.previous, self.solution, self.exact, self.corrected = before, solution, exact, None
             self.last_change = Change(self._mean_ate_of(before), self._mean_ate_of(solution), seconds, rerun,
-                                      len(before.landmarks), len(solution.landmarks), exact)
+                                      len(before.landmarks), len(solution.landmarks), exact,
+                                      solution.settings.get("backend", {}).get("calibration_estimate"))
             return self.last_change
 
     def _frontend_at(self, settings: RunSettings, live: LiveFrontEnd, progress: Progress = SILENT) -> FrontEnd:

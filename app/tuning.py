@@ -85,3 +85,4 @@ class Change:
     landmarks_before: int
     landmarks_after: int
     exact: bool = True
+    calibration: dict | None = None  # with self-calibration: what it found (slam.backend.calibration_estimate)

@@ -36,7 +36,7 @@ LSTM_SELF, CALIBRATION_SELF = "shipped LSTM on self-calibrated SLAM", "trained c
 METHODS = (SLAM, SELF, LSTM, CALIBRATION, LSTM_SELF, CALIBRATION_SELF)
 
 
-def make_datasets(work: Path, k: int, frames: int, count: int) -> tuple[Path, Path, float | None]:
+def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1) -> tuple[Path, Path, float | None]:
     """Robot k's self-calibrated and plain datasets in `work` (made unless there), and the seconds that took (None: unknown)."""
     from model.dataset import build_dataset
 
@@ -47,7 +47,7 @@ def make_datasets(work: Path, k: int, frames: int, count: int) -> tuple[Path, Pa
     print(f"robot {k} ({name}): {count} trajectories of {frames} frames, seeds {SEED + 100 * k}-{SEED + 100 * k + count - 1}",
           flush=True)
     began = time.perf_counter()
-    build_dataset(selfcal, "paper-room", count, frames, SEED + 100 * k, trajectory="mixed", workers=1,
+    build_dataset(selfcal, "paper-room", count, frames, SEED + 100 * k, trajectory="mixed", workers=workers,
                   odometry_errors=(wheelbase, radius), preset="paper", self_calibrate=True, plain_out=plain)
     seconds = time.perf_counter() - began
     took.write_text(f"{seconds / 60:.1f}\n")  # for command.txt when a later call scores them again
@@ -171,12 +171,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("out", type=Path)
     ap.add_argument("--frames", type=int, default=900)
     ap.add_argument("--count", type=int, default=8)
+    ap.add_argument("--workers", type=int, default=1, help="trajectories simulated at once (one process each)")
     args = ap.parse_args(argv)
     shipped = load_checkpoint(shipped_model("paper-room"))
     calibration = _calibration_of_inputs(shipped)  # as `slamscope score` computes it
     rows, timings, inputs = [], [], []
     for k in range(len(ROBOTS)):
-        selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count)
+        selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count, args.workers)
         inputs += [selfcal, plain]
         made = f"datasets made in {seconds / 60:.1f} min" if seconds is not None else "datasets made earlier, time unknown"
         timings.append(f"# robot {k} ({ROBOTS[k][0]}): seeds {SEED + 100 * k}-{SEED + 100 * k + args.count - 1}, {made}")
@@ -186,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     command = [".venv/bin/python " + " ".join(shlex.quote(a) for a in ["scripts/self_calibration_table.py", *sys.argv[1:]]),
                f"# {args.count} trajectories per robot ('mixed': loop and random in turn) of {sorted(frames)} frames, "
                "paper-room, --preset paper, the robot's --wheelbase-error/--wheel-radius-error, --self-calibrate "
-               "--plain-out (one front-end, two solves), --workers 1, niced, on the 2-core machine shared with a test run",
+               f"--plain-out (one front-end, two solves), --workers {args.workers}, on the 2-core machine",
                *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]
     notes = ["The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
              "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets."]

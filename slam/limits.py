@@ -14,7 +14,7 @@ from slam.core.checks import Range, is_int, quoted
 from slam.core.errors import InputError
 
 ALIGNMENTS = ("none", "se2", "se3")  # slam.eval.metrics.ALIGNMENTS (checked equal by the tests)
-ROBUST_KERNELS = ("none", "huber")
+ROBUST_KERNELS = ("none", "huber", "cauchy")
 GROUND_RULES = ("auto", "level", "fit")  # slam.frontend.segment.SegmentationSettings.ground's rules
 PRESET_NAMES = ("paper",)  # slam.presets.PRESETS (checked equal by the tests)
 # Frames re-stamped faster than this would be less than a millisecond apart: the run's files write
@@ -142,6 +142,8 @@ LIMITS: dict[str, Rule] = {
     "backend.max_repairs": Range(0, whole=True),
     "backend.self_calibrate": FLAG,
     "backend.calibration_sigma": Range(0.0, 10.0, lo_open=True, what="a sigma above 0 (at most 10)"),
+    "backend.calibration_kernel": Choice(ROBUST_KERNELS),
+    "backend.calibration_significance": Range(0.0, 1.0, hi_open=True, what="a probability in [0, 1)"),
     "align": Maybe(Choice(ALIGNMENTS)),
     "detector_name": TEXT,
     "yolo.input_size": Range(32, 4096, whole=True, what="a size in pixels from 32 to 4096"),

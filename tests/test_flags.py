@@ -18,6 +18,8 @@ CASES = [
     (["run", "SEQ", "--out", "R", "--label-confusion", "1.5"], "--label-confusion", "probability"),
     (["run", "SEQ", "--out", "R", "--yolo-size", "0"], "--yolo-size", "from 32 to 4096"),
     (["run", "SEQ", "--out", "R", "--self-calibrate", "--calibration-sigma", "0"], "--calibration-sigma", "above 0"),
+    (["run", "SEQ", "--out", "R", "--self-calibrate", "--calibration-significance", "1"], "--calibration-significance",
+     "a probability in [0, 1)"),
     (["evaluate", "GT", "EST", "--rpe-delta", "0"], "--rpe-delta", "at least 1"),
     (["evaluate", "GT", "EST", "--rpe-delta", "-2"], "--rpe-delta", "at least 1"),
     (["evaluate", "GT", "EST", "--t-max-diff", "-0.1"], "--t-max-diff", "at least 0"),

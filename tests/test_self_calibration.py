@@ -12,13 +12,17 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import X
 
-from slam.backend.calibration import CALIBRATION, calibrated_odometry_factor
-from slam.backend.factors import BackendSettings, settings_record
+from slam.backend.calibration import CALIBRATION, calibrated_odometry_factor, calibration_estimate, chi_square_threshold
+from slam.backend.factors import SELF_CALIBRATION, BackendSettings, measurement_noise, settings_record
 from slam.backend.solve import resolve, solve
+from slam.backend.solver import Solver
+from slam.core.progress import SILENT
+from slam.core.types import Observation
 from slam.eval.metrics import position_errors
 from slam.io.sources import open_sequence
 from slam.pipeline import RunSettings, apply_run_preset, frontend_for
 from slam.presets import PAPER_BACKEND
+from slam.sim.simulate import SimulationSettings, apply_simulation_preset, simulate
 
 
 def test_the_calibrated_factor_has_the_derivatives_of_its_error() -> None:
@@ -62,9 +66,6 @@ def drift_frontend(drift_sequence: Path, tmp_path_factory: pytest.TempPathFactor
     return sequence, frontend_for(sequence, settings, tmp_path_factory.mktemp("cache")), settings
 
 
-@pytest.mark.xfail(strict=True, reason="measured not to hold: on this drift sequence self-calibrated SLAM's mean ATE is "
-                   "0.180 m against plain SLAM's 0.106 m (also at the commits that added it); see "
-                   "model/results/self-calibration (worse than SLAM on 8 of 40 trajectories, 0.60x at +5 %/+2 %)")
 def test_self_calibration_takes_the_wheels_drift_out_of_slam(drift_frontend) -> None:
     sequence, frontend, settings = drift_frontend
     truth = sequence.ground_truth
@@ -92,7 +93,7 @@ def test_off_it_changes_nothing(short_sequence: Path, tmp_path: Path) -> None:
     # A run without it records the back-end as it always has: no self-calibration keys.
     assert "self_calibrate" not in default.settings["backend"] and "calibration_estimate" not in default.settings["backend"]
     assert settings_record(BackendSettings()) == {k: v for k, v in asdict(BackendSettings()).items()
-                                                  if k not in ("self_calibrate", "calibration_sigma")}
+                                                  if k not in SELF_CALIBRATION}
     on = BackendSettings(self_calibrate=True, **PAPER_BACKEND)
     assert settings_record(on)["self_calibrate"] is True
 
@@ -116,3 +117,57 @@ def test_the_self_calibration_table_states_its_goals_as_they_come_out() -> None:
     lines = table.goals(rows, {"bad wheels"})
     assert lines[0].startswith("- Never worse than SLAM: NOT met: worse on 1 of 3") and "good wheels" in lines[0]
     assert "met on the mean, not on every trajectory" in lines[1] and "above 0.5 x on 1 of 2" in lines[1]
+
+
+def test_the_calibration_is_held_to_a_chi_square_test_with_two_degrees_of_freedom() -> None:
+    assert chi_square_threshold(0.99) == pytest.approx(9.2103, abs=1e-4)  # the 99 % quantile of chi-square(2)
+    assert chi_square_threshold(0.95) == pytest.approx(5.9915, abs=1e-4)
+    # Three sigmas off on the distance scale alone: 9 is below the 99 % threshold and above the 95 % one.
+    cov = np.diag([0.01**2, 0.004**2])
+    at_99, at_95 = (calibration_estimate(np.array([1.03, 1.0]), cov, p) for p in (0.99, 0.95))
+    assert at_99["statistic"] == pytest.approx(9.0) and not at_99["applied"] and at_95["applied"]
+    assert at_99["distance_scale_sigma"] == pytest.approx(0.01) and at_99["turn_scale_sigma"] == pytest.approx(0.004)
+    # The covariance counts: the same offset on the better-known turn scale is far beyond chance.
+    assert calibration_estimate(np.array([1.0, 1.03]), cov, 0.99)["applied"]
+    assert calibration_estimate(np.array([1.0, 1.0]), cov, 0.0)["statistic"] == 0.0
+
+
+def test_with_self_calibration_the_landmark_factors_take_cauchys_kernel() -> None:
+    observation = Observation(0, "bottle", 2.0, 0.1, 0.1, 0.01)
+    plain, calibrated = (measurement_noise(s, observation) for s in (BackendSettings(), BackendSettings(self_calibrate=True)))
+    assert isinstance(plain.robust(), gtsam.noiseModel.mEstimator.Huber)
+    assert isinstance(calibrated.robust(), gtsam.noiseModel.mEstimator.Cauchy)
+    huber = measurement_noise(BackendSettings(self_calibrate=True, calibration_kernel="huber"), observation)
+    assert isinstance(huber.robust(), gtsam.noiseModel.mEstimator.Huber)
+
+
+@pytest.fixture(scope="module")
+def true_wheels_frontend(tmp_path_factory: pytest.TempPathFactory):
+    """A paper-preset drive whose wheels have no systematic error: nothing for self-calibration to find."""
+    settings = SimulationSettings(world="paper-room", trajectory="loop", frames=300, seed=10300)
+    apply_simulation_preset(settings, "paper")
+    settings.odometry_noise.wheelbase_error = settings.odometry_noise.wheel_radius_error = 0.0
+    sequence = simulate(settings, tmp_path_factory.mktemp("seq") / "true-wheels", progress=SILENT)
+    run_settings = apply_run_preset(RunSettings(), "paper")
+    return frontend_for(open_sequence(sequence), run_settings, tmp_path_factory.mktemp("cache")), run_settings
+
+
+def test_with_correct_wheels_the_answer_is_plain_slams_and_the_page_gives_it_too(true_wheels_frontend) -> None:
+    frontend, settings = true_wheels_frontend
+    on = replace(settings.backend, self_calibrate=True)
+    plain, calibrated = solve(frontend, settings.association, settings.backend), solve(frontend, settings.association, on)
+    k = calibrated.settings["backend"]["calibration_estimate"]
+    assert not k["applied"] and k["statistic"] <= k["threshold"] == pytest.approx(9.21, abs=0.01)
+    assert np.array_equal(calibrated.trajectory, plain.trajectory)  # plain SLAM's answer, bit for bit
+    assert calibrated.settings["backend"]["self_calibrate"] is True  # and the record says what was asked and found
+    # Applied always (significance 0), the landmarks' noise moves the trajectory: the guard is what keeps it.
+    always = solve(frontend, settings.association, replace(on, calibration_significance=0.0))
+    assert always.settings["backend"]["calibration_estimate"]["applied"]
+    assert not np.array_equal(always.trajectory, plain.trajectory)
+    # The page's Solver gives solve's answer at each threshold, its poses' marginals plain SLAM's.
+    solver = Solver(frontend, settings.association, on)
+    for threshold in (settings.association.threshold, 2.0, settings.association.threshold):
+        page = solver.solve(threshold)
+        run = solve(frontend, replace(settings.association, threshold=threshold), on)
+        assert np.array_equal(page.trajectory, run.trajectory) and page.settings == run.settings
+        assert page.pose_covariances is not None and np.allclose(page.pose_covariances, run.pose_covariances)

@@ -8,6 +8,7 @@ from pathlib import Path
 from app.argtypes import setting
 from app.commands.common import override
 from slam.core.errors import InputError
+from slam.limits import ROBUST_KERNELS
 from slam.presets import PRESETS
 
 
@@ -34,12 +35,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mahalanobis", action="store_true", help="gate associations by Mahalanobis distance")
     p.add_argument("--gate", type=setting("association.gate"),
                    help="chi-square gate of --mahalanobis (default 9.21: 99 %% for 2 dof)")
-    p.add_argument("--robust", choices=("none", "huber"), help="kernel on landmark factors (default huber)")
+    p.add_argument("--robust", choices=ROBUST_KERNELS, help="kernel on landmark factors (default huber)")
     p.add_argument("--self-calibrate", action="store_true", default=None,
                    help="estimate the wheel odometry's distance and turn scales from the landmarks, jointly with the "
                    "trajectory (a calibration variable in the factor graph; beyond the paper)")
     p.add_argument("--calibration-sigma", type=setting("backend.calibration_sigma"),
                    help="with --self-calibrate: the prior's sigma on each scale (default 0.1: about 10 %% of a wheel error)")
+    p.add_argument("--calibration-significance", type=setting("backend.calibration_significance"), metavar="P",
+                   help="with --self-calibrate: apply the calibration only where it differs from none beyond chance at "
+                   "this level (a chi-square test, 2 dof; default 0.99; 0 applies it always), else plain SLAM's answer")
+    p.add_argument("--calibration-kernel", choices=ROBUST_KERNELS,
+                   help="with --self-calibrate: the landmark factors' kernel (default cauchy: a wrong cluster, "
+                   "the wall behind a thin object, must not pull the wheels' scale)")
     p.add_argument("--miss-rate", type=setting("detector.miss_rate"), help="simulated detector: probability of missing an object")
     p.add_argument("--box-jitter", type=setting("detector.box_jitter"), help="simulated detector: box edge sigma, pixels")
     p.add_argument("--false-positives", type=setting("detector.false_positive_rate"),
@@ -78,7 +85,9 @@ def run(args: argparse.Namespace) -> int:
     override(s, args, {"yolo_size": "yolo.input_size", "confidence": ("yolo.confidence", "detector.min_confidence"),
                        "assoc_threshold": "association.threshold", "gate": "association.gate",
                        "robust": "backend.robust", "self_calibrate": "backend.self_calibrate",
-                       "calibration_sigma": "backend.calibration_sigma", "miss_rate": "detector.miss_rate",
+                       "calibration_sigma": "backend.calibration_sigma",
+                       "calibration_significance": "backend.calibration_significance",
+                       "calibration_kernel": "backend.calibration_kernel", "miss_rate": "detector.miss_rate",
                        "box_jitter": "detector.box_jitter",
                        "false_positives": "detector.false_positive_rate", "label_confusion": "detector.label_confusion",
                        "detector_seed": "detector.seed", "cluster_tolerance": "segmentation.cluster_tolerance"})
@@ -95,7 +104,11 @@ def run(args: argparse.Namespace) -> int:
         from slam.io.formats import read_json
 
         k = read_json(args.out / "settings.json")["backend"]["calibration_estimate"]
-        print(f"self-calibration: the wheels' distances x {k['distance_scale']:.4f}, turns x {k['turn_scale']:.4f}")
+        found = (f"the wheels' distances x {k['distance_scale']:.4f} +- {k['distance_scale_sigma']:.4f}, "
+                 f"turns x {k['turn_scale']:.4f} +- {k['turn_scale_sigma']:.4f}")
+        test = f"test {k['statistic']:.1f} {'>' if k['applied'] else '<='} {k['threshold']:.2f}"
+        verdict = f"applied ({test})" if k["applied"] else f"not beyond chance ({test}): not applied, the answer is plain SLAM's"
+        print(f"self-calibration: {found}; {verdict}")
     for name, err in errors.items():
         print(f"\n[{name}]\n{err.table()}")
     if "landmark_error" in metrics:

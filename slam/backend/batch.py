@@ -80,11 +80,14 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
                 values.erase(L(k))
     poses = np.array([[q.x(), q.y(), q.theta()] for q in (result.atPose2(X(i)) for i in range(len(initial)))])
     covs: dict[int, np.ndarray] = {}
+    marginals = gtsam.Marginals(graph, result) if (covariances and kept) or s.self_calibrate else None
     if covariances and kept:
-        marginals = gtsam.Marginals(graph, result)
         covs = {k: marginals.marginalCovariance(L(k)) for k in kept}
-    return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs,
-                       calibration_estimate(result) if s.self_calibrate else None)
+    calibration = None
+    if s.self_calibrate:
+        calibration = calibration_estimate(result.atPoint2(CALIBRATION), marginals.marginalCovariance(CALIBRATION),
+                                           s.calibration_significance)
+    return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs, calibration)
 
 
 class BatchBackend:

@@ -8,17 +8,31 @@ motion, the inverse of a differential drive's systematic errors (a wheel radius 
 distance, a wheelbase error the turns: slam.sim.odometry's s_trans and s_rot). A measured motion
 (rot1, trans, rot2) is taken as (k_rot rot1, k_trans trans, k_rot rot2); a prior holds c at (1, 1)
 with `calibration_sigma` until the landmarks say otherwise. With `self_calibrate` off (the default)
-nothing here is used, and every solve is what it was."""
+nothing here is used, and every solve is what it was.
+
+Two things make it trustworthy (measured on dev seeds 10000-10403, model/results/self-calibration):
+* The landmark factors take Cauchy's kernel (`calibration_kernel`), not Huber's. A thin object's box
+  often holds more of the wall behind it than of the object, and its cluster is then the wall: on a
+  paper-room drive 40 of 209 bottle observations were, 0.67 m too far on average. Huber's kernel
+  still gives each such range a bounded pull in one direction, and the one variable every motion
+  shares, the distance scale, takes it up (2-4 % off with correct wheels); Cauchy's lets it go.
+* The calibration is applied only where it differs from no correction beyond chance: its
+  Mahalanobis distance from (1, 1) under its marginal covariance, a chi-square with 2 degrees of
+  freedom, above the `calibration_significance` quantile (0.99: 9.21). Otherwise the answer is plain
+  SLAM's (`guarded`): correct wheels are left as they are, not "corrected" by the landmarks' noise."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import replace
 
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import C, X
 
 from slam.core.errors import InputError
+from slam.core.types import Solution
 
 CALIBRATION = C(0)  # the graph's one calibration variable, a Point2 (k_trans, k_rot)
 NO_CORRECTION = np.array([1.0, 1.0])
@@ -75,8 +89,39 @@ def calibration_prior(sigma: float, at: np.ndarray = NO_CORRECTION) -> gtsam.Non
     return gtsam.PriorFactorPoint2(CALIBRATION, gtsam.Point2(*at), gtsam.noiseModel.Isotropic.Sigma(2, sigma))
 
 
-def calibration_estimate(values: gtsam.Values) -> dict:
-    """The solved calibration as settings.json records it: the scales of distance and turns."""
-    k = np.asarray(values.atPoint2(CALIBRATION), float)
-    return {"distance_scale": round(float(k[0]), 6), "turn_scale": round(float(k[1]), 6)}
+def chi_square_threshold(significance: float) -> float:
+    """The chi-square quantile with 2 degrees of freedom at `significance`: -2 ln(1 - p), in closed form."""
+    return -2.0 * math.log1p(-significance)
+
+
+def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significance: float) -> dict:
+    """The solved calibration as settings.json records it: the scales of distance and turns, their
+    marginal sigmas, the test statistic (the Mahalanobis distance of the estimate from no correction,
+    squared), the threshold it is held to at `significance`, and whether it is applied (above it)."""
+    k, cov = np.asarray(estimate, float), np.asarray(covariance, float)
+    off = k - NO_CORRECTION
+    try:
+        statistic = float(off @ np.linalg.solve(cov, off))
+    except np.linalg.LinAlgError:  # a singular marginal: nothing can be told from no correction
+        statistic = 0.0
+    threshold = chi_square_threshold(significance)
+    return {"distance_scale": round(float(k[0]), 6), "turn_scale": round(float(k[1]), 6),
+            "distance_scale_sigma": round(float(np.sqrt(max(cov[0, 0], 0.0))), 6),
+            "turn_scale_sigma": round(float(np.sqrt(max(cov[1, 1], 0.0))), 6),
+            "statistic": round(statistic, 3), "threshold": round(threshold, 3), "applied": bool(statistic > threshold)}
+
+
+def applied(solution: Solution) -> bool:
+    """Whether a self-calibrated solution's calibration is beyond chance (calibration_estimate)."""
+    return bool(solution.settings["backend"]["calibration_estimate"]["applied"])
+
+
+def guarded(calibrated: Solution, plain: Callable[[], Solution]) -> Solution:
+    """The self-calibrated solution where its calibration is applied, else plain SLAM's (`plain()`: the
+    same front-end and settings with self-calibration off), its back-end record the self-calibration's
+    (what it found and why it is not applied)."""
+    if applied(calibrated):
+        return calibrated
+    answer = plain()
+    return replace(answer, settings={**answer.settings, "backend": calibrated.settings["backend"]})
 

@@ -40,13 +40,19 @@ class BackendSettings:
     weak_sigma_theta: float = 0.5  # radians
     max_repairs: int = 20  # per solve: beyond, an indeterminate system is an error after all
     # Self-calibration (slam.backend.calibration, issue 19): the wheel motions' distance and turn scales
-    # as one variable of the graph, solved with it, held at 1 by a prior of `calibration_sigma` on each.
+    # as one variable of the graph, solved with it, held at 1 by a prior of `calibration_sigma` on each;
+    # the landmark factors then take `calibration_kernel` (instead of `robust`), and the calibration is
+    # applied only where it is beyond chance at `calibration_significance` (else plain SLAM's answer).
     # Off (the default), the graph and every result are what they were.
     self_calibrate: bool = False
     calibration_sigma: float = 0.1
+    calibration_kernel: str = "cauchy"
+    calibration_significance: float = 0.99
 
 
-SELF_CALIBRATION = ("self_calibrate", "calibration_sigma")
+SELF_CALIBRATION = ("self_calibrate", "calibration_sigma", "calibration_kernel", "calibration_significance")
+# Cauchy's kernel at 95 % asymptotic efficiency under Gaussian noise (the textbook constant, not fitted here).
+CAUCHY_K = 2.3849
 
 
 def settings_record(s: BackendSettings) -> dict:
@@ -71,10 +77,14 @@ def odometry_noise(s: BackendSettings, delta: np.ndarray, weak: bool = False) ->
 
 
 def measurement_noise(s: BackendSettings, obs: Observation) -> gtsam.noiseModel.Base:
-    """Bearing-range sigmas from the observation, with the optional Huber kernel."""
+    """Bearing-range sigmas from the observation, with the robust kernel (`robust`; with self-calibration
+    `calibration_kernel`)."""
     base = gtsam.noiseModel.Diagonal.Sigmas(s.measurement_scale * np.array([obs.sigma_bearing, obs.sigma_range]))
-    if s.robust == "huber":
+    kernel = s.calibration_kernel if s.self_calibrate else s.robust
+    if kernel == "huber":
         return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(s.huber_k), base)
+    if kernel == "cauchy":
+        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(CAUCHY_K), base)
     return base
 
 

@@ -134,9 +134,9 @@ class ISAM2Backend:
         """The settings as the run records them, with self-calibration the calibration it solved for."""
         record = {"name": "isam2", **settings_record(self.settings)}
         if self.settings.self_calibrate and self.frames:
-            values = gtsam.Values()
-            values.insert(CALIBRATION, self.isam.calculateEstimatePoint2(CALIBRATION))
-            record["calibration_estimate"] = calibration_estimate(values)
+            record["calibration_estimate"] = calibration_estimate(
+                self.isam.calculateEstimatePoint2(CALIBRATION), self.isam.marginalCovariance(CALIBRATION),
+                self.settings.calibration_significance)
         return record
 
     def add_frame(self, delta: np.ndarray | None, guess: np.ndarray, observations: list[Observation],

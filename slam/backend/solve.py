@@ -13,6 +13,7 @@ import numpy as np
 from slam.backend.associate import AssociationSettings, Associator, LandmarkMap, NearestNeighbourAssociator
 from slam.backend.base import Backend, BackendResult
 from slam.backend.batch import BatchBackend
+from slam.backend.calibration import guarded
 from slam.backend.factors import BackendSettings
 from slam.backend.isam2 import ISAM2Backend
 from slam.core.progress import SILENT, Progress
@@ -168,10 +169,14 @@ def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
           backend: BackendSettings | None = None, progress: Progress = SILENT) -> Solution:
     """Associate and solve frame by frame with iSAM2 (nearest-neighbour association at the odometry's
     prediction from the last estimate, against iSAM2's landmark estimates and, for Mahalanobis
-    gating, their marginal covariances). Each record's estimate is iSAM2's right after the frame."""
+    gating, their marginal covariances). Each record's estimate is iSAM2's right after the frame. With
+    self-calibration, plain SLAM's answer where the calibration is not beyond chance (calibration.guarded)."""
     association = association or AssociationSettings()
-    return associate_and_solve(confident(frontend, association.min_confidence), NearestNeighbourAssociator(association),
-                               ISAM2Backend(backend), progress)
+    solution = associate_and_solve(confident(frontend, association.min_confidence),
+                                   NearestNeighbourAssociator(association), ISAM2Backend(backend), progress)
+    if backend is None or not backend.self_calibrate:
+        return solution
+    return guarded(solution, lambda: solve(frontend, association, replace(backend, self_calibrate=False), progress))
 
 
 def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
@@ -182,11 +187,15 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
     Landmark positions during association are running means of their observed points. This is an
     approximation of `solve` (which re-associates against iSAM2's estimate as it goes); the tests
     check that both give close ATEs. Each record's `estimate` is the batch pose; `covariances`:
-    the landmarks' marginal covariances (else NaN).
+    the landmarks' marginal covariances (else NaN). With self-calibration, guarded as `solve` is.
     """
     association = association or AssociationSettings()
     frontend = confident(frontend, association.min_confidence)
     if len(poses) != len(frontend.records):
         raise ValueError(f"{len(poses)} poses for {len(frontend.records)} frames")
-    return associate_and_solve(frontend, NearestNeighbourAssociator(association),
-                               BatchBackend(poses, backend, covariances))
+    solution = associate_and_solve(frontend, NearestNeighbourAssociator(association),
+                                   BatchBackend(poses, backend, covariances))
+    if backend is None or not backend.self_calibrate:
+        return solution
+    return guarded(solution, lambda: resolve(frontend, poses, association, replace(backend, self_calibrate=False),
+                                             covariances))

@@ -9,6 +9,8 @@ the iSAM2 back-end), only found sooner:
   it out decides alike, so the solve resumes from the last checkpoint at or before that frame; where
   no frame decides otherwise the answer is the last one (its settings saying the new threshold).
 Resuming needs distance gating: with Mahalanobis gating every solve starts from the first frame.
+With self-calibration the answer is guarded as `solve`'s is (slam.backend.calibration.guarded): where
+the calibration is not beyond chance it is plain SLAM's, from a Solver of its own that resumes alike.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from slam.backend.associate import AssociationSettings, NearestNeighbourAssociator
+from slam.backend.calibration import guarded
 from slam.backend.factors import BackendSettings
 from slam.backend.isam2 import FrameFactors, ISAM2Backend, ISAM2State
 from slam.backend.solve import Books, associate_and_solve, confident
@@ -62,6 +65,10 @@ class Solver:
         self.every = every or min(200, max(20, len(frontend.records) // 20))
         self.budget_s = budget_s
         self.last: SolvedRun | None = None
+        # With self-calibration: plain SLAM's Solver, whose answer is given where the calibration is not
+        # beyond chance (slam.backend.calibration.guarded), and the answer the last solve gave.
+        self.plain: Solver | None = None
+        self.answer: Solution | None = None
 
     @property
     def frames(self) -> int:
@@ -70,12 +77,8 @@ class Solver:
     def first_change(self, threshold: float) -> int:
         """The first frame whose decisions differ at `threshold` from the last solve's (0 with none
         before, or where the solves cannot resume; `frames` where none differs)."""
-        last = self.last
-        if last is None or not self.resumable:
-            return 0
-        lo, hi = last.intervals[:, 0], last.intervals[:, 1]
-        outside = np.nonzero(~((lo <= threshold) & (threshold < hi)))[0]
-        return int(outside[0]) if len(outside) else self.frames
+        first = self._own_first_change(threshold)
+        return min(first, self.plain.first_change(threshold)) if self._answered_by_plain() else first
 
     def start_frame(self, threshold: float) -> int:
         """The frame a solve at `threshold` would start from (`frames`: nothing to solve again)."""
@@ -87,7 +90,11 @@ class Solver:
         """The thresholds [lo, hi) that give exactly the last solve's answer (nan, nan: none known)."""
         if self.last is None or not self.resumable or not self.frames:
             return np.nan, np.nan
-        return float(self.last.intervals[:, 0].max()), float(self.last.intervals[:, 1].min())
+        lo, hi = float(self.last.intervals[:, 0].max()), float(self.last.intervals[:, 1].min())
+        if self._answered_by_plain():
+            plain_lo, plain_hi = self.plain.same_range()
+            lo, hi = max(lo, plain_lo), min(hi, plain_hi)
+        return lo, hi
 
     def solve(self, threshold: float | None = None, progress: Progress = SILENT,
               pose_covariances: bool = True) -> Solution:
@@ -95,22 +102,46 @@ class Solver:
         `pose_covariances` False the poses' marginals may be left out (None), for `pose_covariances()`
         to add later (a quarter of a second on 4,600 frames)."""
         t = float(self.association.threshold if threshold is None else threshold)
-        last, first = self.last, self.first_change(t)
+        last, first = self.last, self._own_first_change(t)
         if last is not None and first == self.frames:
             self.last = replace(last, threshold=t, solution=_at_threshold(last.solution, t), resumed_from=first)
         else:
             self.last = self._solved(t, first, progress)
+        self.answer = self.last.solution
+        if self.settings.self_calibrate:
+            self.answer = guarded(self.last.solution, lambda: self._plain().solve(t, progress, pose_covariances))
         if pose_covariances:
             self.pose_covariances()
-        return self.last.solution
+        return self.answer
 
     def pose_covariances(self) -> np.ndarray | None:
-        """The last solve's pose marginals, computed once and kept in its solution."""
+        """The last answer's pose marginals, computed once and kept in it."""
         last = self.last
-        assert last is not None, "solve first"
-        if last.solution.pose_covariances is None and self.frames:
+        assert last is not None and self.answer is not None, "solve first"
+        if self._answered_by_plain():
+            self.answer.pose_covariances = self.plain.pose_covariances()
+        elif last.solution.pose_covariances is None and self.frames:
             last.solution.pose_covariances = last.backend.pose_covariances()
-        return last.solution.pose_covariances
+        return self.answer.pose_covariances
+
+    def _answered_by_plain(self) -> bool:
+        return self.plain is not None and self.answer is not None and self.last is not None \
+            and self.answer is not self.last.solution
+
+    def _own_first_change(self, threshold: float) -> int:
+        """first_change of this Solver's own solves (with self-calibration, whatever plain SLAM's)."""
+        last = self.last
+        if last is None or not self.resumable:
+            return 0
+        lo, hi = last.intervals[:, 0], last.intervals[:, 1]
+        outside = np.nonzero(~((lo <= threshold) & (threshold < hi)))[0]
+        return int(outside[0]) if len(outside) else self.frames
+
+    def _plain(self) -> Solver:
+        if self.plain is None:
+            self.plain = Solver(self.source, self.association, replace(self.settings, self_calibrate=False),
+                                self.every, self.budget_s)
+        return self.plain
 
     def _solved(self, t: float, first: int, progress: Progress) -> SolvedRun:
         """A solve at `t` from the last checkpoint at or before frame `first` (from the start where none)."""
