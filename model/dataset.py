@@ -80,7 +80,8 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
     sequence = SimulatedSequence(settings, job.get("render_step", 1), threads=1)
     run_settings.detector.seed = job["seed"]
     frontend = frontend_for(sequence, run_settings, cache_dir=Path(job["cache_dir"]) if job.get("cache_dir") else None)
-    backends = [replace(run_settings.backend, self_calibrate=True)] if job.get("self_calibrate") else []
+    calibrated = replace(run_settings.backend, self_calibrate=True, **job.get("calibration", {}))
+    backends = [calibrated] if job.get("self_calibrate") else []
     if not backends or job.get("plain"):
         backends.append(run_settings.backend)
     pairs = []
@@ -129,13 +130,16 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
                   preset: str | None = None, render_step: int | None = None,
                   address: str | None = None, self_calibrate: bool = False,
                   plain_out: Path | None = None, cache_dir: Path | None = None,
-                  error_sources: dict[str, float] | None = None) -> list[TrajectoryPair]:
+                  error_sources: dict[str, float] | None = None,
+                  calibration: dict[str, object] | None = None) -> list[TrajectoryPair]:
     """`count` trajectories with seeds seed, seed+1, ... ("mixed": loop and random in turn), run on
     `workers` processes, or as Ray tasks on the cluster at `address`; written atomically to `out`.
     `render_step`: a ray per k x k pixels (default slam.sim.render.FAST_RENDER_STEP; 1: the full render);
     `self_calibrate`: SLAM self-calibrates the wheels, and `plain_out` gets the plain SLAM of the same
     front-ends (a dataset of its own); `cache_dir`: the front-ends are cached there (slam.io.cache);
-    `error_sources`: OdometryNoise's error sources beyond the calibration, by field."""
+    `error_sources`: OdometryNoise's error sources beyond the calibration, by field; `calibration`: with
+    `self_calibrate`, back-end settings of the self-calibration other than the defaults (e.g.
+    calibration_kernel, calibration_significance), for its ablations."""
     from slam.sim.render import FAST_RENDER_STEP
 
     render_step = FAST_RENDER_STEP if render_step is None else render_step
@@ -150,7 +154,8 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
              "wheel_radius_error": odometry_errors[1], "preset": preset, "render_step": render_step}
             for k in range(count)]
     for job in jobs if self_calibrate else []:  # only where asked: the jobs of every other dataset as they were
-        job.update({"self_calibrate": True, **({"plain": True} if plain_out is not None else {})})
+        job.update({"self_calibrate": True, **({"plain": True} if plain_out is not None else {}),
+                    **({"calibration": dict(calibration)} if calibration else {})})
     for job in jobs if cache_dir is not None else []:
         job["cache_dir"] = str(Path(cache_dir).resolve())
     for job in jobs if error_sources else []:

@@ -36,7 +36,8 @@ LSTM_SELF, CALIBRATION_SELF = "shipped LSTM on self-calibrated SLAM", "trained c
 METHODS = (SLAM, SELF, LSTM, CALIBRATION, LSTM_SELF, CALIBRATION_SELF)
 
 
-def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1) -> tuple[Path, Path, float | None]:
+def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1, seed: int = 8000,
+                  calibration: dict | None = None, cache_dir: Path | None = None) -> tuple[Path, Path, float | None]:
     """Robot k's self-calibrated and plain datasets in `work` (made unless there), and the seconds that took (None: unknown)."""
     from model.dataset import build_dataset
 
@@ -44,11 +45,12 @@ def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1)
     selfcal, plain, took = work / f"robot{k}-self", work / f"robot{k}-plain", work / f"robot{k}-minutes.txt"
     if (selfcal / "dataset.json").is_file() and (plain / "dataset.json").is_file():
         return selfcal, plain, float(took.read_text()) * 60 if took.is_file() else None
-    print(f"robot {k} ({name}): {count} trajectories of {frames} frames, seeds {SEED + 100 * k}-{SEED + 100 * k + count - 1}",
+    print(f"robot {k} ({name}): {count} trajectories of {frames} frames, seeds {seed + 100 * k}-{seed + 100 * k + count - 1}",
           flush=True)
     began = time.perf_counter()
-    build_dataset(selfcal, "paper-room", count, frames, SEED + 100 * k, trajectory="mixed", workers=workers,
-                  odometry_errors=(wheelbase, radius), preset="paper", self_calibrate=True, plain_out=plain)
+    build_dataset(selfcal, "paper-room", count, frames, seed + 100 * k, trajectory="mixed", workers=workers,
+                  odometry_errors=(wheelbase, radius), preset="paper", self_calibrate=True, plain_out=plain,
+                  calibration=calibration, cache_dir=cache_dir)
     seconds = time.perf_counter() - began
     took.write_text(f"{seconds / 60:.1f}\n")  # for command.txt when a later call scores them again
     return selfcal, plain, seconds
@@ -72,7 +74,8 @@ def score_robot(k: int, selfcal: list, plain: list, shipped, calibration) -> lis
         found = s.params["backend"]["calibration_estimate"]
         rows.append({"robot": ROBOTS[k][0], "trajectory": s.name, **{m: mean_ate(ate[m], s.ground_truth, start) for m in METHODS},
                      "distance scale": found["distance_scale"], "true distance scale": round(1 / (1 + radius), 6),
-                     "turn scale": found["turn_scale"], "true turn scale": round((1 + wheelbase) / (1 + radius), 6)})
+                     "turn scale": found["turn_scale"], "true turn scale": round((1 + wheelbase) / (1 + radius), 6),
+                     "test statistic": found["statistic"], "applied": "yes" if found["applied"] else "no (plain SLAM's)"})
     return rows
 
 
@@ -172,15 +175,26 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--frames", type=int, default=900)
     ap.add_argument("--count", type=int, default=8)
     ap.add_argument("--workers", type=int, default=1, help="trajectories simulated at once (one process each)")
+    ap.add_argument("--seed", type=int, default=SEED, help="robot k's trajectory j has seed SEED + 100 k + j (default "
+                    f"{SEED}: the table's; the self-calibration's choices were made on 10000, --count 4)")
+    ap.add_argument("--kernel", choices=("huber", "cauchy", "none"), help="the self-calibration's landmark kernel "
+                    "(default run's: cauchy), for the ablation")
+    ap.add_argument("--cache-dir", type=Path, help="the front-ends cached there (an ablation's second call then only solves)")
+    ap.add_argument("--significance", type=float, help="the self-calibration's test level (default run's: 0.99; 0: "
+                    "always applied), for the ablation")
     args = ap.parse_args(argv)
     shipped = load_checkpoint(shipped_model("paper-room"))
     calibration = _calibration_of_inputs(shipped)  # as `slamscope score` computes it
+    chosen = {key: v for key, v in (("calibration_kernel", args.kernel), ("calibration_significance", args.significance))
+              if v is not None}  # the self-calibration's settings other than run's, for the ablation
     rows, timings, inputs = [], [], []
     for k in range(len(ROBOTS)):
-        selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count, args.workers)
+        selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count, args.workers, args.seed, chosen,
+                                                args.cache_dir)
         inputs += [selfcal, plain]
         made = f"datasets made in {seconds / 60:.1f} min" if seconds is not None else "datasets made earlier, time unknown"
-        timings.append(f"# robot {k} ({ROBOTS[k][0]}): seeds {SEED + 100 * k}-{SEED + 100 * k + args.count - 1}, {made}")
+        first = args.seed + 100 * k
+        timings.append(f"# robot {k} ({ROBOTS[k][0]}): seeds {first}-{first + args.count - 1}, {made}")
         rows += score_robot(k, load_dataset(selfcal), load_dataset(plain), shipped, calibration)
         print(timings[-1], flush=True)
     frames = {p.params["simulation"]["frames"] for p in load_dataset(inputs[0])}
@@ -189,7 +203,11 @@ def main(argv: list[str] | None = None) -> None:
                "paper-room, --preset paper, the robot's --wheelbase-error/--wheel-radius-error, --self-calibrate "
                f"--plain-out (one front-end, two solves), --workers {args.workers}, on the 2-core machine",
                *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]
-    notes = ["The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
+    notes = ["Self-calibration as `run --self-calibrate` does it (slam.backend.calibration): the landmark factors take "
+             "Cauchy's kernel, and the calibration is applied only where its test statistic (the squared Mahalanobis "
+             "distance of the scales from 1 under their marginal covariance) exceeds chi-square(2) at 99 % (9.21); "
+             "elsewhere the answer is plain SLAM's. Both were chosen on dev seeds 10000-10403 (4 per robot), not on these.",
+             "The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
              "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets."]
     write(args.out, rows, notes, command, inputs)
     print((args.out / "table.md").read_text())
