@@ -82,3 +82,22 @@ def test_the_readmes_regime_margins_are_the_results_files(regime: str) -> None:
     quoted = f"{float(row['mean (mm)']):+.1f} mm [{lo:+.1f}, {hi:+.1f}]"
     readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
     assert quoted in readme, quoted
+
+
+def test_the_readmes_self_calibration_figures_are_the_tables() -> None:
+    """Issue 19 §5: the headline's self-calibration figures (the range of its ratios to SLAM where the
+    wheels are off, and the correct wheels' means) are model/results/self-calibration's per-robot rows."""
+    import csv
+
+    lines = (ROOT / "model" / "results" / "self-calibration" / "table.csv").read_text().split("\n\n")
+    summary = list(csv.DictReader(lines[1].strip().splitlines()))
+    ratios = {r["robot"]: float(r["self-calibrated SLAM / SLAM"]) for r in summary}
+    correct = next(r for r in summary if r["robot"].startswith("no wheel error"))
+    off = [v for k, v in ratios.items() if k != correct["robot"]]
+    quoted = (f"{min(off):.2f}-{max(off):.2f} x where the wheels are off",
+              f"({float(correct['SLAM (m)']):.3f} -> {float(correct['self-calibrated SLAM (m)']):.3f} m")
+    rows = list(csv.DictReader(lines[0].strip().splitlines()))
+    kept = sum(r["applied"].startswith("no") for r in rows if r["robot"] == correct["robot"])
+    readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
+    for q in (*quoted, f"as they are on {kept} of {correct['trajectories']}"):
+        assert q in readme, q
