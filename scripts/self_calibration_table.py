@@ -30,6 +30,7 @@ ROBOTS = (("paper wheels +10 %/+5 %", 0.10, 0.05), ("+5 %/+2 %", 0.05, 0.02), ("
 # Seeds 8000 + 100 k + j for robot k's trajectory j: none used elsewhere (the shipped model's 1000-1071, pioneer's
 # 2000-2023, office's 3000-3007, the new seeds 5000-5011 and 6000-6023, the demo drive 7007).
 SEED = 8000
+DEV_SEED = 10000  # the self-calibration's choices (kernel, test) were made on seeds 10000 + 100 k + j, j < 4
 SLAM, SELF = "SLAM", "self-calibrated SLAM"
 LSTM, CALIBRATION = "shipped LSTM on SLAM", "trained calibration on SLAM"
 LSTM_SELF, CALIBRATION_SELF = "shipped LSTM on self-calibrated SLAM", "trained calibration on self-calibrated SLAM"
@@ -37,7 +38,8 @@ METHODS = (SLAM, SELF, LSTM, CALIBRATION, LSTM_SELF, CALIBRATION_SELF)
 
 
 def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1, seed: int = 8000,
-                  calibration: dict | None = None, cache_dir: Path | None = None) -> tuple[Path, Path, float | None]:
+                  calibration: dict | None = None, cache_dir: Path | None = None,
+                  render_step: int | None = None) -> tuple[Path, Path, float | None]:
     """Robot k's self-calibrated and plain datasets in `work` (made unless there), and the seconds that took (None: unknown)."""
     from model.dataset import build_dataset
 
@@ -50,7 +52,7 @@ def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1,
     began = time.perf_counter()
     build_dataset(selfcal, "paper-room", count, frames, seed + 100 * k, trajectory="mixed", workers=workers,
                   odometry_errors=(wheelbase, radius), preset="paper", self_calibrate=True, plain_out=plain,
-                  calibration=calibration, cache_dir=cache_dir)
+                  calibration=calibration, cache_dir=cache_dir, render_step=render_step)
     seconds = time.perf_counter() - began
     took.write_text(f"{seconds / 60:.1f}\n")  # for command.txt when a later call scores them again
     return selfcal, plain, seconds
@@ -176,9 +178,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--count", type=int, default=8)
     ap.add_argument("--workers", type=int, default=1, help="trajectories simulated at once (one process each)")
     ap.add_argument("--seed", type=int, default=SEED, help="robot k's trajectory j has seed SEED + 100 k + j (default "
-                    f"{SEED}: the table's; the self-calibration's choices were made on 10000, --count 4)")
+                    f"{SEED}: the table's; the self-calibration's choices were made on {DEV_SEED}, --count 4)")
     ap.add_argument("--kernel", choices=("huber", "cauchy", "none"), help="the self-calibration's landmark kernel "
                     "(default run's: cauchy), for the ablation")
+    ap.add_argument("--render-step", type=int, help="a ray per k x k pixels (default the dataset's: 3; 1: the full render)")
     ap.add_argument("--cache-dir", type=Path, help="the front-ends cached there (an ablation's second call then only solves)")
     ap.add_argument("--significance", type=float, help="the self-calibration's test level (default run's: 0.99; 0: "
                     "always applied), for the ablation")
@@ -190,7 +193,7 @@ def main(argv: list[str] | None = None) -> None:
     rows, timings, inputs = [], [], []
     for k in range(len(ROBOTS)):
         selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count, args.workers, args.seed, chosen,
-                                                args.cache_dir)
+                                                args.cache_dir, args.render_step)
         inputs += [selfcal, plain]
         made = f"datasets made in {seconds / 60:.1f} min" if seconds is not None else "datasets made earlier, time unknown"
         first = args.seed + 100 * k
@@ -201,12 +204,15 @@ def main(argv: list[str] | None = None) -> None:
     command = [".venv/bin/python " + " ".join(shlex.quote(a) for a in ["scripts/self_calibration_table.py", *sys.argv[1:]]),
                f"# {args.count} trajectories per robot ('mixed': loop and random in turn) of {sorted(frames)} frames, "
                "paper-room, --preset paper, the robot's --wheelbase-error/--wheel-radius-error, --self-calibrate "
-               f"--plain-out (one front-end, two solves), --workers {args.workers}, on the 2-core machine",
+               f"--plain-out (one front-end, two solves), render step "
+               f"{args.render_step if args.render_step is not None else '3 (the dataset default)'}, --workers {args.workers}, "
+               "on the 2-core machine",
                *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]
     notes = ["Self-calibration as `run --self-calibrate` does it (slam.backend.calibration): the landmark factors take "
              "Cauchy's kernel, and the calibration is applied only where its test statistic (the squared Mahalanobis "
              "distance of the scales from 1 under their marginal covariance) exceeds chi-square(2) at 99 % (9.21); "
-             "elsewhere the answer is plain SLAM's. Both were chosen on dev seeds 10000-10403 (4 per robot), not on these.",
+             "elsewhere the answer is plain SLAM's. Both were chosen on dev seeds 10000-10403 (4 per robot)"
+             + ("; these are they." if args.seed == DEV_SEED else ", not on these."),
              "The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
              "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets."]
     write(args.out, rows, notes, command, inputs)

@@ -149,11 +149,11 @@ def true_wheels_frontend(tmp_path_factory: pytest.TempPathFactory):
     settings.odometry_noise.wheelbase_error = settings.odometry_noise.wheel_radius_error = 0.0
     sequence = simulate(settings, tmp_path_factory.mktemp("seq") / "true-wheels", progress=SILENT)
     run_settings = apply_run_preset(RunSettings(), "paper")
-    return frontend_for(open_sequence(sequence), run_settings, tmp_path_factory.mktemp("cache")), run_settings
+    return frontend_for(open_sequence(sequence), run_settings, tmp_path_factory.mktemp("cache")), run_settings, sequence
 
 
 def test_with_correct_wheels_the_answer_is_plain_slams_and_the_page_gives_it_too(true_wheels_frontend) -> None:
-    frontend, settings = true_wheels_frontend
+    frontend, settings, _ = true_wheels_frontend
     on = replace(settings.backend, self_calibrate=True)
     plain, calibrated = solve(frontend, settings.association, settings.backend), solve(frontend, settings.association, on)
     k = calibrated.settings["backend"]["calibration_estimate"]
@@ -171,3 +171,20 @@ def test_with_correct_wheels_the_answer_is_plain_slams_and_the_page_gives_it_too
         run = solve(frontend, replace(settings.association, threshold=threshold), on)
         assert np.array_equal(page.trajectory, run.trajectory) and page.settings == run.settings
         assert page.pose_covariances is not None and np.allclose(page.pose_covariances, run.pose_covariances)
+
+
+def test_the_apps_start_guards_the_calibration_as_the_run_does(true_wheels_frontend, tmp_path: Path) -> None:
+    """The page opened on a self-calibrated run's settings (its start: the one loop, frame by frame) ends
+    on `solve`'s answer, here plain SLAM's with the calibration's record."""
+    from test_exact import same
+
+    from app.starting import Start
+
+    frontend, settings, sequence = true_wheels_frontend
+    on = replace(settings, backend=replace(settings.backend, self_calibrate=True))
+    start = Start(open_sequence(sequence), on, tmp_path / "cache").start()
+    start.done.wait(600)
+    state = start.first_state()
+    assert start.error is None and state.complete and state.exact
+    same(state.solution, solve(frontend, on.association, on.backend))
+    assert not state.solution.settings["backend"]["calibration_estimate"]["applied"]
