@@ -10,12 +10,13 @@ distance, a wheelbase error the turns: slam.sim.odometry's s_trans and s_rot). A
 with `calibration_sigma` until the landmarks say otherwise. With `self_calibrate` off (the default)
 nothing here is used, and every solve is what it was.
 
-Two things make it trustworthy (measured on dev seeds 10000-10403, model/results/self-calibration):
-* The landmark factors take Cauchy's kernel (`calibration_kernel`), not Huber's. A thin object's box
-  often holds more of the wall behind it than of the object, and its cluster is then the wall: on a
-  paper-room drive 40 of 209 bottle observations were, 0.67 m too far on average. Huber's kernel
-  still gives each such range a bounded pull in one direction, and the one variable every motion
-  shares, the distance scale, takes it up (2-4 % off with correct wheels); Cauchy's lets it go.
+Two things make it trustworthy (chosen on dev seeds 10000-10403, model/results/self-calibration-dev):
+* The landmark factors take Cauchy's kernel (`calibration_kernel`), whatever `robust` says (the paper
+  preset's is none: Gaussian). A thin object's box often holds more of the wall behind it than of the
+  object, and its cluster is then the wall: on a paper-room drive 40 of 209 bottle observations were,
+  0.67 m too far on average (scripts/cluster_truth.py). Without a kernel each such range pulls with its
+  full weight, always outwards, and the one variable every motion shares, the distance scale, takes
+  it up (up to 4 % off with correct wheels); Cauchy's kernel lets them go.
 * The calibration is applied only where it differs from no correction beyond chance: its
   Mahalanobis distance from (1, 1) under its marginal covariance, a chi-square with 2 degrees of
   freedom, above the `calibration_significance` quantile (0.99: 9.21). Otherwise the answer is plain
