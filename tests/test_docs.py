@@ -98,6 +98,7 @@ def test_the_readmes_self_calibration_figures_are_the_tables() -> None:
               f"({float(correct['SLAM (m)']):.3f} -> {float(correct['self-calibrated SLAM (m)']):.3f} m")
     rows = list(csv.DictReader(lines[0].strip().splitlines()))
     kept = sum(r["applied"].startswith("no") for r in rows if r["robot"] == correct["robot"])
+    worse = sum(float(r["self-calibrated SLAM"]) > float(r["SLAM"]) for r in rows)
     readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
-    for q in (*quoted, f"as they are on {kept} of {correct['trajectories']}"):
+    for q in (*quoted, f"as they are on {kept} of {correct['trajectories']}", f"worse than SLAM on {worse} of the {len(rows)}"):
         assert q in readme, q
