@@ -79,15 +79,23 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
                 del kept[k]
                 values.erase(L(k))
     poses = np.array([[q.x(), q.y(), q.theta()] for q in (result.atPose2(X(i)) for i in range(len(initial)))])
-    covs: dict[int, np.ndarray] = {}
-    marginals = gtsam.Marginals(graph, result) if (covariances and kept) or s.self_calibrate else None
-    if covariances and kept:
-        covs = {k: marginals.marginalCovariance(L(k)) for k in kept}
+    covs, calibration = _marginals(graph, result, kept if covariances else {}, s)
+    return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs, calibration)
+
+
+def _marginals(graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, landmarks: dict[int, np.ndarray],
+               s: BackendSettings) -> tuple[dict[int, np.ndarray], dict | None]:
+    """The marginal covariances of `landmarks`, and with self-calibration what it solved for (its test
+    needs the calibration's marginal): one factorisation for both, none where neither is asked."""
+    if not landmarks and not s.self_calibrate:
+        return {}, None
+    marginals = gtsam.Marginals(graph, result)
+    covs = {k: marginals.marginalCovariance(L(k)) for k in landmarks}
     calibration = None
     if s.self_calibrate:
         calibration = calibration_estimate(result.atPoint2(CALIBRATION), marginals.marginalCovariance(CALIBRATION),
                                            s.calibration_significance)
-    return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs, calibration)
+    return covs, calibration
 
 
 class BatchBackend:
