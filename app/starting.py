@@ -123,8 +123,8 @@ class Start:
             self._grow(FrontEnd(list(records), pass_.settings, ""), solving.so_far(), False, final)
         frontend = pass_.saved(records, final)
         solution = solving.finish(confident(frontend, s.association.min_confidence))
-        if s.backend.self_calibrate:  # as `solve` gives it: plain SLAM's where the calibration is not beyond chance
-            solution = guarded(solution, lambda: solve(frontend, s.association, replace(s.backend, self_calibrate=False)))
+        # As `solve` gives it: with self-calibration, plain SLAM's where the calibration is not beyond chance.
+        solution = guarded(solution, lambda: solve(frontend, s.association, replace(s.backend, self_calibrate=False)))
         self._grow(frontend, solution, True, final, self._live(final, frontend, inputs))
         self.seconds["every frame"] = time.monotonic() - self._t0
 

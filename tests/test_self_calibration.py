@@ -188,3 +188,17 @@ def test_the_apps_start_guards_the_calibration_as_the_run_does(true_wheels_front
     assert start.error is None and state.complete and state.exact
     same(state.solution, solve(frontend, on.association, on.backend))
     assert not state.solution.settings["backend"]["calibration_estimate"]["applied"]
+
+
+def test_nothing_to_solve_from_is_no_calibration_to_guard_and_the_page_says_what_run_says() -> None:
+    from app.tuning import Change
+    from app.viewer.panels import tuning_table
+    from slam.backend.calibration import calibration_summary
+    from slam.core.types import FrontEnd
+
+    empty = solve(FrontEnd([], {}, ""), None, BackendSettings(self_calibrate=True))  # was a KeyError
+    assert len(empty.trajectory) == 0 and "calibration_estimate" not in empty.settings["backend"]
+    k = calibration_estimate(np.array([1.03, 1.0]), np.diag([0.01**2, 0.004**2]), 0.99)
+    line = calibration_summary(k)
+    assert line.endswith("not applied, the answer is plain SLAM's") and "test 9.0 <= 9.21" in line
+    assert line in tuning_table(Change(0.1, 0.1, 1.0, False, 3, 3, True, k))

@@ -101,14 +101,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"{metrics['frames']} frames, {metrics['landmarks']} landmarks, {metrics['observations']} observations "
           f"(front-end {metrics['timing']['frontend_s']} s, back-end {metrics['timing']['backend_s']} s)")
     if s.backend.self_calibrate:
+        from slam.backend.calibration import calibration_summary
         from slam.io.formats import read_json
 
-        k = read_json(args.out / "settings.json")["backend"]["calibration_estimate"]
-        found = (f"the wheels' distances x {k['distance_scale']:.4f} +- {k['distance_scale_sigma']:.4f}, "
-                 f"turns x {k['turn_scale']:.4f} +- {k['turn_scale_sigma']:.4f}")
-        test = f"test {k['statistic']:.1f} {'>' if k['applied'] else '<='} {k['threshold']:.2f}"
-        verdict = f"applied ({test})" if k["applied"] else f"not beyond chance ({test}): not applied, the answer is plain SLAM's"
-        print(f"self-calibration: {found}; {verdict}")
+        print(calibration_summary(read_json(args.out / "settings.json")["backend"]["calibration_estimate"]))
     for name, err in errors.items():
         print(f"\n[{name}]\n{err.table()}")
     if "landmark_error" in metrics:

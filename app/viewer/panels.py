@@ -27,6 +27,7 @@ from app.style import (
     label_colour,
 )
 from app.tuning import Tuning
+from slam.backend.calibration import calibration_summary
 from slam.eval.metrics import mean_error
 
 if TYPE_CHECKING:
@@ -197,17 +198,7 @@ def tuning_table(change: Change) -> str:
     return (f"| | before | {after} |\n|---|---|---|\n"
             f"| mean ATE | {metres(change.ate_before)} | **{metres(change.ate_after)}** |\n"
             f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n{done}"
-            + (f"\n\n{calibration_line(change.calibration)}" if change.calibration else ""))
-
-
-def calibration_line(k: dict) -> str:
-    """What the self-calibration found, and whether it is applied (slam.backend.calibration)."""
-    found = f"distances × {k['distance_scale']:.4f} ± {k['distance_scale_sigma']:.4f}, turns × {k['turn_scale']:.4f} ± " \
-            f"{k['turn_scale_sigma']:.4f}"
-    if k["applied"]:
-        return f"self-calibration: {found}, **applied** (test {k['statistic']:.1f} > {k['threshold']:.2f})"
-    return (f"self-calibration: {found}, **not applied**: not beyond chance (test {k['statistic']:.1f} ≤ "
-            f"{k['threshold']:.2f}), so the answer is plain SLAM's")
+            + (f"\n\n{calibration_summary(change.calibration)}" if change.calibration else ""))
 
 
 def preparation_line(what: str, step: str | None, share: float, frames: int | None, counted: bool = False) -> str:

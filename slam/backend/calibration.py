@@ -112,17 +112,23 @@ def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significa
             "statistic": round(statistic, 3), "threshold": round(threshold, 3), "applied": bool(statistic > threshold)}
 
 
-def applied(solution: Solution) -> bool:
-    """Whether a self-calibrated solution's calibration is beyond chance (calibration_estimate)."""
-    return bool(solution.settings["backend"]["calibration_estimate"]["applied"])
+def calibration_summary(k: dict) -> str:
+    """What a calibration_estimate found and whether it is applied, in one line (run's, the page's)."""
+    found = (f"the wheels' distances x {k['distance_scale']:.4f} +- {k['distance_scale_sigma']:.4f}, "
+             f"turns x {k['turn_scale']:.4f} +- {k['turn_scale_sigma']:.4f}")
+    test = f"test {k['statistic']:.1f} {'>' if k['applied'] else '<='} {k['threshold']:.2f}"
+    verdict = f"applied ({test})" if k["applied"] else f"not beyond chance ({test}): not applied, the answer is plain SLAM's"
+    return f"self-calibration: {found}; {verdict}"
 
 
-def guarded(calibrated: Solution, plain: Callable[[], Solution]) -> Solution:
-    """The self-calibrated solution where its calibration is applied, else plain SLAM's (`plain()`: the
-    same front-end and settings with self-calibration off), its back-end record the self-calibration's
-    (what it found and why it is not applied)."""
-    if applied(calibrated):
-        return calibrated
+def guarded(solution: Solution, plain: Callable[[], Solution]) -> Solution:
+    """`solution` unless it self-calibrated and its calibration is not applied; then plain SLAM's
+    (`plain()`: the same front-end and settings with self-calibration off), its back-end record the
+    self-calibration's (what it found and why it is not applied). A solution without a calibration
+    (self-calibration off, or no frame to solve it from) is as it is."""
+    found = solution.settings["backend"].get("calibration_estimate")
+    if found is None or found["applied"]:
+        return solution
     answer = plain()
-    return replace(answer, settings={**answer.settings, "backend": calibrated.settings["backend"]})
+    return replace(answer, settings={**answer.settings, "backend": solution.settings["backend"]})
 

@@ -174,8 +174,6 @@ def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
     association = association or AssociationSettings()
     solution = associate_and_solve(confident(frontend, association.min_confidence),
                                    NearestNeighbourAssociator(association), ISAM2Backend(backend), progress)
-    if backend is None or not backend.self_calibrate:
-        return solution
     return guarded(solution, lambda: solve(frontend, association, replace(backend, self_calibrate=False), progress))
 
 
@@ -195,7 +193,5 @@ def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSetti
         raise ValueError(f"{len(poses)} poses for {len(frontend.records)} frames")
     solution = associate_and_solve(frontend, NearestNeighbourAssociator(association),
                                    BatchBackend(poses, backend, covariances))
-    if backend is None or not backend.self_calibrate:
-        return solution
     return guarded(solution, lambda: resolve(frontend, poses, association, replace(backend, self_calibrate=False),
                                              covariances))

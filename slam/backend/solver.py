@@ -107,9 +107,7 @@ class Solver:
             self.last = replace(last, threshold=t, solution=_at_threshold(last.solution, t), resumed_from=first)
         else:
             self.last = self._solved(t, first, progress)
-        self.answer = self.last.solution
-        if self.settings.self_calibrate:
-            self.answer = guarded(self.last.solution, lambda: self._plain().solve(t, progress, pose_covariances))
+        self.answer = guarded(self.last.solution, lambda: self._plain().solve(t, progress, pose_covariances))
         if pose_covariances:
             self.pose_covariances()
         return self.answer
