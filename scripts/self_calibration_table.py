@@ -27,10 +27,13 @@ REPO = Path(__file__).resolve().parent.parent
 # (name, wheelbase error, wheel radius error): the paper preset's own wheels (slam.presets.PAPER_ODOMETRY) and four others.
 ROBOTS = (("paper wheels +10 %/+5 %", 0.10, 0.05), ("+5 %/+2 %", 0.05, 0.02), ("signs flipped -10 %/-5 %", -0.10, -0.05),
           ("no wheel error 0/0", 0.0, 0.0), ("+10 %/-5 %", 0.10, -0.05))
-# Seeds 8000 + 100 k + j for robot k's trajectory j: none used elsewhere (the shipped model's 1000-1071, pioneer's
-# 2000-2023, office's 3000-3007, the new seeds 5000-5011 and 6000-6023, the demo drive 7007).
-SEED = 8000
-DEV_SEED = 10000  # the self-calibration's choices (kernel, test) were made on seeds 10000 + 100 k + j, j < 4
+# Seeds SEED + 100 k + j for robot k's trajectory j: none used elsewhere (the shipped model's 1000-1071, pioneer's
+# 2000-2023, office's 3000-3007, the new seeds 5000-5011 and 6000-6023, the demo drive 7007, the regimes' 9200-9371).
+SEED = 14000  # the held-out table's (8000, the earlier one's, was looked into for the tolerance: now seen)
+# The self-calibration's kernel and test were chosen on seeds 10000 + 100 k + j (j < 4), its test's tolerance on
+# 12000 (8 a robot) and 13000 (16 a robot).
+DEV_SEEDS = {10000, 12000, 13000}
+SEEN_SEEDS = {8000}
 SLAM, SELF = "SLAM", "self-calibrated SLAM"
 LSTM, CALIBRATION = "shipped LSTM on SLAM", "trained calibration on SLAM"
 LSTM_SELF, CALIBRATION_SELF = "shipped LSTM on self-calibrated SLAM", "trained calibration on self-calibrated SLAM"
@@ -178,18 +181,21 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--count", type=int, default=8)
     ap.add_argument("--workers", type=int, default=1, help="trajectories simulated at once (one process each)")
     ap.add_argument("--seed", type=int, default=SEED, help="robot k's trajectory j has seed SEED + 100 k + j (default "
-                    f"{SEED}: the table's; the self-calibration's choices were made on {DEV_SEED}, --count 4)")
+                    f"{SEED}: the table's; the self-calibration's choices were made on {sorted(DEV_SEEDS)})")
     ap.add_argument("--kernel", choices=("huber", "cauchy", "none"), help="the self-calibration's landmark kernel "
                     "(default run's: cauchy), for the ablation")
     ap.add_argument("--render-step", type=int, help="a ray per k x k pixels (default the dataset's: 3; 1: the full render)")
     ap.add_argument("--cache-dir", type=Path, help="the front-ends cached there (an ablation's second call then only solves)")
     ap.add_argument("--significance", type=float, help="the self-calibration's test level (default run's: 0.99; 0: "
                     "always applied), for the ablation")
+    ap.add_argument("--tolerance", type=float, help="the scale error the self-calibration's test allows for (default "
+                    "run's: 0.0025; 0: the marginal covariance alone), for the ablation")
     args = ap.parse_args(argv)
     shipped = load_checkpoint(shipped_model("paper-room"))
     calibration = _calibration_of_inputs(shipped)  # as `slamscope score` computes it
-    chosen = {key: v for key, v in (("calibration_kernel", args.kernel), ("calibration_significance", args.significance))
-              if v is not None}  # the self-calibration's settings other than run's, for the ablation
+    # The self-calibration's settings other than run's, for the ablation.
+    chosen = {key: v for key, v in (("calibration_kernel", args.kernel), ("calibration_significance", args.significance),
+                                    ("calibration_tolerance", args.tolerance)) if v is not None}
     rows, timings, inputs = [], [], []
     for k in range(len(ROBOTS)):
         selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count, args.workers, args.seed, chosen,
@@ -210,9 +216,12 @@ def main(argv: list[str] | None = None) -> None:
                *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]
     notes = ["Self-calibration as `run --self-calibrate` does it (slam.backend.calibration): the landmark factors take "
              "Cauchy's kernel, and the calibration is applied only where its test statistic (the squared Mahalanobis "
-             "distance of the scales from 1 under their marginal covariance) exceeds chi-square(2) at 99 % (9.21); "
-             "elsewhere the answer is plain SLAM's. Both were chosen on dev seeds 10000-10403 (4 per robot)"
-             + ("; these are they." if args.seed == DEV_SEED else ", not on these."),
+             "distance of the scales from 1 under their marginal covariance widened by 0.25 % on each scale) exceeds "
+             "chi-square(2) at 99 % (9.21); elsewhere the answer is plain SLAM's. The kernel and test were chosen on dev "
+             "seeds 10000-10403 (4 per robot), the tolerance on 12000-12407 and 13000-13415"
+             + ("; these are dev seeds." if args.seed in DEV_SEEDS else
+                "; these seeds were the held-out table's before the tolerance, and were looked into for it: seen, "
+                "not held out." if args.seed in SEEN_SEEDS else ", not on these: held out."),
              "The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
              "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets."]
     write(args.out, rows, notes, command, inputs)
@@ -220,4 +229,10 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from slam.core.errors import InputError
+
+    try:
+        main()
+    except InputError as e:  # a foreign or input folder as --out: one line, as the commands say it
+        sys.stderr.write(f"self_calibration_table.py: error: {' '.join(str(e).split())}\n")
+        sys.exit(2)

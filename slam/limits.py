@@ -144,6 +144,7 @@ LIMITS: dict[str, Rule] = {
     "backend.calibration_sigma": Range(0.0, 10.0, lo_open=True, what="a sigma above 0 (at most 10)"),
     "backend.calibration_kernel": Choice(ROBUST_KERNELS),
     "backend.calibration_significance": Range(0.0, 1.0, hi_open=True, what="a probability in [0, 1)"),
+    "backend.calibration_tolerance": Range(0.0, 0.5, what="a scale error in [0, 0.5]"),
     "align": Maybe(Choice(ALIGNMENTS)),
     "detector_name": TEXT,
     "yolo.input_size": Range(32, 4096, whole=True, what="a size in pixels from 32 to 4096"),

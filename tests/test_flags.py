@@ -20,6 +20,8 @@ CASES = [
     (["run", "SEQ", "--out", "R", "--self-calibrate", "--calibration-sigma", "0"], "--calibration-sigma", "above 0"),
     (["run", "SEQ", "--out", "R", "--self-calibrate", "--calibration-significance", "1"], "--calibration-significance",
      "a probability in [0, 1)"),
+    (["run", "SEQ", "--out", "R", "--self-calibrate", "--calibration-tolerance", "-0.01"], "--calibration-tolerance",
+     "a scale error in [0, 0.5]"),
     (["evaluate", "GT", "EST", "--rpe-delta", "0"], "--rpe-delta", "at least 1"),
     (["evaluate", "GT", "EST", "--rpe-delta", "-2"], "--rpe-delta", "at least 1"),
     (["evaluate", "GT", "EST", "--t-max-diff", "-0.1"], "--t-max-diff", "at least 0"),

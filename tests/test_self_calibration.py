@@ -130,6 +130,11 @@ def test_the_calibration_is_held_to_a_chi_square_test_with_two_degrees_of_freedo
     # The covariance counts: the same offset on the better-known turn scale is far beyond chance.
     assert calibration_estimate(np.array([1.0, 1.03]), cov, 0.99)["applied"]
     assert calibration_estimate(np.array([1.0, 1.0]), cov, 0.0)["statistic"] == 0.0
+    # The tolerance widens the covariance by its square on each scale: 0.03^2 / (0.01^2 + 0.0025^2) = 8.47, and a
+    # tolerance as large as the offset takes a far-beyond-chance turn scale under the threshold.
+    assert calibration_estimate(np.array([1.03, 1.0]), cov, 0.95, 0.0025)["statistic"] == pytest.approx(8.471, abs=1e-3)
+    assert not calibration_estimate(np.array([1.0, 1.03]), cov, 0.99, 0.03)["applied"]
+    assert BackendSettings().calibration_tolerance == 0.0025  # run's default, as chosen on the dev seeds
 
 
 def test_with_self_calibration_the_landmark_factors_take_cauchys_kernel() -> None:

@@ -44,6 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--calibration-significance", type=setting("backend.calibration_significance"), metavar="P",
                    help="with --self-calibrate: apply the calibration only where it differs from none beyond chance at "
                    "this level (a chi-square test, 2 dof; default 0.99; 0 applies it always), else plain SLAM's answer")
+    p.add_argument("--calibration-tolerance", type=setting("backend.calibration_tolerance"), metavar="E",
+                   help="with --self-calibrate: the scale error the test allows for beyond the graph's covariance, on each "
+                   "scale (default 0.0025: a quarter of a percent; the graph does not know the front-end's biases)")
     p.add_argument("--calibration-kernel", choices=ROBUST_KERNELS,
                    help="with --self-calibrate: the landmark factors' kernel (default cauchy: a wrong cluster, "
                    "the wall behind a thin object, must not pull the wheels' scale)")
@@ -87,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
                        "robust": "backend.robust", "self_calibrate": "backend.self_calibrate",
                        "calibration_sigma": "backend.calibration_sigma",
                        "calibration_significance": "backend.calibration_significance",
+                       "calibration_tolerance": "backend.calibration_tolerance",
                        "calibration_kernel": "backend.calibration_kernel", "miss_rate": "detector.miss_rate",
                        "box_jitter": "detector.box_jitter",
                        "false_positives": "detector.false_positive_rate", "label_confusion": "detector.label_confusion",

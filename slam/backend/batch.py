@@ -94,7 +94,7 @@ def _marginals(graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, landmark
     calibration = None
     if s.self_calibrate:
         calibration = calibration_estimate(result.atPoint2(CALIBRATION), marginals.marginalCovariance(CALIBRATION),
-                                           s.calibration_significance)
+                                           s.calibration_significance, s.calibration_tolerance)
     return covs, calibration
 
 

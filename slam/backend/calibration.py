@@ -20,7 +20,16 @@ Two things make it trustworthy (chosen on dev seeds 10000-10403, model/results/s
 * The calibration is applied only where it differs from no correction beyond chance: its
   Mahalanobis distance from (1, 1) under its marginal covariance, a chi-square with 2 degrees of
   freedom, above the `calibration_significance` quantile (0.99: 9.21). Otherwise the answer is plain
-  SLAM's (`guarded`): correct wheels are left as they are, not "corrected" by the landmarks' noise."""
+  SLAM's (`guarded`): correct wheels are left as they are, not "corrected" by the landmarks' noise.
+* The test's covariance is the marginal one widened by `calibration_tolerance` (0.25 %) on each scale.
+  The marginal covariance knows only the noise the graph is told of, and the paper preset tells it
+  wrong by design (odometry sigmas half of the motions' random part; landmark sigmas from the
+  objects' sizes, several times the residuals). With correct wheels the statistic ran heavy-tailed:
+  5 of 32 dev and seen drives above 9.21 (the nominal rate is 1 %), some with sigmas of 0.1-0.3 %.
+  Neither wrong clusters nor boxes cut by the image's edge were the cause (scripts/cluster_truth.py;
+  taking either out left the scales as they were). Chosen on dev seeds 12000-12407 and 13000-13415
+  (model/results/self-calibration-dev/tolerance.md): the smallest tolerance that took the correct
+  wheels' false alarms from 4 of 24 to 1 without taking one miscalibrated drive of 96 to plain SLAM."""
 
 from __future__ import annotations
 
@@ -95,21 +104,24 @@ def chi_square_threshold(significance: float) -> float:
     return -2.0 * math.log1p(-significance)
 
 
-def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significance: float) -> dict:
+def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significance: float,
+                         tolerance: float = 0.0) -> dict:
     """The solved calibration as settings.json records it: the scales of distance and turns, their
     marginal sigmas, the test statistic (the Mahalanobis distance of the estimate from no correction,
-    squared), the threshold it is held to at `significance`, and whether it is applied (above it)."""
+    squared, under the marginal covariance plus `tolerance` squared on each scale), the threshold it is
+    held to at `significance`, and whether it is applied (above it)."""
     k, cov = np.asarray(estimate, float), np.asarray(covariance, float)
     off = k - NO_CORRECTION
     try:
-        statistic = float(off @ np.linalg.solve(cov, off))
+        statistic = float(off @ np.linalg.solve(cov + tolerance**2 * np.eye(2), off))
     except np.linalg.LinAlgError:  # a singular marginal: nothing can be told from no correction
         statistic = 0.0
     threshold = chi_square_threshold(significance)
     return {"distance_scale": round(float(k[0]), 6), "turn_scale": round(float(k[1]), 6),
             "distance_scale_sigma": round(float(np.sqrt(max(cov[0, 0], 0.0))), 6),
             "turn_scale_sigma": round(float(np.sqrt(max(cov[1, 1], 0.0))), 6),
-            "statistic": round(statistic, 3), "threshold": round(threshold, 3), "applied": bool(statistic > threshold)}
+            "tolerance": tolerance, "statistic": round(statistic, 3), "threshold": round(threshold, 3),
+            "applied": bool(statistic > threshold)}
 
 
 def calibration_summary(k: dict) -> str:

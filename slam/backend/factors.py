@@ -42,15 +42,18 @@ class BackendSettings:
     # Self-calibration (slam.backend.calibration, issue 19): the wheel motions' distance and turn scales
     # as one variable of the graph, solved with it, held at 1 by a prior of `calibration_sigma` on each;
     # the landmark factors then take `calibration_kernel` (instead of `robust`), and the calibration is
-    # applied only where it is beyond chance at `calibration_significance` (else plain SLAM's answer).
+    # applied only where it is beyond chance at `calibration_significance` (else plain SLAM's answer),
+    # its marginal covariance widened by `calibration_tolerance` on each scale (calibration.calibration_estimate).
     # Off (the default), the graph and every result are what they were.
     self_calibrate: bool = False
     calibration_sigma: float = 0.1
     calibration_kernel: str = "cauchy"
     calibration_significance: float = 0.99
+    calibration_tolerance: float = 0.0025
 
 
-SELF_CALIBRATION = ("self_calibrate", "calibration_sigma", "calibration_kernel", "calibration_significance")
+SELF_CALIBRATION = ("self_calibrate", "calibration_sigma", "calibration_kernel", "calibration_significance",
+                    "calibration_tolerance")
 # Cauchy's kernel at 95 % asymptotic efficiency under Gaussian noise (the textbook constant, not fitted here).
 CAUCHY_K = 2.3849
 

@@ -136,7 +136,7 @@ class ISAM2Backend:
         if self.settings.self_calibrate and self.frames:
             record["calibration_estimate"] = calibration_estimate(
                 self.isam.calculateEstimatePoint2(CALIBRATION), self.isam.marginalCovariance(CALIBRATION),
-                self.settings.calibration_significance)
+                self.settings.calibration_significance, self.settings.calibration_tolerance)
         return record
 
     def add_frame(self, delta: np.ndarray | None, guess: np.ndarray, observations: list[Observation],
