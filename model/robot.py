@@ -2,7 +2,8 @@
 
 A correction learns one robot's errors: the shipped paper-room model is mostly a calibration of the
 paper preset's miscalibrated wheels, and applied to a robot with other wheels it adds its errors
-(model/results/self-calibration: forced onto four other robots, 1.0-10x SLAM). So a model's JSON
+(model/results/self-calibration: forced onto four other robots, 0.97-8.1 x SLAM on the mean, worse
+than SLAM on 30 of their 32 drives). So a model's JSON
 records the robot it was made from ("robot":
 `model_robot`), each run's own record (a simulated sequence's simulation.json, a run folder's
 settings.json, a dataset's parameters) gives the run's robot (`simulation_robot`), and

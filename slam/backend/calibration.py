@@ -28,8 +28,8 @@ Two things make it trustworthy (chosen on dev seeds 10000-10403, model/results/s
   5 of 32 dev and seen drives above 9.21 (the nominal rate is 1 %), some with sigmas of 0.1-0.3 %.
   Neither wrong clusters nor boxes cut by the image's edge were the cause (scripts/cluster_truth.py;
   taking either out left the scales as they were). Chosen on dev seeds 12000-12407 and 13000-13415
-  (model/results/self-calibration-dev/tolerance.md): the smallest tolerance that took the correct
-  wheels' false alarms from 4 of 24 to 1 without taking one miscalibrated drive of 96 to plain SLAM."""
+  (model/results/self-calibration-dev/tolerance.md): of those tried (0.25-1 %) the smallest; it took the
+  correct wheels' false alarms from 3 of 24 to 1, and left every miscalibrated drive of 96 applied."""
 
 from __future__ import annotations
 
