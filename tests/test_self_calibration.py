@@ -82,6 +82,14 @@ def test_self_calibration_takes_the_wheels_drift_out_of_slam(drift_frontend) -> 
     # The batch back-end solves the same graph: from the plain iSAM2 trajectory it lands there too.
     batch = resolve(frontend, plain.trajectory, settings.association, replace(settings.backend, self_calibrate=True))
     assert ate(batch) < 0.5 * ate(plain) and batch.settings["backend"]["calibration_estimate"]["turn_scale"] > 1.02
+    # Both back-ends hold it to the test with the tolerance: one as large as the wheels' error (8 %) keeps plain SLAM's.
+    tolerant = replace(settings.backend, self_calibrate=True, calibration_tolerance=0.08)
+    incremental = solve(frontend, settings.association, tolerant)
+    for kept in (incremental, resolve(frontend, plain.trajectory, settings.association, tolerant)):
+        found = kept.settings["backend"]["calibration_estimate"]
+        assert not found["applied"] and found["tolerance"] == 0.08
+        assert found["distance_scale"] == pytest.approx(1 / 1.03, abs=0.02)  # found as before, not applied
+    assert np.array_equal(incremental.trajectory, plain.trajectory)
 
 
 def test_off_it_changes_nothing(short_sequence: Path, tmp_path: Path) -> None:
