@@ -168,6 +168,23 @@ def write(out: Path, rows: list[dict], notes: list[str], command: list[str], inp
         (tmp / "command.txt").write_text("\n".join(command) + "\n")
 
 
+def self_calibration_note(chosen: dict) -> str:
+    """How the table's self-calibration was made: run's way, or the ablation's settings where `chosen` differs."""
+    from slam.backend.calibration import chi_square_threshold
+    from slam.backend.factors import BackendSettings
+
+    s = BackendSettings(self_calibrate=True, **chosen)
+    kernel = {"none": "no kernel", "huber": "Huber's kernel", "cauchy": "Cauchy's kernel"}[s.calibration_kernel]
+    how = ("as `run --self-calibrate` does it" if not chosen
+           else f"as an ablation ({', '.join(f'{k} {v}' for k, v in chosen.items())})")
+    p = s.calibration_significance
+    test = (f"applied only where its test statistic (the squared Mahalanobis distance of the scales from 1 under their "
+            f"marginal covariance, widened by {100 * s.calibration_tolerance:g} % on each scale) exceeds chi-square(2) at "
+            f"{100 * p:g} % ({chi_square_threshold(p):.2f}); elsewhere the answer is plain SLAM's" if p > 0 else "applied always")
+    return (f"Self-calibration {how} (slam.backend.calibration): the landmark factors take {kernel}, and the calibration "
+            f"is {test}.")
+
+
 def main(argv: list[str] | None = None) -> None:
     from model.checkpoint import load_checkpoint
     from model.dataset import load_dataset
@@ -214,11 +231,8 @@ def main(argv: list[str] | None = None) -> None:
                f"{args.render_step if args.render_step is not None else '3 (the dataset default)'}, --workers {args.workers}, "
                "on the 2-core machine",
                *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]
-    notes = ["Self-calibration as `run --self-calibrate` does it (slam.backend.calibration): the landmark factors take "
-             "Cauchy's kernel, and the calibration is applied only where its test statistic (the squared Mahalanobis "
-             "distance of the scales from 1 under their marginal covariance widened by 0.25 % on each scale) exceeds "
-             "chi-square(2) at 99 % (9.21); elsewhere the answer is plain SLAM's. The kernel and test were chosen on dev "
-             "seeds 10000-10403 (4 per robot), the tolerance on 12000-12407 and 13000-13415"
+    notes = [self_calibration_note(chosen) + " The kernel and test were chosen on dev seeds 10000-10403 (4 per robot), "
+             "the tolerance on 12000-12407 and 13000-13415"
              + ("; these are dev seeds." if args.seed in DEV_SEEDS else
                 "; these seeds were the held-out table's before the tolerance, and were looked into for it: seen, "
                 "not held out." if args.seed in SEEN_SEEDS else ", not on these: held out."),
