@@ -46,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "this level (a chi-square test, 2 dof; default 0.99; 0 applies it always), else plain SLAM's answer")
     p.add_argument("--calibration-tolerance", type=setting("backend.calibration_tolerance"), metavar="E",
                    help="with --self-calibrate: the scale error the test allows for beyond the graph's covariance, on each "
-                   "scale (default 0.0025: a quarter of a percent; the graph does not know the front-end's biases)")
+                   "scale (default 0.0025: a quarter of a percent; the graph's covariance knows only the noise it is told of)")
     p.add_argument("--calibration-kernel", choices=ROBUST_KERNELS,
                    help="with --self-calibrate: the landmark factors' kernel (default cauchy: a wrong cluster, "
                    "the wall behind a thin object, must not pull the wheels' scale)")

@@ -10,7 +10,7 @@ distance, a wheelbase error the turns: slam.sim.odometry's s_trans and s_rot). A
 with `calibration_sigma` until the landmarks say otherwise. With `self_calibrate` off (the default)
 nothing here is used, and every solve is what it was.
 
-Two things make it trustworthy (chosen on dev seeds 10000-10403, model/results/self-calibration-dev):
+Three things make it trustworthy (chosen on dev seeds 10000-10403, model/results/self-calibration-dev):
 * The landmark factors take Cauchy's kernel (`calibration_kernel`), whatever `robust` says (the paper
   preset's is none: Gaussian). A thin object's box often holds more of the wall behind it than of the
   object, and its cluster is then the wall: on a paper-room drive 40 of 209 bottle observations were,
@@ -26,8 +26,8 @@ Two things make it trustworthy (chosen on dev seeds 10000-10403, model/results/s
   wrong by design (odometry sigmas half of the motions' random part; landmark sigmas from the
   objects' sizes, several times the residuals). With correct wheels the statistic ran heavy-tailed:
   5 of 32 dev and seen drives above 9.21 (the nominal rate is 1 %), some with sigmas of 0.1-0.3 %.
-  Neither wrong clusters nor boxes cut by the image's edge were the cause (scripts/cluster_truth.py;
-  taking either out left the scales as they were). Chosen on dev seeds 12000-12407 and 13000-13415
+  Neither wrong clusters nor boxes cut by the image's edge were the cause (taking either out left
+  the scales as they were: scripts/self_calibration_bias.py). Chosen on dev seeds 12000-12407 and 13000-13415
   (model/results/self-calibration-dev/tolerance.md): of those tried (0.25-1 %) the smallest; it took the
   correct wheels' false alarms from 3 of 24 to 1, and left every miscalibrated drive of 96 applied."""
 
