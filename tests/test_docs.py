@@ -102,3 +102,12 @@ def test_the_readmes_self_calibration_figures_are_the_tables() -> None:
     readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
     for q in (*quoted, f"as they are on {kept} of {correct['trajectories']}", f"worse than SLAM on {worse} of the {len(rows)}"):
         assert q in readme, q
+    # The 1,800-frame drives: on how many it is worse, and where the wheels are off, above 0.5 x and the worst ratio.
+    lines = (ROOT / "model" / "results" / "self-calibration-1800" / "table.csv").read_text().split("\n\n")
+    rows = list(csv.DictReader(lines[0].strip().splitlines()))
+    worse = sum(float(r["self-calibrated SLAM"]) > float(r["SLAM"]) for r in rows)
+    off = [float(r["self-calibrated SLAM"]) / float(r["SLAM"]) for r in rows if r["robot"] != correct["robot"]]
+    above = [v for v in off if v > 0.5]
+    words = {0: "none", 1: "1"}
+    assert f"worse than SLAM on {words.get(worse, worse)} of {len(rows)} new ones" in readme
+    assert f"error on {len(above)} of the {len(off)} with miscalibrated wheels, at {max(off):.2f} x" in readme
