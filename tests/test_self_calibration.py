@@ -215,3 +215,15 @@ def test_nothing_to_solve_from_is_no_calibration_to_guard_and_the_page_says_what
     line = calibration_summary(k)
     assert line.endswith("not applied, the answer is plain SLAM's") and "test 9.0 <= 9.21" in line
     assert line in tuning_table(Change(0.1, 0.1, 1.0, False, 3, 3, True, k))
+
+
+def test_a_run_self_calibrated_before_the_tolerance_reopens_with_the_test_it_was_made_with() -> None:
+    from slam.pipeline import run_settings_from_dict
+
+    made = asdict(RunSettings(backend=BackendSettings(self_calibrate=True)))
+    assert run_settings_from_dict(made).backend.calibration_tolerance == 0.0025  # today's record: kept as written
+    del made["backend"]["calibration_tolerance"]  # a settings.json or session written before the tolerance existed
+    assert run_settings_from_dict(made).backend.calibration_tolerance == 0.0
+    plain = asdict(RunSettings())
+    del plain["backend"]["calibration_tolerance"]
+    assert run_settings_from_dict(plain).backend.calibration_tolerance == 0.0025  # off, nothing to keep as it was
