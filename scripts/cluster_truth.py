@@ -11,28 +11,34 @@ Usage: .venv/bin/python scripts/cluster_truth.py [--seed 10302] [--frames 450] [
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
 
-def main(argv: list[str] | None = None) -> None:
+def correct_wheels_frontend(seed: int, frames: int, trajectory: str, render_step: int, cache_dir: Path | None = None):
+    """A paper-room drive (--preset paper) with correct wheels, and its front-end: (sequence, run settings, front-end)."""
     from slam.pipeline import RunSettings, apply_run_preset, frontend_for
     from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
+    settings = SimulationSettings(world="paper-room", trajectory=trajectory, frames=frames, seed=seed)
+    run_settings = RunSettings()
+    apply_simulation_preset(settings, "paper")
+    apply_run_preset(run_settings, "paper")
+    settings.odometry_noise.wheelbase_error = settings.odometry_noise.wheel_radius_error = 0.0
+    sequence = SimulatedSequence(settings, render_step, threads=1)
+    run_settings.detector.seed = seed
+    return sequence, run_settings, frontend_for(sequence, run_settings, cache_dir=cache_dir)
+
+
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=10302)
     ap.add_argument("--frames", type=int, default=450)
     ap.add_argument("--trajectory", default="loop")
     ap.add_argument("--render-step", type=int, default=1, help="a ray per k x k pixels (1: the full render)")
     args = ap.parse_args(argv)
-    settings = SimulationSettings(world="paper-room", trajectory=args.trajectory, frames=args.frames, seed=args.seed)
-    run_settings = RunSettings()
-    apply_simulation_preset(settings, "paper")
-    apply_run_preset(run_settings, "paper")
-    settings.odometry_noise.wheelbase_error = settings.odometry_noise.wheel_radius_error = 0.0
-    sequence = SimulatedSequence(settings, args.render_step, threads=1)
-    run_settings.detector.seed = args.seed
-    frontend = frontend_for(sequence, run_settings, cache_dir=None)
+    sequence, _, frontend = correct_wheels_frontend(args.seed, args.frames, args.trajectory, args.render_step)
     objects = {o.id: o for o in sequence.world_model.objects}
     rows: dict[tuple[str, bool], list[float]] = {}
     for r in frontend.records:

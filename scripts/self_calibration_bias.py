@@ -12,10 +12,14 @@ Usage: .venv/bin/python scripts/self_calibration_bias.py [--seed 12307] [--frame
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cluster_truth import correct_wheels_frontend  # noqa: E402
 
 EDGE = 2  # pixels: a box this close to the image's edge is cut by it
 
@@ -23,8 +27,6 @@ EDGE = 2  # pixels: a box this close to the image's edge is cut by it
 def main(argv: list[str] | None = None) -> None:
     from slam.backend.solve import solve
     from slam.core.camera import SIMULATED
-    from slam.pipeline import RunSettings, apply_run_preset, frontend_for
-    from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=12307)
@@ -33,14 +35,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cache-dir", type=Path, help="the front-end's detections cached there")
     args = ap.parse_args(argv)
     trajectory = "random" if args.seed % 2 else "loop"
-    settings = SimulationSettings(world="paper-room", trajectory=trajectory, frames=args.frames, seed=args.seed)
-    run_settings = RunSettings()
-    apply_simulation_preset(settings, "paper")
-    apply_run_preset(run_settings, "paper")
-    settings.odometry_noise.wheelbase_error = settings.odometry_noise.wheel_radius_error = 0.0
-    sequence = SimulatedSequence(settings, args.render_step, threads=1)
-    run_settings.detector.seed = args.seed
-    frontend = frontend_for(sequence, run_settings, cache_dir=args.cache_dir)
+    sequence, run_settings, frontend = correct_wheels_frontend(args.seed, args.frames, trajectory, args.render_step,
+                                                               args.cache_dir)
     truth = np.asarray(sequence.ground_truth)[:, :2]
     always = replace(run_settings.backend, self_calibrate=True, calibration_significance=0.0, calibration_tolerance=0.0)
     w, h = SIMULATED.width, SIMULATED.height
