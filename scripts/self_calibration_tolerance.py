@@ -21,15 +21,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from self_calibration_table import DEV_SEEDS, ROBOTS, make_datasets  # noqa: E402
 
-WINDOW_END = 29  # the shipped model's first corrected pose, where `slamscope score` starts
 
-
-def robot_line(k: int, tolerance: float, selfcal: list, plain: list) -> str:
-    """One markdown row: robot k's self-calibrated against plain SLAM at this tolerance."""
+def robot_line(k: int, tolerance: float, selfcal: list, plain: list, start: int) -> str:
+    """One markdown row: robot k's self-calibrated against plain SLAM at this tolerance, mean ATE from pose `start`."""
     from model.gain import mean_ate
 
-    slam = np.array([mean_ate(p.slam, p.ground_truth, WINDOW_END) for p in plain])
-    mine = np.array([mean_ate(s.slam, s.ground_truth, WINDOW_END) for s in selfcal])
+    slam = np.array([mean_ate(p.slam, p.ground_truth, start) for p in plain])
+    mine = np.array([mean_ate(s.slam, s.ground_truth, start) for s in selfcal])
     applied = sum(s.params["backend"]["calibration_estimate"]["applied"] for s in selfcal)
     n = len(slam)
     return (f"| {tolerance:g} | {ROBOTS[k][0]} | {mine.mean() / slam.mean():.2f} x | {int((mine > slam).sum())} of {n} | "
@@ -37,7 +35,11 @@ def robot_line(k: int, tolerance: float, selfcal: list, plain: list) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from model.checkpoint import load_checkpoint
     from model.dataset import load_dataset
+    from model.shipped import shipped_model
+    from slam.backend.calibration import chi_square_threshold
+    from slam.backend.factors import BackendSettings
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("work", type=Path)
@@ -47,7 +49,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--tolerances", type=float, nargs="+", default=[0.0, 0.0025, 0.005])
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
-    lines = [f"Seeds {args.seed} + 100 k + j, j < {args.count}; 900 frames; test at 99 % (9.21)", "",
+    start = load_checkpoint(shipped_model("paper-room")).settings.window - 1  # as the table and `slamscope score`
+    p = BackendSettings().calibration_significance
+    lines = [f"Seeds {args.seed} + 100 k + j, j < {args.count}; 900 frames; test at {100 * p:g} % "
+             f"({chi_square_threshold(p):.2f})", "",
              "| tolerance | robot | self-calibrated / SLAM | worse than SLAM | above 0.5 x SLAM | applied |",
              "|---|---|---|---|---|---|"]
     for tolerance in args.tolerances:
@@ -55,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
             work = args.work / f"tolerance-{tolerance:g}"
             selfcal, plain, _ = make_datasets(work, k, 900, args.count, args.workers, args.seed,
                                               {"calibration_tolerance": tolerance}, args.work / "cache")
-            lines.append(robot_line(k, tolerance, load_dataset(selfcal), load_dataset(plain)))
+            lines.append(robot_line(k, tolerance, load_dataset(selfcal), load_dataset(plain), start))
     print("\n".join(lines))
 
 

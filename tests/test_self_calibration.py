@@ -132,12 +132,12 @@ def test_the_calibration_is_held_to_a_chi_square_test_with_two_degrees_of_freedo
     assert chi_square_threshold(0.95) == pytest.approx(5.9915, abs=1e-4)
     # Three sigmas off on the distance scale alone: 9 is below the 99 % threshold and above the 95 % one.
     cov = np.diag([0.01**2, 0.004**2])
-    at_99, at_95 = (calibration_estimate(np.array([1.03, 1.0]), cov, p) for p in (0.99, 0.95))
+    at_99, at_95 = (calibration_estimate(np.array([1.03, 1.0]), cov, p, 0.0) for p in (0.99, 0.95))
     assert at_99["statistic"] == pytest.approx(9.0) and not at_99["applied"] and at_95["applied"]
     assert at_99["distance_scale_sigma"] == pytest.approx(0.01) and at_99["turn_scale_sigma"] == pytest.approx(0.004)
     # The covariance counts: the same offset on the better-known turn scale is far beyond chance.
-    assert calibration_estimate(np.array([1.0, 1.03]), cov, 0.99)["applied"]
-    assert calibration_estimate(np.array([1.0, 1.0]), cov, 0.0)["statistic"] == 0.0
+    assert calibration_estimate(np.array([1.0, 1.03]), cov, 0.99, 0.0)["applied"]
+    assert calibration_estimate(np.array([1.0, 1.0]), cov, 0.0, 0.0)["statistic"] == 0.0
     # The tolerance widens the covariance by its square on each scale: 0.03^2 / (0.01^2 + 0.0025^2) = 8.47, and a
     # tolerance as large as the offset takes a far-beyond-chance turn scale under the threshold.
     assert calibration_estimate(np.array([1.03, 1.0]), cov, 0.95, 0.0025)["statistic"] == pytest.approx(8.471, abs=1e-3)
@@ -211,7 +211,7 @@ def test_nothing_to_solve_from_is_no_calibration_to_guard_and_the_page_says_what
 
     empty = solve(FrontEnd([], {}, ""), None, BackendSettings(self_calibrate=True))  # was a KeyError
     assert len(empty.trajectory) == 0 and "calibration_estimate" not in empty.settings["backend"]
-    k = calibration_estimate(np.array([1.03, 1.0]), np.diag([0.01**2, 0.004**2]), 0.99)
+    k = calibration_estimate(np.array([1.03, 1.0]), np.diag([0.01**2, 0.004**2]), 0.99, 0.0)
     line = calibration_summary(k)
     assert line.endswith("not applied, the answer is plain SLAM's") and "test 9.0 <= 9.21" in line
     assert line in tuning_table(Change(0.1, 0.1, 1.0, False, 3, 3, True, k))

@@ -105,7 +105,7 @@ def chi_square_threshold(significance: float) -> float:
 
 
 def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significance: float,
-                         tolerance: float = 0.0) -> dict:
+                         tolerance: float) -> dict:
     """The solved calibration as settings.json records it: the scales of distance and turns, their
     marginal sigmas, the test statistic (the Mahalanobis distance of the estimate from no correction,
     squared, under the marginal covariance plus `tolerance` squared on each scale), the threshold it is
