@@ -19,6 +19,7 @@ import argparse
 import shlex
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -242,11 +243,16 @@ def main(argv: list[str] | None = None) -> None:
     print((args.out / "table.md").read_text())
 
 
-if __name__ == "__main__":
+def one_line_errors(main: Callable[[], None], script: str) -> None:
+    """`main()`, a bad input (a foreign or input folder as an output) one line and exit 2, as the commands say it."""
     from slam.core.errors import InputError
 
     try:
         main()
-    except InputError as e:  # a foreign or input folder as --out: one line, as the commands say it
-        sys.stderr.write(f"self_calibration_table.py: error: {' '.join(str(e).split())}\n")
+    except InputError as e:
+        sys.stderr.write(f"{script}: error: {' '.join(str(e).split())}\n")
         sys.exit(2)
+
+
+if __name__ == "__main__":
+    one_line_errors(main, "self_calibration_table.py")

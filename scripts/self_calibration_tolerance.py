@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from self_calibration_table import DEV_SEEDS, ROBOTS, make_datasets  # noqa: E402
+from self_calibration_table import DEV_SEEDS, ROBOTS, make_datasets, one_line_errors  # noqa: E402
 
 
 def robot_line(k: int, tolerance: float, selfcal: list, plain: list, start: int) -> str:
@@ -65,4 +65,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    one_line_errors(main, "self_calibration_tolerance.py")
