@@ -551,8 +551,9 @@ def test_the_demo_page_answers_at_once_and_shows_its_preparation(browser, tmp_pa
             k = re.search(progress, page.locator("body").inner_text())
             return None if k is None else int(k.group(1) or k.group(2))
 
-        wait_until(lambda: made_so_far() is not None, "the start's progress shown", timeout=120)
-        first = made_so_far()
+        seen: list[int | None] = []  # read once: the page may be ready by a second read, and show no progress
+        wait_until(lambda: seen.append(made_so_far()) or seen[-1] is not None, "the start's progress shown", timeout=120)
+        first = seen[-1]
         assert first is not None and first < frames  # shown while the simulation was under way
         shots(page, "06-preparing")
 
