@@ -59,10 +59,14 @@ class TrajectoryPair:
 def simulate_pairs(job: dict) -> list[TrajectoryPair]:
     """Simulate in memory (no images written), run the front-end and iSAM2, return the pair; with
     job["self_calibrate"] its SLAM self-calibrates the wheels (slam.backend.calibration), and with
-    job["plain"] too the plain SLAM's pair of the same front-end follows it."""
+    job["plain"] too the plain SLAM's pair of the same front-end follows it; with job["true_calibration"]
+    the SLAM is plain, of the odometry corrected by the simulator's own wheel scales (the wheels' exact
+    calibration: a reference for any estimated one, never a result)."""
+    from slam.backend.calibration import calibrated_odometry
     from slam.backend.solve import solve
     from slam.eval.association import association_score
     from slam.pipeline import RunSettings, apply_run_preset, frontend_for
+    from slam.sim.odometry import wheel_scales
     from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
     settings = SimulationSettings(world=job["world"], trajectory=job["trajectory"], frames=job["frames"], seed=job["seed"],
@@ -84,6 +88,12 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
     backends = [calibrated] if job.get("self_calibrate") else []
     if not backends or job.get("plain"):
         backends.append(run_settings.backend)
+    true_calibration = None
+    if job.get("true_calibration"):  # the wheels' exact calibration applied to the odometry: a reference
+        s_trans, s_rot = wheel_scales(settings.odometry_noise)
+        true_calibration = {"distance_scale": 1.0 / s_trans, "turn_scale": 1.0 / s_rot}
+        odometry = calibrated_odometry(np.array([r.odometry for r in frontend.records]), (1.0 / s_trans, 1.0 / s_rot))
+        frontend = replace(frontend, records=[replace(r, odometry=o) for r, o in zip(frontend.records, odometry, strict=True)])
     pairs = []
     for backend in backends:
         solution = solve(frontend, run_settings.association, backend)
@@ -92,6 +102,8 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
                   "render_step": sequence.render_step}
         if backend.self_calibrate:
             params["backend"] = {k: solution.settings["backend"][k] for k in ("self_calibrate", "calibration_estimate")}
+        if true_calibration is not None:
+            params["true_calibration"] = true_calibration
         scored = association_score(solution.records)  # its decisions against the simulator's truth
         if scored is not None:
             params["association_truth"] = scored.as_dict()
@@ -131,7 +143,7 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
                   address: str | None = None, self_calibrate: bool = False,
                   plain_out: Path | None = None, cache_dir: Path | None = None,
                   error_sources: dict[str, float] | None = None,
-                  calibration: dict[str, object] | None = None) -> list[TrajectoryPair]:
+                  calibration: dict[str, object] | None = None, true_calibration: bool = False) -> list[TrajectoryPair]:
     """`count` trajectories with seeds seed, seed+1, ... ("mixed": loop and random in turn), run on
     `workers` processes, or as Ray tasks on the cluster at `address`; written atomically to `out`.
     `render_step`: a ray per k x k pixels (default slam.sim.render.FAST_RENDER_STEP; 1: the full render);
@@ -139,7 +151,12 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
     front-ends (a dataset of its own); `cache_dir`: the front-ends are cached there (slam.io.cache);
     `error_sources`: OdometryNoise's error sources beyond the calibration, by field; `calibration`: with
     `self_calibrate`, back-end settings of the self-calibration other than the defaults (e.g.
-    calibration_kernel, calibration_significance), for its ablations."""
+    calibration_kernel, calibration_significance), for its ablations; `true_calibration`: the plain SLAM
+    of the odometry corrected by the simulated wheels' true scales, their exact calibration
+    (a reference for self-calibration's table; not with `self_calibrate` or `error_sources`, whose
+    wheels no constant scale corrects)."""
+    if true_calibration and (self_calibrate or error_sources):
+        raise ValueError("true_calibration is plain SLAM of constant wheel errors: not with self_calibrate or error_sources")
     from slam.sim.render import FAST_RENDER_STEP
 
     render_step = FAST_RENDER_STEP if render_step is None else render_step
@@ -160,6 +177,8 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
         job["cache_dir"] = str(Path(cache_dir).resolve())
     for job in jobs if error_sources else []:
         job["error_sources"] = dict(error_sources or {})
+    for job in jobs if true_calibration else []:
+        job["true_calibration"] = True
     if trajectory_from:  # real paths (e.g. TUM ground truths) in turn, each with its own seeds
         for k, job in enumerate(jobs):
             source = trajectory_from[k % len(trajectory_from)]

@@ -16,8 +16,10 @@ from pathlib import Path
 import numpy as np
 
 
-def correct_wheels_frontend(seed: int, frames: int, trajectory: str, render_step: int, cache_dir: Path | None = None):
-    """A paper-room drive (--preset paper) with correct wheels, and its front-end: (sequence, run settings, front-end)."""
+def paper_room_frontend(seed: int, frames: int, trajectory: str, render_step: int, cache_dir: Path | None = None,
+                        wheel_errors: tuple[float, float] = (0.0, 0.0)):
+    """A paper-room drive (--preset paper) with these wheel errors (wheelbase, radius; default none: correct
+    wheels), and its front-end: (sequence, run settings, front-end)."""
     from slam.pipeline import RunSettings, apply_run_preset, frontend_for
     from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
@@ -25,7 +27,7 @@ def correct_wheels_frontend(seed: int, frames: int, trajectory: str, render_step
     run_settings = RunSettings()
     apply_simulation_preset(settings, "paper")
     apply_run_preset(run_settings, "paper")
-    settings.odometry_noise.wheelbase_error = settings.odometry_noise.wheel_radius_error = 0.0
+    settings.odometry_noise.wheelbase_error, settings.odometry_noise.wheel_radius_error = wheel_errors
     sequence = SimulatedSequence(settings, render_step, threads=1)
     run_settings.detector.seed = seed
     return sequence, run_settings, frontend_for(sequence, run_settings, cache_dir=cache_dir)
@@ -38,7 +40,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--trajectory", default="loop")
     ap.add_argument("--render-step", type=int, default=1, help="a ray per k x k pixels (1: the full render)")
     args = ap.parse_args(argv)
-    sequence, _, frontend = correct_wheels_frontend(args.seed, args.frames, args.trajectory, args.render_step)
+    sequence, _, frontend = paper_room_frontend(args.seed, args.frames, args.trajectory, args.render_step)
     objects = {o.id: o for o in sequence.world_model.objects}
     rows: dict[tuple[str, bool], list[float]] = {}
     for r in frontend.records:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from cluster_truth import correct_wheels_frontend  # noqa: E402
+from cluster_truth import paper_room_frontend  # noqa: E402
 
 EDGE = 2  # pixels: a box this close to the image's edge is cut by it
 
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cache-dir", type=Path, help="the front-end's detections cached there")
     args = ap.parse_args(argv)
     trajectory = "random" if args.seed % 2 else "loop"
-    sequence, run_settings, frontend = correct_wheels_frontend(args.seed, args.frames, trajectory, args.render_step,
+    sequence, run_settings, frontend = paper_room_frontend(args.seed, args.frames, trajectory, args.render_step,
                                                                args.cache_dir)
     truth = np.asarray(sequence.ground_truth)[:, :2]
     always = replace(run_settings.backend, self_calibrate=True, calibration_significance=0.0, calibration_tolerance=0.0)

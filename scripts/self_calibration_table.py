@@ -5,7 +5,9 @@ the point is what it does there), the calibration of its inputs (model.scoring's
 its inputs": the shipped model's motion-calibration base, gain 0) and the shipped model applied on
 top of the self-calibrated SLAM. Each trajectory is simulated and its front-end run once; the
 self-calibrated and the plain SLAM are two back-end solves of that front-end (`slamscope dataset
---self-calibrate --plain-out`). Mean ATE from the shipped model's window end (pose 29), as
+--self-calibrate --plain-out`); beside them, the plain SLAM of the odometry corrected by the wheels'
+true scales (the reference: what their exact calibration gives; a third solve of the same drives, made
+again from the seeds, in WORK_DIR/robotK-true). Mean ATE from the shipped model's window end (pose 29), as
 `slamscope score`. Nothing is tuned: the goals are checked and stated as they come out.
 
 Usage: .venv/bin/python scripts/self_calibration_table.py WORK_DIR OUT_DIR [--frames 900] [--count 8]
@@ -36,9 +38,13 @@ SEED = 14000  # the held-out table's (8000, the earlier one's, was looked into f
 DEV_SEEDS = {10000, 12000, 13000}
 SEEN_SEEDS = {8000}
 SLAM, SELF = "SLAM", "self-calibrated SLAM"
+# The plain SLAM of the odometry corrected by the simulator's own wheel scales: what the wheels' exact calibration gives,
+# the reference for self-calibration and any other (read from the simulator's truth: never a result). One drive's
+# estimated scales can do better, by taking up part of its random error too.
+TRUE = "SLAM with the true wheel calibration"
 LSTM, CALIBRATION = "shipped LSTM on SLAM", "trained calibration on SLAM"
 LSTM_SELF, CALIBRATION_SELF = "shipped LSTM on self-calibrated SLAM", "trained calibration on self-calibrated SLAM"
-METHODS = (SLAM, SELF, LSTM, CALIBRATION, LSTM_SELF, CALIBRATION_SELF)
+METHODS = (SLAM, SELF, TRUE, LSTM, CALIBRATION, LSTM_SELF, CALIBRATION_SELF)
 
 
 def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1, seed: int = 8000,
@@ -62,7 +68,27 @@ def make_datasets(work: Path, k: int, frames: int, count: int, workers: int = 1,
     return selfcal, plain, seconds
 
 
-def score_robot(k: int, selfcal: list, plain: list, shipped, calibration) -> list[dict]:
+def make_true_calibration(work: Path, k: int, frames: int, count: int, workers: int = 1, seed: int = 8000,
+                          cache_dir: Path | None = None, render_step: int | None = None) -> tuple[Path, float | None]:
+    """Robot k's trajectories (as make_datasets makes them) solved plainly from the odometry corrected by the
+    wheels' true scales (build_dataset's true_calibration), in `work` (made unless there), and the seconds that took."""
+    from model.dataset import build_dataset
+
+    _, wheelbase, radius = ROBOTS[k]
+    true, took = work / f"robot{k}-true", work / f"robot{k}-true-minutes.txt"
+    if (true / "dataset.json").is_file():
+        return true, float(took.read_text()) * 60 if took.is_file() else None
+    print(f"robot {k}: the true wheel calibration's SLAM of the same {count} trajectories", flush=True)
+    began = time.perf_counter()
+    build_dataset(true, "paper-room", count, frames, seed + 100 * k, trajectory="mixed", workers=workers,
+                  odometry_errors=(wheelbase, radius), preset="paper", true_calibration=True, cache_dir=cache_dir,
+                  render_step=render_step)
+    seconds = time.perf_counter() - began
+    took.write_text(f"{seconds / 60:.1f}\n")
+    return true, seconds
+
+
+def score_robot(k: int, selfcal: list, plain: list, true: list, shipped, calibration) -> list[dict]:
     """A row per trajectory of robot k: each method's mean ATE, and the scales the self-calibration found
     beside the true ones (the inverse of slam.sim.odometry's s_trans and s_rot)."""
     from model.correction import correct_poses
@@ -71,10 +97,11 @@ def score_robot(k: int, selfcal: list, plain: list, shipped, calibration) -> lis
     _, wheelbase, radius = ROBOTS[k]
     start = shipped.settings.window - 1
     rows = []
-    for s, p in zip(selfcal, plain, strict=True):
-        if s.name != p.name or not np.array_equal(s.ground_truth, p.ground_truth):
-            raise SystemExit(f"robot {k}: {s.name} and {p.name} are not the same trajectory")
-        ate = {SLAM: p.slam, SELF: s.slam, LSTM: correct_poses(shipped, p.slam, p.context),
+    for s, p, t in zip(selfcal, plain, true, strict=True):
+        if {s.name, t.name} != {p.name} or not (np.array_equal(s.ground_truth, p.ground_truth)
+                                                 and np.array_equal(t.ground_truth, p.ground_truth)):
+            raise SystemExit(f"robot {k}: {s.name}, {p.name} and {t.name} are not the same trajectory")
+        ate = {SLAM: p.slam, SELF: s.slam, TRUE: t.slam, LSTM: correct_poses(shipped, p.slam, p.context),
                CALIBRATION: calibration(p), LSTM_SELF: correct_poses(shipped, s.slam, s.context),
                CALIBRATION_SELF: calibration(s)}
         found = s.params["backend"]["calibration_estimate"]
@@ -126,8 +153,16 @@ def goals(rows: list[dict], miscalibrated: set[str]) -> list[str]:
         of_means = np.mean([r[SELF] for r in mine]) / np.mean([r[SLAM] for r in mine])
         above = int((ratios > 0.5).sum())
         verdict = "met" if above == 0 else ("met on the mean, not on every trajectory" if of_means <= 0.5 else "NOT met")
+        true = np.array([r[TRUE] / r[SLAM] for r in mine])
         lines.append(f"- At most 0.5 x SLAM, {robot}: {verdict} (mean {of_means:.2f} x SLAM; per trajectory "
-                     f"{ratios.min():.2f}-{ratios.max():.2f} x, above 0.5 x on {above} of {len(mine)}).")
+                     f"{ratios.min():.2f}-{ratios.max():.2f} x, above 0.5 x on {above} of {len(mine)}; the true wheel "
+                     f"calibration: mean {np.mean([r[TRUE] for r in mine]) / np.mean([r[SLAM] for r in mine]):.2f} x, "
+                     f"above 0.5 x on {int((true > 0.5).sum())} of {len(mine)}).")
+    missed = [r for r in rows if r["robot"] in miscalibrated and r[SELF] > 0.5 * r[SLAM]]
+    if missed:
+        lines.append("- Where self-calibration is above 0.5 x SLAM, the true wheel calibration gives: " + "; ".join(
+            f"{r['trajectory']} ({r['robot']}): {r[SELF] / r[SLAM]:.2f} x self-calibrated, {r[TRUE] / r[SLAM]:.2f} x "
+            "true" for r in missed) + ". Above 0.5 x there, no calibration of the wheels meets the goal.")
     return lines
 
 
@@ -153,8 +188,8 @@ def write(out: Path, rows: list[dict], notes: list[str], command: list[str], inp
     summary = summarise(rows)
     miscalibrated = {name for name, b, r in ROBOTS if b or r}
     title = (f"Self-calibrated SLAM on {len(summary)} robots x {len(rows) // len(summary)} new paper-room trajectories "
-             "(preset paper), beside SLAM, the shipped paper-room model (forced onto the robots it did not learn) and "
-             "the calibration of its inputs")
+             "(preset paper), beside SLAM, the SLAM of the wheels' true calibration (the reference), the shipped "
+             "paper-room model (forced onto the robots it did not learn) and the calibration of its inputs")
     with atomic_directory(out, kind, inputs) as tmp:
         (tmp / "table.md").write_text(markdown(rows, summary, title, ["**Goals (issue 19)**", "", *goals(rows, miscalibrated),
                                                                       "", *notes]))
@@ -218,11 +253,15 @@ def main(argv: list[str] | None = None) -> None:
     for k in range(len(ROBOTS)):
         selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count, args.workers, args.seed, chosen,
                                                 args.cache_dir, args.render_step)
-        inputs += [selfcal, plain]
+        true, true_seconds = make_true_calibration(args.work, k, args.frames, args.count, args.workers, args.seed,
+                                                   args.cache_dir, args.render_step)
+        inputs += [selfcal, plain, true]
         made = f"datasets made in {seconds / 60:.1f} min" if seconds is not None else "datasets made earlier, time unknown"
+        made += (f", the true calibration's in {true_seconds / 60:.1f} min" if true_seconds is not None
+                 else ", the true calibration's earlier, time unknown")
         first = args.seed + 100 * k
         timings.append(f"# robot {k} ({ROBOTS[k][0]}): seeds {first}-{first + args.count - 1}, {made}")
-        rows += score_robot(k, load_dataset(selfcal), load_dataset(plain), shipped, calibration)
+        rows += score_robot(k, load_dataset(selfcal), load_dataset(plain), load_dataset(true), shipped, calibration)
         print(timings[-1], flush=True)
     frames = {p.params["simulation"]["frames"] for p in load_dataset(inputs[0])}
     command = [".venv/bin/python " + " ".join(shlex.quote(a) for a in ["scripts/self_calibration_table.py", *sys.argv[1:]]),
@@ -238,7 +277,11 @@ def main(argv: list[str] | None = None) -> None:
                 "; these seeds were the held-out table's before the tolerance, and were looked into for it: seen, "
                 "not held out." if args.seed in SEEN_SEEDS else ", not on these: held out."),
              "The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
-             "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets."]
+             "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets.",
+             f"'{TRUE}': the same front-end solved plainly from the odometry with every motion corrected by the "
+             "simulator's own wheel scales (build_dataset's true_calibration): what the wheels' exact calibration gives, "
+             "read from the simulator's truth, a reference and never a result. One drive's estimated scales can do "
+             "better than it, by taking up part of that drive's random error too."]
     write(args.out, rows, notes, command, inputs)
     print((args.out / "table.md").read_text())
 

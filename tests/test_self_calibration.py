@@ -16,6 +16,7 @@ from slam.backend.calibration import CALIBRATION, calibrated_odometry_factor, ca
 from slam.backend.factors import SELF_CALIBRATION, BackendSettings, measurement_noise, settings_record
 from slam.backend.solve import resolve, solve
 from slam.backend.solver import Solver
+from slam.core.geometry import between as between_poses
 from slam.core.progress import SILENT
 from slam.core.types import Observation
 from slam.eval.metrics import position_errors
@@ -227,3 +228,43 @@ def test_a_run_self_calibrated_before_the_tolerance_reopens_with_the_test_it_was
     plain = asdict(RunSettings())
     del plain["backend"]["calibration_tolerance"]
     assert run_settings_from_dict(plain).backend.calibration_tolerance == 0.0025  # off, nothing to keep as it was
+
+
+def test_the_true_calibration_undoes_the_wheels_as_the_graphs_calibration_does(drift_frontend) -> None:
+    """The reference of the self-calibration table: the odometry with every motion corrected by the wheels'
+    true scales (the inverse of the simulator's), corrected exactly as the graph's calibrated factor
+    corrects it (its error is nil there), and much nearer the truth than the raw wheels."""
+    from slam.backend.calibration import calibrated_odometry
+    from slam.sim.odometry import OdometryNoise, wheel_scales
+
+    sequence, frontend, _ = drift_frontend
+    s_trans, s_rot = wheel_scales(OdometryNoise(wheelbase_error=0.08, wheel_radius_error=0.03))
+    assert (s_trans, s_rot) == pytest.approx((1.03, 1.03 / 1.08))
+    raw = np.array([r.odometry for r in frontend.records])
+    true = calibrated_odometry(raw, (1 / s_trans, 1 / s_rot))
+    truth = np.asarray(sequence.ground_truth)
+    drift = lambda odometry: float(position_errors(odometry[:, :2], truth[:, :2]).mean())  # noqa: E731
+    assert drift(true) < 0.25 * drift(raw), (drift(raw), drift(true))
+    values = gtsam.Values()
+    values.insert(CALIBRATION, gtsam.Point2(1 / s_trans, 1 / s_rot))
+    for i in (1, 200, 449):
+        factor = calibrated_odometry_factor(i, between_poses(raw[i - 1], raw[i])[0], gtsam.noiseModel.Unit.Create(3))
+        values.insert_or_assign(X(i - 1), gtsam.Pose2(*true[i - 1]))
+        values.insert_or_assign(X(i), gtsam.Pose2(*true[i]))
+        assert np.abs(factor.unwhitenedError(values)).max() < 1e-12
+    assert np.array_equal(calibrated_odometry(raw, (1.0, 1.0)), raw)
+
+
+def test_a_datasets_true_calibration_is_the_plain_slam_of_the_corrected_wheels() -> None:
+    from model.dataset import build_dataset, simulate_pairs
+    from slam.backend.calibration import calibrated_odometry
+
+    job = {"name": "t", "world": "paper-room", "trajectory": "loop", "frames": 120, "seed": 3, "wheelbase_error": 0.08,
+           "wheel_radius_error": 0.03, "preset": "paper", "render_step": 3}
+    (plain,), (true,) = simulate_pairs(job), simulate_pairs({**job, "true_calibration": True})
+    assert true.params["true_calibration"] == pytest.approx({"distance_scale": 1 / 1.03, "turn_scale": 1.08 / 1.03})
+    assert "true_calibration" not in plain.params
+    assert np.array_equal(true.context["odometry"], calibrated_odometry(plain.context["odometry"], (1 / 1.03, 1.08 / 1.03)))
+    assert not np.array_equal(true.slam, plain.slam)
+    with pytest.raises(ValueError, match="true_calibration"):
+        build_dataset(Path("unused"), "paper-room", 1, 10, 0, self_calibrate=True, true_calibration=True)

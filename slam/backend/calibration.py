@@ -42,6 +42,7 @@ import numpy as np
 from gtsam.symbol_shorthand import C, X
 
 from slam.core.errors import InputError
+from slam.core.geometry import between, compose_one
 from slam.core.types import Solution
 
 CALIBRATION = C(0)  # the graph's one calibration variable, a Point2 (k_trans, k_rot)
@@ -53,10 +54,36 @@ NO_CORRECTION = np.array([1.0, 1.0])
 CALIBRATION_RELINEARIZE_SKIP = 10
 
 
+def calibrated_motion(trans: float, rot1: float, dtheta: float, kt: float, kr: float) -> tuple[float, float, float]:
+    """M(c): the wheel motion of distance `trans` set out at `rot1` and turning `dtheta` in all, corrected
+    by the scales c = (kt, kr) of distance and turns, as (dx, dy, dtheta) in the frame it starts from."""
+    heading = kr * rot1
+    return kt * trans * math.cos(heading), kt * trans * math.sin(heading), kr * dtheta
+
+
+def calibrated_odometry(odometry: np.ndarray, scales: tuple[float, float]) -> np.ndarray:
+    """The wheel odometry (N x 3 poses, finite) with every motion corrected by `scales` = (k_trans, k_rot)
+    as the graph corrects it (calibrated_motion), integrated from the first pose: what a calibration
+    variable held at `scales` does to the wheels, made once. With the simulator's true scales
+    (slam.sim.odometry.wheel_scales' inverse), the wheels' exact calibration: the reference for any estimated one."""
+    odometry = np.asarray(odometry, float)
+    if not np.isfinite(odometry).all():
+        raise ValueError("calibrated_odometry takes finite odometry")
+    kt, kr = (float(k) for k in scales)
+    if (kt, kr) == (1.0, 1.0):  # no correction: the odometry itself, not its motions integrated again
+        return odometry.copy()
+    out = [tuple(float(v) for v in odometry[0])]
+    for dx, dy, dtheta in between(odometry[:-1], odometry[1:]) if len(odometry) > 1 else ():
+        trans = math.hypot(dx, dy)
+        rot1 = math.atan2(dy, dx) if trans > 1e-12 else 0.0
+        out.append(compose_one(out[-1], calibrated_motion(trans, rot1, float(dtheta), kt, kr)))
+    return np.array(out, dtype=float).reshape(-1, 3)
+
+
 def calibrated_odometry_factor(i: int, delta: np.ndarray, noise: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
     """The between factor from pose i - 1 to pose i of the wheel motion `delta` (dx, dy, dtheta in the
     frame it starts from) corrected by the calibration variable c = (k_trans, k_rot): the motion M(c)
-    is (k_trans trans cos(k_rot rot1), k_trans trans sin(k_rot rot1), k_rot dtheta), and the error is
+    is (k_trans trans cos(k_rot rot1), k_trans trans sin(k_rot rot1), k_rot dtheta) (calibrated_motion), and the error is
     where pose i lies from pose i - 1 moved by M(c), in M(c)'s frame, and the heading left over
     (BetweenFactorPose2's Logmap error to first order). In plain floats: gtsam calls it back at every
     linearisation, thousands of times a solve."""
@@ -70,9 +97,7 @@ def calibrated_odometry_factor(i: int, delta: np.ndarray, noise: gtsam.noiseMode
         ta, wx, wy = a.theta(), b.x() - a.x(), b.y() - a.y()
         ca, sa = math.cos(ta), math.sin(ta)
         tx, ty, tt = ca * wx + sa * wy, -sa * wx + ca * wy, b.theta() - ta  # pose i in pose i - 1's frame
-        heading = kr * rot1
-        ch, sh = math.cos(heading), math.sin(heading)
-        mx, my, mt = kt * trans * ch, kt * trans * sh, kr * dtheta  # the corrected motion M(c)
+        mx, my, mt = calibrated_motion(trans, rot1, dtheta, kt, kr)
         cm, sm = math.cos(mt), math.sin(mt)
         ux, uy = tx - mx, ty - my
         e = np.array([cm * ux + sm * uy, -sm * ux + cm * uy, math.remainder(tt - mt, 2 * math.pi)])
@@ -80,6 +105,8 @@ def calibrated_odometry_factor(i: int, delta: np.ndarray, noise: gtsam.noiseMode
             # The chain rule written out (gtsam calls this thousands of times): d e / d (pose i - 1, pose i)
             # in their tangent spaces (a perturbation d moves a pose to pose * Exp(d)), and d e / d c
             # through the corrected motion's d (mx, my, mt) / d (k_trans, k_rot).
+            heading = kr * rot1
+            ch, sh = math.cos(heading), math.sin(heading)
             cr, sr = math.cos(tt - mt), math.sin(tt - mt)
             jacobians[0] = np.array([[-cm, -sm, cm * ty - sm * tx], [sm, -cm, -sm * ty - cm * tx], [0.0, 0.0, -1.0]])
             jacobians[1] = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])

@@ -85,12 +85,18 @@ def motion_decomposition(a: np.ndarray, b: np.ndarray) -> tuple[float, float, fl
     return rot1, trans, rot2
 
 
+def wheel_scales(noise: OdometryNoise) -> tuple[float, float]:
+    """(s_trans, s_rot): how the wheels' constant errors scale every measured distance and turn (a
+    wheel radius error the distance, a wheelbase error the turns); their inverse is the wheels' true
+    calibration."""
+    return 1.0 + noise.wheel_radius_error, (1.0 + noise.wheel_radius_error) / (1.0 + noise.wheelbase_error)
+
+
 def noisy_odometry(poses: np.ndarray, noise: OdometryNoise, rng: np.random.Generator) -> np.ndarray:
     """Integrate noisy per-frame motions; the result starts at the first true pose."""
     if noise.stateful:
         return _stateful_odometry(poses, noise, rng)
-    s_trans = 1.0 + noise.wheel_radius_error
-    s_rot = (1.0 + noise.wheel_radius_error) / (1.0 + noise.wheelbase_error)
+    s_trans, s_rot = wheel_scales(noise)
     out = np.empty_like(poses)
     out[0] = poses[0]
     for i in range(1, len(poses)):
