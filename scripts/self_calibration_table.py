@@ -160,9 +160,11 @@ def goals(rows: list[dict], miscalibrated: set[str]) -> list[str]:
                      f"above 0.5 x on {int((true > 0.5).sum())} of {len(mine)}).")
     missed = [r for r in rows if r["robot"] in miscalibrated and r[SELF] > 0.5 * r[SLAM]]
     if missed:
+        beyond = sum(r[TRUE] > 0.5 * r[SLAM] for r in missed)
         lines.append("- Where self-calibration is above 0.5 x SLAM, the true wheel calibration gives: " + "; ".join(
             f"{r['trajectory']} ({r['robot']}): {r[SELF] / r[SLAM]:.2f} x self-calibrated, {r[TRUE] / r[SLAM]:.2f} x "
-            "true" for r in missed) + ". Above 0.5 x there, no calibration of the wheels meets the goal.")
+            "true" for r in missed) + f". The true calibration is above 0.5 x too on {beyond} of these {len(missed)} "
+            "(there no calibration of the wheels meets the goal); on the others the miss is the estimate's.")
     return lines
 
 
@@ -267,7 +269,8 @@ def main(argv: list[str] | None = None) -> None:
     command = [".venv/bin/python " + " ".join(shlex.quote(a) for a in ["scripts/self_calibration_table.py", *sys.argv[1:]]),
                f"# {args.count} trajectories per robot ('mixed': loop and random in turn) of {sorted(frames)} frames, "
                "paper-room, --preset paper, the robot's --wheelbase-error/--wheel-radius-error, --self-calibrate "
-               f"--plain-out (one front-end, two solves), render step "
+               f"--plain-out (one front-end, two solves), and the true calibration's (build_dataset's true_calibration: "
+               "the same drives simulated again, one plain solve of the corrected odometry), render step "
                f"{args.render_step if args.render_step is not None else '3 (the dataset default)'}, --workers {args.workers}, "
                "on the 2-core machine",
                *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]

@@ -102,6 +102,13 @@ def test_the_readmes_self_calibration_figures_are_the_tables() -> None:
     readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
     for q in (*quoted, f"as they are on {kept} of {correct['trajectories']}", f"worse than SLAM on {worse} of the {len(rows)}"):
         assert q in readme, q
+    # The reference at +5 %/+2 %: the wheels' true calibration's ratio beside self-calibration's, and where it is above 0.5 x.
+    small = next(r for r in summary if r["robot"] == "+5 %/+2 %")
+    true = [float(r["SLAM with the true wheel calibration"]) / float(r["SLAM"]) for r in rows if r["robot"] == small["robot"]]
+    quoted = (f"to {float(small['SLAM with the true wheel calibration / SLAM']):.2f} x SLAM (self-calibration: "
+              f"{float(small['self-calibrated SLAM / SLAM']):.2f} x) and is itself above 0.5 x on {sum(v > 0.5 for v in true)} "
+              "of them")
+    assert quoted in readme, quoted
     # The 1,800-frame drives: on how many it is worse, and where the wheels are off, above 0.5 x and the worst ratio.
     lines = (ROOT / "model" / "results" / "self-calibration-1800" / "table.csv").read_text().split("\n\n")
     rows = list(csv.DictReader(lines[0].strip().splitlines()))
