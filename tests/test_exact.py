@@ -4,6 +4,7 @@ for bit, resumed or not; a preview shows first only as a labelled preview."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from app.state import AppState
+from app.viewer.panels import tuning_table
 from slam.backend.associate import AssociationSettings
 from slam.backend.factors import BackendSettings
 from slam.backend.solve import solve
@@ -179,3 +181,12 @@ def test_the_pages_self_calibration_is_the_runs(drift_sequence: Path, tmp_path: 
         run(drift_sequence, tmp_path / f"run-{k}", state.settings, cache_dir=cache, progress=SILENT)
         _equals_run(state, tmp_path / f"run-{k}", tmp_path / f"page-{k}")
         assert ("calibration_estimate" in state.solution.settings["backend"]) is on
+        # Beside the estimate, the simulator's true scales of its wheels (8 % wheelbase, 3 % radius): in the
+        # run's metrics.json and on the page alike, and neither without self-calibration.
+        truth = json.loads((tmp_path / f"run-{k}" / "metrics.json").read_text()).get("calibration_truth")
+        assert truth == change.calibration_truth
+        if on:
+            assert truth == pytest.approx({"distance_scale": 1 / 1.03, "turn_scale": 1.08 / 1.03})
+            assert "(the simulator's: x 0.9709, x 1.0485)" in tuning_table(change)
+        else:
+            assert truth is None

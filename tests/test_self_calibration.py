@@ -268,3 +268,28 @@ def test_a_datasets_true_calibration_is_the_plain_slam_of_the_corrected_wheels()
     assert not np.array_equal(true.slam, plain.slam)
     with pytest.raises(ValueError, match="true_calibration"):
         build_dataset(Path("unused"), "paper-room", 1, 10, 0, self_calibrate=True, true_calibration=True)
+
+
+def test_the_simulators_true_scales_are_read_only_where_the_record_says_them(tmp_path: Path) -> None:
+    """slam.sim.odometry.true_calibration, shown beside self-calibration's estimate: from a simulation's
+    record of its wheels, and nothing (never an error) where it does not say them or they are not one
+    constant scale."""
+    from slam.sim.odometry import true_calibration
+    from slam.sim.simulate import simulated_wheels_calibration
+
+    assert true_calibration({}) == pytest.approx({"distance_scale": 1 / 1.01, "turn_scale": 1.03 / 1.01})  # defaults
+    assert true_calibration({"wheelbase_error": 0.1, "wheel_radius_error": 0.05}) == pytest.approx(
+        {"distance_scale": 1 / 1.05, "turn_scale": 1.1 / 1.05})
+    for record in (None, [], {"wheelbase_error": "0.1"}, {"wheel_radius_error": True}, {"wheelbase_error": -1.0},
+                   {"wheel_radius_error": -1.5}, {"wheelbase_error": float("nan")}, {"radius_drift": 0.02},
+                   {"slip_patches": 8}, {"turn_skid": 0.5}):
+        assert true_calibration(record) is None, record
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    sequence = type("Recorded", (), {"path": folder})()
+    assert simulated_wheels_calibration(sequence) is None  # a recording: no simulation.json
+    for text in ("{not json", "[1, 2]", '{"odometry_noise": 3}'):
+        (folder / "simulation.json").write_text(text)
+        assert simulated_wheels_calibration(sequence) is None, text
+    (folder / "simulation.json").write_text('{"odometry_noise": {"wheelbase_error": 0.05, "wheel_radius_error": 0.02}}')
+    assert simulated_wheels_calibration(sequence) == pytest.approx({"distance_scale": 1 / 1.02, "turn_scale": 1.05 / 1.02})

@@ -108,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
         from slam.backend.calibration import calibration_summary
         from slam.io.formats import read_json
 
-        print(calibration_summary(read_json(args.out / "settings.json")["backend"]["calibration_estimate"]))
+        print(calibration_summary(read_json(args.out / "settings.json")["backend"]["calibration_estimate"],
+                                  metrics.get("calibration_truth")))
     for name, err in errors.items():
         print(f"\n[{name}]\n{err.table()}")
     if "landmark_error" in metrics:

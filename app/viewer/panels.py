@@ -198,7 +198,7 @@ def tuning_table(change: Change) -> str:
     return (f"| | before | {after} |\n|---|---|---|\n"
             f"| mean ATE | {metres(change.ate_before)} | **{metres(change.ate_after)}** |\n"
             f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n{done}"
-            + (f"\n\n{calibration_summary(change.calibration)}" if change.calibration else ""))
+            + (f"\n\n{calibration_summary(change.calibration, change.calibration_truth)}" if change.calibration else ""))
 
 
 def preparation_line(what: str, step: str | None, share: float, frames: int | None, counted: bool = False) -> str:

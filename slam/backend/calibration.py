@@ -151,10 +151,13 @@ def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significa
             "applied": bool(statistic > threshold)}
 
 
-def calibration_summary(k: dict) -> str:
-    """What a calibration_estimate found and whether it is applied, in one line (run's, the page's)."""
+def calibration_summary(k: dict, truth: dict | None = None) -> str:
+    """What a calibration_estimate found and whether it is applied, in one line (run's, the page's); with
+    `truth` (a simulation's: slam.sim.odometry.true_calibration) the scales that undo its wheels beside it."""
     found = (f"the wheels' distances x {k['distance_scale']:.4f} +- {k['distance_scale_sigma']:.4f}, "
              f"turns x {k['turn_scale']:.4f} +- {k['turn_scale_sigma']:.4f}")
+    if truth is not None:
+        found += f" (the simulator's: x {truth['distance_scale']:.4f}, x {truth['turn_scale']:.4f})"
     test = f"test {k['statistic']:.1f} {'>' if k['applied'] else '<='} {k['threshold']:.2f}"
     verdict = f"applied ({test})" if k["applied"] else f"not beyond chance ({test}): not applied, the answer is plain SLAM's"
     return f"self-calibration: {found}; {verdict}"

@@ -110,7 +110,8 @@ def feasible_alignment(solution: Solution, align: str) -> tuple[str, str | None]
 def run_metrics(solution: Solution, sequence: Sequence, align: str, timing: dict, odometry_source: str = "wheel",
                 warnings: list[str] | None = None) -> dict:
     """What metrics.json holds of a run: counts, the ATE and RPE of odometry and SLAM, the landmarks'
-    errors (simulated runs in the world frame), robustness, planarity, warnings and timing."""
+    errors (simulated runs in the world frame), with self-calibration the simulated wheels' true scales,
+    robustness, planarity, warnings and timing."""
     errors = trajectory_errors(solution, align)
     metrics: dict = {"frames": len(solution.records), "landmarks": len(solution.landmarks),
                      "observations": sum(len(r.observations) for r in solution.records),
@@ -126,6 +127,12 @@ def run_metrics(solution: Solution, sequence: Sequence, align: str, timing: dict
     scored = association_score(solution.records)
     if scored is not None:
         metrics["association"] = scored.as_dict()
+    if "calibration_estimate" in solution.settings.get("backend", {}):
+        from slam.sim.simulate import simulated_wheels_calibration
+
+        truth = simulated_wheels_calibration(sequence)  # the simulator's, beside self-calibration's estimate
+        if truth is not None:
+            metrics["calibration_truth"] = truth
     metrics.update(robustness_metrics(solution))
     found = camera_planarity(sequence, solution)
     if found is not None:

@@ -7,7 +7,7 @@ slippery floor patches, and turns over-counted in proportion to their rate."""
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -90,6 +90,24 @@ def wheel_scales(noise: OdometryNoise) -> tuple[float, float]:
     wheel radius error the distance, a wheelbase error the turns); their inverse is the wheels' true
     calibration."""
     return 1.0 + noise.wheel_radius_error, (1.0 + noise.wheel_radius_error) / (1.0 + noise.wheelbase_error)
+
+
+def true_calibration(record: object) -> dict | None:
+    """The scales of distance and turns that undo a simulated robot's wheels (wheel_scales' inverse),
+    from a simulation's record of its odometry noise (simulation.json's "odometry_noise"; a parameter
+    it leaves out at its default): None where its wheels' error is not one constant scale (an error
+    source is on) or the record does not say (not an object of numbers, or a scale that is not above 0)."""
+    if not isinstance(record, dict):
+        return None
+    defaults = OdometryNoise()
+    values = {f.name: record.get(f.name, getattr(defaults, f.name)) for f in fields(OdometryNoise)}
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values.values()):
+        return None
+    noise = OdometryNoise(**values)
+    if noise.stateful or not (noise.wheel_radius_error > -1 and noise.wheelbase_error > -1):
+        return None
+    s_trans, s_rot = wheel_scales(noise)
+    return {"distance_scale": 1.0 / s_trans, "turn_scale": 1.0 / s_rot}
 
 
 def noisy_odometry(poses: np.ndarray, noise: OdometryNoise, rng: np.random.Generator) -> np.ndarray:

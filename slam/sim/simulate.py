@@ -17,10 +17,10 @@ from slam.core.geometry import camera_poses_from_base, yaw_quat
 from slam.core.progress import TERMINAL, Progress
 from slam.core.sequence import DEPTH_SCALE, Frame
 from slam.core.trajectory import TumTrajectory
-from slam.io.formats import format_file_list, format_tum_trajectory, to_json
+from slam.io.formats import format_file_list, format_tum_trajectory, read_json, to_json
 from slam.io.outputs import OutputKind, atomic_directory, register_output
 from slam.presets import PAPER_ODOMETRY, check_preset
-from slam.sim.odometry import OdometryNoise, noisy_odometry
+from slam.sim.odometry import OdometryNoise, noisy_odometry, true_calibration
 from slam.sim.render import DepthNoise, Renderer
 from slam.sim.trajectory import CAMERA_RATE, TRAJECTORY_KINDS, loop_trajectory, random_trajectory, trajectory_from_tum
 from slam.sim.world import World, generate_world_around, load_world
@@ -237,3 +237,19 @@ class SimulatedSequence:
         if self.render_step != 1:  # other frames; the full render keeps the fingerprint (and caches) it had
             key["render_step"] = self.render_step
         return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def simulated_wheels_calibration(sequence: object) -> dict | None:
+    """The true calibration of a simulated sequence's wheels (slam.sim.odometry.true_calibration), from its
+    settings (made in memory) or its simulation.json; None for a recording, or a simulation whose record
+    does not say (the truth is shown beside self-calibration's estimate only where it is known)."""
+    if isinstance(sequence, SimulatedSequence):
+        return true_calibration(sequence.settings.as_dict()["odometry_noise"])
+    path = getattr(sequence, "path", None)
+    if path is None or not (Path(path) / "simulation.json").is_file():
+        return None
+    try:
+        record = read_json(Path(path) / "simulation.json")
+    except InputError:
+        return None
+    return true_calibration(record.get("odometry_noise")) if isinstance(record, dict) else None
