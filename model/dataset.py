@@ -94,9 +94,16 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
         true_calibration = {"distance_scale": 1.0 / s_trans, "turn_scale": 1.0 / s_rot}
         odometry = calibrated_odometry(np.array([r.odometry for r in frontend.records]), (1.0 / s_trans, 1.0 / s_rot))
         frontend = replace(frontend, records=[replace(r, odometry=o) for r, o in zip(frontend.records, odometry, strict=True)])
-    pairs = []
+    pairs, plain = [], []
+
+    def plain_solution():  # plain SLAM's, solved once: the plain pair's, and the guard's where it is not applied
+        if not plain:
+            plain.append(solve(frontend, run_settings.association, run_settings.backend))
+        return plain[0]
+
     for backend in backends:
-        solution = solve(frontend, run_settings.association, backend)
+        solution = (solve(frontend, run_settings.association, backend, plain=plain_solution if job.get("plain") else None)
+                    if backend.self_calibrate else plain_solution())
         params = {"simulation": settings.as_dict(), "detector": frontend.settings["detector"],
                   "association": solution.settings["associator"], "landmarks": len(solution.landmarks),
                   "render_step": sequence.render_step}

@@ -293,3 +293,18 @@ def test_the_simulators_true_scales_are_read_only_where_the_record_says_them(tmp
         assert simulated_wheels_calibration(sequence) is None, text
     (folder / "simulation.json").write_text('{"odometry_noise": {"wheelbase_error": 0.05, "wheel_radius_error": 0.02}}')
     assert simulated_wheels_calibration(sequence) == pytest.approx({"distance_scale": 1 / 1.02, "turn_scale": 1.05 / 1.02})
+
+
+def test_a_self_calibrated_dataset_and_its_plain_twin_are_one_front_end_solved_twice(tmp_path: Path) -> None:
+    """`slamscope dataset --self-calibrate --plain-out`: the same drives, self-calibrated and plain; where the
+    calibration is not beyond chance (correct wheels, a short drive) the self-calibrated SLAM is the plain
+    one bit for bit (plain SLAM is solved once for both), and only its pair records what was found."""
+    from model.dataset import build_dataset, load_dataset
+
+    selfcal, plain = tmp_path / "self", tmp_path / "plain"
+    build_dataset(selfcal, "paper-room", 2, 150, 16004, trajectory="mixed", workers=1, progress=SILENT,
+                  odometry_errors=(0.0, 0.0), preset="paper", self_calibrate=True, plain_out=plain)
+    for s, p in zip(load_dataset(selfcal), load_dataset(plain), strict=True):
+        found = s.params["backend"]["calibration_estimate"]
+        assert s.name == p.name and np.array_equal(s.ground_truth, p.ground_truth) and "backend" not in p.params
+        assert not found["applied"] and np.array_equal(s.slam, p.slam), found

@@ -166,15 +166,18 @@ def _assembled(frontend: FrontEnd, steps: list[Step], made: dict[int, Landmark],
 
 
 def solve(frontend: FrontEnd, association: AssociationSettings | None = None,
-          backend: BackendSettings | None = None, progress: Progress = SILENT) -> Solution:
+          backend: BackendSettings | None = None, progress: Progress = SILENT,
+          plain: Callable[[], Solution] | None = None) -> Solution:
     """Associate and solve frame by frame with iSAM2 (nearest-neighbour association at the odometry's
     prediction from the last estimate, against iSAM2's landmark estimates and, for Mahalanobis
     gating, their marginal covariances). Each record's estimate is iSAM2's right after the frame. With
-    self-calibration, plain SLAM's answer where the calibration is not beyond chance (calibration.guarded)."""
+    self-calibration, plain SLAM's answer where the calibration is not beyond chance (calibration.guarded);
+    `plain`: that answer, where the caller makes it anyway (else it is solved here when needed)."""
     association = association or AssociationSettings()
     solution = associate_and_solve(confident(frontend, association.min_confidence),
                                    NearestNeighbourAssociator(association), ISAM2Backend(backend), progress)
-    return guarded(solution, lambda: solve(frontend, association, replace(backend, self_calibrate=False), progress))
+    return guarded(solution, plain or (lambda: solve(frontend, association, replace(backend, self_calibrate=False),
+                                                     progress)))
 
 
 def resolve(frontend: FrontEnd, poses: np.ndarray, association: AssociationSettings | None = None,
