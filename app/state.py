@@ -31,7 +31,6 @@ from slam.io.runfolder import is_run_folder, sequence_location, stored_path
 from slam.live import LiveFrontEnd
 from slam.mapping import reproject_landmarks
 from slam.pipeline import RunSettings, frontend_for, open_run_sequence, run_settings_from_dict, stored_run_settings
-from slam.sim.simulate import simulated_wheels_calibration
 
 if TYPE_CHECKING:  # torch is imported only when a model is used
     from model.settings import Trained
@@ -263,10 +262,9 @@ class AppState:
         with lock:
             self.settings, self.frontend = settings, frontend
             self.previous, self.solution, self.exact, self.corrected = before, solution, exact, None
-            found = solution.settings.get("backend", {}).get("calibration_estimate")
             self.last_change = Change(self._mean_ate_of(before), self._mean_ate_of(solution), seconds, rerun,
-                                      len(before.landmarks), len(solution.landmarks), exact, found,
-                                      simulated_wheels_calibration(self.sequence) if found else None)
+                                      len(before.landmarks), len(solution.landmarks), exact,
+                                      solution.settings.get("backend", {}).get("calibration_estimate"))
             return self.last_change
 
     def _frontend_at(self, settings: RunSettings, live: LiveFrontEnd, progress: Progress = SILENT) -> FrontEnd:

@@ -86,4 +86,3 @@ class Change:
     landmarks_after: int
     exact: bool = True
     calibration: dict | None = None  # with self-calibration: what it found (slam.backend.calibration_estimate)
-    calibration_truth: dict | None = None  # and a simulated robot's true scales beside it (slam.sim.odometry.true_calibration)

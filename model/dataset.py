@@ -62,11 +62,9 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
     job["plain"] too the plain SLAM's pair of the same front-end follows it; with job["true_calibration"]
     the SLAM is plain, of the odometry corrected by the simulator's own wheel scales (the wheels' exact
     calibration: a reference for any estimated one, never a result)."""
-    from slam.backend.calibration import calibrated_odometry
     from slam.backend.solve import solve
     from slam.eval.association import association_score
     from slam.pipeline import RunSettings, apply_run_preset, frontend_for
-    from slam.sim.odometry import wheel_scales
     from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 
     settings = SimulationSettings(world=job["world"], trajectory=job["trajectory"], frames=job["frames"], seed=job["seed"],
@@ -90,10 +88,7 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
         backends.append(run_settings.backend)
     true_calibration = None
     if job.get("true_calibration"):  # the wheels' exact calibration applied to the odometry: a reference
-        s_trans, s_rot = wheel_scales(settings.odometry_noise)
-        true_calibration = {"distance_scale": 1.0 / s_trans, "turn_scale": 1.0 / s_rot}
-        odometry = calibrated_odometry(np.array([r.odometry for r in frontend.records]), (1.0 / s_trans, 1.0 / s_rot))
-        frontend = replace(frontend, records=[replace(r, odometry=o) for r, o in zip(frontend.records, odometry, strict=True)])
+        frontend, true_calibration = true_calibrated(frontend, settings.odometry_noise)
     pairs, plain = [], []
 
     def plain_solution():  # plain SLAM's, solved once: the plain pair's, and the guard's where it is not applied
@@ -117,6 +112,18 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
         pairs.append(TrajectoryPair(job["name"], sequence.stamps, solution.trajectory, sequence.ground_truth, params,
                                     run_context(solution.records, solution.pose_covariances)))
     return pairs
+
+
+def true_calibrated(frontend, noise) -> tuple:
+    """A simulated front-end (slam.core.types.FrontEnd) with its odometry corrected by its wheels' true scales
+    (the inverse of slam.sim.odometry.wheel_scales of `noise`), and those scales."""
+    from slam.backend.calibration import calibrated_odometry
+    from slam.sim.odometry import wheel_scales
+
+    s_trans, s_rot = wheel_scales(noise)
+    odometry = calibrated_odometry(np.array([r.odometry for r in frontend.records]), (1.0 / s_trans, 1.0 / s_rot))
+    records = [replace(r, odometry=o) for r, o in zip(frontend.records, odometry, strict=True)]
+    return replace(frontend, records=records), {"distance_scale": 1.0 / s_trans, "turn_scale": 1.0 / s_rot}
 
 
 def run_context(records, pose_covariances: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -172,25 +179,14 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
     check_output(out, DATASET, inputs)  # before the minutes of simulation, not after
     if plain_out is not None:
         check_output(plain_out, DATASET, [*inputs, out])
-    kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
-    jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
-             "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
-             "wheel_radius_error": odometry_errors[1], "preset": preset, "render_step": render_step}
-            for k in range(count)]
-    for job in jobs if self_calibrate else []:  # only where asked: the jobs of every other dataset as they were
-        job.update({"self_calibrate": True, **({"plain": True} if plain_out is not None else {}),
-                    **({"calibration": dict(calibration)} if calibration else {})})
-    for job in jobs if cache_dir is not None else []:
-        job["cache_dir"] = str(Path(cache_dir).resolve())
-    for job in jobs if error_sources else []:
-        job["error_sources"] = dict(error_sources or {})
-    for job in jobs if true_calibration else []:
-        job["true_calibration"] = True
-    if trajectory_from:  # real paths (e.g. TUM ground truths) in turn, each with its own seeds
-        for k, job in enumerate(jobs):
-            source = trajectory_from[k % len(trajectory_from)]
-            job["trajectory_from"] = source
-            job["name"] = f"{world}-{Path(source).stem.split('-')[0]}-seed{job['seed']}"
+    # Only the options asked for go into the jobs: those of every other dataset stay as they were.
+    options = {**({"self_calibrate": True, **({"plain": True} if plain_out is not None else {}),
+                   **({"calibration": dict(calibration)} if calibration else {})} if self_calibrate else {}),
+               **({"cache_dir": str(Path(cache_dir).resolve())} if cache_dir is not None else {}),
+               **({"error_sources": dict(error_sources)} if error_sources else {}),
+               **({"true_calibration": True} if true_calibration else {})}
+    jobs = dataset_jobs(world, count, frames, seed, trajectory, odometry_errors, preset, render_step, options,
+                        trajectory_from)
     made: list[list[TrajectoryPair]] = []
     if address:
         made = ray_pairs(jobs, address, progress)
@@ -207,6 +203,23 @@ def build_dataset(out: Path, world: str, count: int, frames: int, seed: int, tra
     if plain_out is not None:
         write_dataset(plain_out, [m[1] for m in made], meta, inputs)
     return [m[0] for m in made]
+
+
+def dataset_jobs(world: str, count: int, frames: int, seed: int, trajectory: str,
+                 odometry_errors: tuple[float | None, float | None], preset: str | None, render_step: int,
+                 options: dict, trajectory_from: list[str] | None = None) -> list[dict]:
+    """build_dataset's jobs (simulate_pairs' input), one a trajectory, each with `options`; with
+    `trajectory_from`, its real paths in turn."""
+    kinds = ["loop", "random"] if trajectory == "mixed" else [trajectory]
+    jobs = [{"name": f"{world}-{kinds[k % len(kinds)]}-seed{seed + k}", "world": world, "trajectory": kinds[k % len(kinds)],
+             "frames": frames, "seed": seed + k, "wheelbase_error": odometry_errors[0],
+             "wheel_radius_error": odometry_errors[1], "preset": preset, "render_step": render_step, **options}
+            for k in range(count)]
+    for k, job in enumerate(jobs if trajectory_from else []):  # real paths (e.g. TUM ground truths), each with its seeds
+        source = trajectory_from[k % len(trajectory_from)]
+        job["trajectory_from"] = source
+        job["name"] = f"{world}-{Path(source).stem.split('-')[0]}-seed{job['seed']}"
+    return jobs
 
 
 def ray_pairs(jobs: list[dict], address: str, progress: Progress = TERMINAL) -> list[list[TrajectoryPair]]:

@@ -22,6 +22,7 @@ from slam.core.progress import SILENT
 from slam.core.types import Solution
 from slam.io.runfolder import open_run
 from slam.pipeline import run, write_run
+from slam.sim.simulate import simulated_wheels_calibration
 
 THRESHOLDS = (1.0, 1.01, 0.05, 0.3, 2.0, 4.0, 3.0, 1.5)  # in this order: none solved again, resumes up and down
 
@@ -184,9 +185,9 @@ def test_the_pages_self_calibration_is_the_runs(drift_sequence: Path, tmp_path: 
         # Beside the estimate, the simulator's true scales of its wheels (8 % wheelbase, 3 % radius): in the
         # run's metrics.json and on the page alike, and neither without self-calibration.
         truth = json.loads((tmp_path / f"run-{k}" / "metrics.json").read_text()).get("calibration_truth")
-        assert truth == change.calibration_truth
         if on:
+            assert truth == simulated_wheels_calibration(state.sequence)  # what the page's tuning table is given
             assert truth == pytest.approx({"distance_scale": 1 / 1.03, "turn_scale": 1.08 / 1.03})
-            assert "(the simulator's: x 0.9709, x 1.0485)" in tuning_table(change)
+            assert "(the simulator's: x 0.9709, x 1.0485)" in tuning_table(change, truth)
         else:
-            assert truth is None
+            assert truth is None and change.calibration is None

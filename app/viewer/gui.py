@@ -18,6 +18,7 @@ from app.tuning import Tuning
 from app.viewer.frame_view import FrameView
 from app.viewer.scene import LAYERS
 from app.viewer.views import VIEWS
+from slam.sim.simulate import simulated_wheels_calibration
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -363,7 +364,8 @@ class ViewerGui:
             self.file_status.content = f"_writing the {what}: {100 * share:.0f} %_"
 
     def show_tuning(self, change: Change, s: AppState) -> None:
-        self._tuning_table = panels.tuning_table(change)
+        truth = simulated_wheels_calibration(s.sequence) if change.calibration else None  # the simulator's, beside it
+        self._tuning_table = panels.tuning_table(change, truth)
         self.tuning_status.content = self._tuning_table
         self.show_ate(s)
 

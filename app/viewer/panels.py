@@ -189,7 +189,9 @@ def corrected_map_table(s: AppState) -> str:
             + "\n".join(rows) + f"\n| **mean** | **{along.mean('before'):.3f}** | **{along.mean('after'):.3f}** |")
 
 
-def tuning_table(change: Change) -> str:
+def tuning_table(change: Change, calibration_truth: dict | None = None) -> str:
+    """The tuning's before and after; with self-calibration what it found, beside `calibration_truth` (a
+    simulated robot's true scales: slam.sim.simulate.simulated_wheels_calibration) where known."""
     after = "after" if change.exact else f"after ({PREVIEW})"
     rerun = " (segmentation re-run)" if change.frontend_rerun else ""
     done = (f"re-solved in {change.seconds:.2f} s{rerun}: the exact solution, as `slamscope run` writes it"
@@ -198,7 +200,7 @@ def tuning_table(change: Change) -> str:
     return (f"| | before | {after} |\n|---|---|---|\n"
             f"| mean ATE | {metres(change.ate_before)} | **{metres(change.ate_after)}** |\n"
             f"| landmarks | {change.landmarks_before} | {change.landmarks_after} |\n\n{done}"
-            + (f"\n\n{calibration_summary(change.calibration, change.calibration_truth)}" if change.calibration else ""))
+            + (f"\n\n{calibration_summary(change.calibration, calibration_truth)}" if change.calibration else ""))
 
 
 def preparation_line(what: str, step: str | None, share: float, frames: int | None, counted: bool = False) -> str:
