@@ -116,14 +116,18 @@ def simulate_pairs(job: dict) -> list[TrajectoryPair]:
 
 def true_calibrated(frontend, noise) -> tuple:
     """A simulated front-end (slam.core.types.FrontEnd) with its odometry corrected by its wheels' true scales
-    (the inverse of slam.sim.odometry.wheel_scales of `noise`), and those scales."""
+    (slam.sim.odometry.true_calibration of `noise`, an OdometryNoise), and those scales; refused where its
+    wheels' error is not one constant scale (an error source on)."""
     from slam.backend.calibration import calibrated_odometry
-    from slam.sim.odometry import wheel_scales
+    from slam.sim.odometry import true_calibration
 
-    s_trans, s_rot = wheel_scales(noise)
-    odometry = calibrated_odometry(np.array([r.odometry for r in frontend.records]), (1.0 / s_trans, 1.0 / s_rot))
+    scales = true_calibration(noise.as_dict())
+    if scales is None:
+        raise ValueError("true_calibration: these wheels' error is not one constant scale (an error source is on)")
+    odometry = calibrated_odometry(np.array([r.odometry for r in frontend.records]),
+                                   (scales["distance_scale"], scales["turn_scale"]))
     records = [replace(r, odometry=o) for r, o in zip(frontend.records, odometry, strict=True)]
-    return replace(frontend, records=records), {"distance_scale": 1.0 / s_trans, "turn_scale": 1.0 / s_rot}
+    return replace(frontend, records=records), scales
 
 
 def run_context(records, pose_covariances: np.ndarray | None = None) -> dict[str, np.ndarray]:

@@ -110,6 +110,7 @@ def main(argv: list[str] | None = None) -> None:
     from slam.backend.batch import batch_solve
     from slam.backend.solve import resolve, solve
     from slam.core.geometry import between
+    from slam.sim.odometry import true_calibration
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("robot", type=int, choices=range(len(ROBOTS)))
@@ -123,7 +124,8 @@ def main(argv: list[str] | None = None) -> None:
     if any(not any(d <= s < d + 1000 for d in DEV_SEEDS) for s in args.seeds):
         ap.error(f"dev seeds only ({sorted(DEV_SEEDS)} + 0-999): the held-out tables' seeds stay unseen")
     name, wheelbase, radius = ROBOTS[args.robot]
-    true = np.array([1 / (1 + radius), (1 + wheelbase) / (1 + radius)])  # the inverse of slam.sim.odometry.wheel_scales
+    exact = true_calibration({"wheelbase_error": wheelbase, "wheel_radius_error": radius})
+    true = np.array([exact["distance_scale"], exact["turn_scale"]])
     print(f"robot {name}, {args.frames} frames; scale errors against the truth (distance, turns), marginal sigmas, "
           "test statistic (no tolerance), mean ATE from pose 29\n")
     print("| drive | variant | distance error | turn error | sigmas | statistic | ATE (m) | SLAM (m) |\n"
@@ -175,4 +177,4 @@ def main(argv: list[str] | None = None) -> None:
                  again.trajectory)
 
 if __name__ == "__main__":
-    one_line_errors(main, "self_calibration_noise.py")
+    one_line_errors(main, "self_calibration_limits.py")

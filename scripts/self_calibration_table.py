@@ -90,11 +90,13 @@ def make_true_calibration(work: Path, k: int, frames: int, count: int, workers: 
 
 def score_robot(k: int, selfcal: list, plain: list, true: list, shipped, calibration) -> list[dict]:
     """A row per trajectory of robot k: each method's mean ATE, and the scales the self-calibration found
-    beside the true ones (the inverse of slam.sim.odometry's s_trans and s_rot)."""
+    beside the true ones (slam.sim.odometry.true_calibration: the inverse of its wheel_scales)."""
     from model.correction import correct_poses
     from model.gain import mean_ate
+    from slam.sim.odometry import true_calibration
 
     _, wheelbase, radius = ROBOTS[k]
+    exact = true_calibration({"wheelbase_error": wheelbase, "wheel_radius_error": radius})
     start = shipped.settings.window - 1
     rows = []
     for s, p, t in zip(selfcal, plain, true, strict=True):
@@ -106,8 +108,8 @@ def score_robot(k: int, selfcal: list, plain: list, true: list, shipped, calibra
                CALIBRATION_SELF: calibration(s)}
         found = s.params["backend"]["calibration_estimate"]
         rows.append({"robot": ROBOTS[k][0], "trajectory": s.name, **{m: mean_ate(ate[m], s.ground_truth, start) for m in METHODS},
-                     "distance scale": found["distance_scale"], "true distance scale": round(1 / (1 + radius), 6),
-                     "turn scale": found["turn_scale"], "true turn scale": round((1 + wheelbase) / (1 + radius), 6),
+                     "distance scale": found["distance_scale"], "true distance scale": round(exact["distance_scale"], 6),
+                     "turn scale": found["turn_scale"], "true turn scale": round(exact["turn_scale"], 6),
                      "test statistic": found["statistic"], "applied": "yes" if found["applied"] else "no (plain SLAM's)"})
     return rows
 

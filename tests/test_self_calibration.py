@@ -268,6 +268,8 @@ def test_a_datasets_true_calibration_is_the_plain_slam_of_the_corrected_wheels()
     assert not np.array_equal(true.slam, plain.slam)
     with pytest.raises(ValueError, match="true_calibration"):
         build_dataset(Path("unused"), "paper-room", 1, 10, 0, self_calibrate=True, true_calibration=True)
+    with pytest.raises(ValueError, match="not one constant scale"):  # turns that skid: no constant scale undoes them
+        simulate_pairs({**job, "frames": 40, "true_calibration": True, "error_sources": {"turn_skid": 0.5}})
 
 
 def test_the_simulators_true_scales_are_read_only_where_the_record_says_them(tmp_path: Path) -> None:
