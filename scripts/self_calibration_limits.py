@@ -8,13 +8,15 @@ calibration applied always and no tolerance, and then:
   residuals' sum / its redundancy), the batch solved again, N times.
 * `--range-offset D [D ...]`: every observed range D metres longer (the centroid of an object's visible
   surface lies nearer than its centre), solved again.
+* `--surface SIGMA [SIGMA ...]`: each object class's surface offset a variable of the graph too (the
+  back-end's `calibration_surface`), held at 0 by a prior of SIGMA metres, solved jointly.
 * `--reassociate N`: the batch back-end (`resolve`) re-associates every frame from the last trajectory,
   self-calibrating, N times (the issue's "per-sequence fit, iterated").
 Printed per drive and variant: the scales' errors against the truth, their marginal sigmas, the test
 statistic (chi-square(2) if the covariance were honest) and the mean ATE from pose 29.
 
 Usage: .venv/bin/python scripts/self_calibration_limits.py ROBOT SEED [SEED ...] [--reweight 12]
-       [--range-offset 0.02 0.04] [--reassociate 2] [--cache-dir DIR]
+       [--range-offset 0.02 0.04] [--reassociate 2] [--surface 0.1 0.05] [--cache-dir DIR]
 (ROBOT: scripts/self_calibration_table.py's robot index, e.g. 1 for +5 %/+2 %, 3 for correct wheels; odd
 seeds a random drive, even a loop, as the table's mixed datasets)
 """
@@ -118,6 +120,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--reweight", type=int, default=0, metavar="N")
     ap.add_argument("--range-offset", type=float, nargs="*", default=[], metavar="D")
     ap.add_argument("--reassociate", type=int, default=0, metavar="N")
+    ap.add_argument("--surface", type=float, nargs="*", default=[], metavar="SIGMA",
+                    help="also solve with the classes' surface offsets, their prior's sigma SIGMA (m)")
     ap.add_argument("--frames", type=int, default=900)
     ap.add_argument("--cache-dir", type=Path, help="the front-ends' detections cached there")
     args = ap.parse_args(argv)
@@ -170,6 +174,12 @@ def main(argv: list[str] | None = None) -> None:
                        for r in frontend.records]
             moved = solve(replace(frontend, records=records), association, always)
             show(f"ranges + {100 * offset:g} cm", moved.settings["backend"]["calibration_estimate"], moved.trajectory)
+        for sigma in args.surface:
+            surfaced = solve(frontend, association, replace(always, calibration_surface=True,
+                                                            calibration_surface_sigma=sigma))
+            k = surfaced.settings["backend"]["calibration_estimate"]
+            offsets = ", ".join(f"{label} {100 * v:.1f}" for label, v in k["surface_offsets"].items())
+            show(f"surface offsets, prior {100 * sigma:g} cm ({offsets} cm)", k, surfaced.trajectory)
         again = solved
         for n in range(args.reassociate):
             again = resolve(frontend, again.trajectory, association, always)

@@ -221,8 +221,11 @@ def self_calibration_note(chosen: dict) -> str:
     test = (f"applied only where its test statistic (the squared Mahalanobis distance of the scales from 1 under their "
             f"marginal covariance, widened by {100 * s.calibration_tolerance:g} % on each scale) exceeds chi-square(2) at "
             f"{100 * p:g} % ({chi_square_threshold(p):.2f}); elsewhere the answer is plain SLAM's" if p > 0 else "applied always")
-    return (f"Self-calibration {how} (slam.backend.calibration): the landmark factors take {kernel}, and the calibration "
-            f"is {test}.")
+    surfaces = (f"each object class's surface offset (how much nearer than its centre the centroid of its visible surface "
+                f"lies) is solved with the scales, from a prior of 0 +- {100 * s.calibration_surface_sigma:g} cm"
+                if s.calibration_surface else "no surface offsets are solved for")
+    return (f"Self-calibration {how} (slam.backend.calibration): the landmark factors take {kernel}, {surfaces}, and the "
+            f"calibration is {test}.")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -245,6 +248,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cache-dir", type=Path, help="the front-ends cached there (an ablation's second call then only solves)")
     ap.add_argument("--significance", type=float, help="the self-calibration's test level (default run's: 0.99; 0: "
                     "always applied), for the ablation")
+    ap.add_argument("--no-surface", dest="surface", action="store_false", default=None, help="the self-calibration "
+                    "without its surface offset variables (run --no-surface-offsets), for the ablation")
     ap.add_argument("--tolerance", type=float, help="the scale error the self-calibration's test allows for (default "
                     "run's: 0.0025; 0: the marginal covariance alone), for the ablation")
     args = ap.parse_args(argv)
@@ -252,7 +257,8 @@ def main(argv: list[str] | None = None) -> None:
     calibration = _calibration_of_inputs(shipped)  # as `slamscope score` computes it
     # The self-calibration's settings other than run's, for the ablation.
     chosen = {key: v for key, v in (("calibration_kernel", args.kernel), ("calibration_significance", args.significance),
-                                    ("calibration_tolerance", args.tolerance)) if v is not None}
+                                    ("calibration_tolerance", args.tolerance), ("calibration_surface", args.surface))
+              if v is not None}
     rows, timings, inputs = [], [], []
     for k in range(len(ROBOTS)):
         selfcal, plain, seconds = make_datasets(args.work, k, args.frames, args.count, args.workers, args.seed, chosen,

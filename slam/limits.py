@@ -145,6 +145,8 @@ LIMITS: dict[str, Rule] = {
     "backend.calibration_kernel": Choice(ROBUST_KERNELS),
     "backend.calibration_significance": Range(0.0, 1.0, hi_open=True, what="a probability in [0, 1)"),
     "backend.calibration_tolerance": Range(0.0, 0.5, what="a scale error in [0, 0.5]"),
+    "backend.calibration_surface": FLAG,
+    "backend.calibration_surface_sigma": Range(0.0, 10.0, lo_open=True, what="a sigma above 0 metres (at most 10)"),
     "align": Maybe(Choice(ALIGNMENTS)),
     "detector_name": TEXT,
     "yolo.input_size": Range(32, 4096, whole=True, what="a size in pixels from 32 to 4096"),

@@ -204,8 +204,9 @@ def run_settings_from_dict(d: dict, where: object = "the run settings", prefix: 
         value = d[name]
         if hasattr(current, "__dataclass_fields__") and isinstance(value, dict):
             known = {k: v for k, v in value.items() if k in current.__dataclass_fields__}
-            if name == "backend" and known.get("self_calibrate") and "calibration_tolerance" not in known:
-                known["calibration_tolerance"] = 0.0  # self-calibrated before the test had a tolerance: as it was made
+            if name == "backend" and known.get("self_calibrate"):  # self-calibrated before these existed: as it was made
+                known.setdefault("calibration_tolerance", 0.0)
+                known.setdefault("calibration_surface", False)
             setattr(settings, name, type(current)(**known))
         elif name == "camera_file":
             settings.camera_file = Path(value) if value else None

@@ -86,6 +86,8 @@ BAD_SETTINGS = [
     ("backend.calibration_kernel", "tukey", "one of 'none', 'huber', 'cauchy'"),
     ("backend.calibration_significance", 1.0, "a probability in [0, 1)"),
     ("backend.calibration_tolerance", 0.7, "a scale error in [0, 0.5]"),
+    ("backend.calibration_surface_sigma", 0, "a sigma above 0 metres"),
+    ("backend.calibration_surface", "on", "true or false"),
     ("association.threshold", -1, "a distance above 0"),
     ("association.gate", 0, "a chi-square gate above 0"),
     ("detector.miss_rate", 1.5, "a probability in [0, 1]"),

@@ -47,6 +47,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--calibration-tolerance", type=setting("backend.calibration_tolerance"), metavar="E",
                    help="with --self-calibrate: the scale error the test allows for beyond the graph's covariance, on each "
                    "scale (default 0.0025: a quarter of a percent; the graph's covariance knows only the noise it is told of)")
+    p.add_argument("--no-surface-offsets", dest="calibration_surface", action="store_false", default=None,
+                   help="with --self-calibrate: no surface offset variables (by default each object class has one: how much "
+                   "nearer than its centre the centroid of its visible surface lies, solved with the scales)")
+    p.add_argument("--surface-sigma", type=setting("backend.calibration_surface_sigma"), metavar="M",
+                   help="with --self-calibrate: the surface offsets' prior sigma (default 0.1 m)")
     p.add_argument("--calibration-kernel", choices=ROBUST_KERNELS,
                    help="with --self-calibrate: the landmark factors' kernel (default cauchy: a wrong cluster, "
                    "the wall behind a thin object, must not pull the wheels' scale)")
@@ -92,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
                        "calibration_significance": "backend.calibration_significance",
                        "calibration_tolerance": "backend.calibration_tolerance",
                        "calibration_kernel": "backend.calibration_kernel", "miss_rate": "detector.miss_rate",
+                       "calibration_surface": "backend.calibration_surface",
+                       "surface_sigma": "backend.calibration_surface_sigma",
                        "box_jitter": "detector.box_jitter",
                        "false_positives": "detector.false_positive_rate", "label_confusion": "detector.label_confusion",
                        "detector_seed": "detector.seed", "cluster_tolerance": "segmentation.cluster_tolerance"})

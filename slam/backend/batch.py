@@ -12,7 +12,14 @@ from gtsam.symbol_shorthand import L, X
 
 from slam.backend.associate import observation_covariance
 from slam.backend.base import AddedFrame, BackendResult
-from slam.backend.calibration import CALIBRATION, NO_CORRECTION, calibration_estimate, calibration_prior
+from slam.backend.calibration import (
+    CALIBRATION,
+    NO_CORRECTION,
+    Surfaces,
+    calibration_estimate,
+    calibration_prior,
+    surface_prior,
+)
 from slam.backend.factors import BackendSettings, FactorEntry, FactorLog, landmark_factor, motion_factor, settings_record
 from slam.core.geometry import between
 from slam.core.types import Association, FrameRecord, Observation, Repair
@@ -51,9 +58,7 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
     if s.self_calibrate:  # the calibration variable, from no correction (slam.backend.calibration)
         log.entries.append(FactorEntry(0, None, calibration_prior(s.calibration_sigma)))
         values.insert(CALIBRATION, gtsam.Point2(*NO_CORRECTION))
-    for i, (obs, assocs) in enumerate(zip(observations, associations, strict=True)):
-        for a in assocs:
-            log.entries.append(FactorEntry(i, a.landmark, landmark_factor(s, i, obs[a.observation], a.landmark)))
+    surfaces = _landmark_entries(log, values, observations, associations)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     # Live tuning wants the trajectory now: stopping at a 0.1 % error change (gtsam's default is 1e-5)
@@ -79,12 +84,30 @@ def batch_solve(deltas: np.ndarray, first: np.ndarray, initial: np.ndarray, obse
                 del kept[k]
                 values.erase(L(k))
     poses = np.array([[q.x(), q.y(), q.theta()] for q in (result.atPose2(X(i)) for i in range(len(initial)))])
-    covs, calibration = _marginals(graph, result, kept if covariances else {}, s)
+    covs, calibration = _marginals(graph, result, kept if covariances else {}, s, surfaces)
     return BatchResult(poses, {k: np.asarray(result.atPoint2(L(k))) for k in kept}, covs, log.repairs, calibration)
 
 
+def _landmark_entries(log: FactorLog, values: gtsam.Values, observations: list[list[Observation]],
+                      associations: list[list[Association]]) -> Surfaces | None:
+    """Every association's landmark factor into `log`; with the surface offsets (slam.backend.calibration)
+    each class's variable (from 0, into `values`) and prior where it is first observed, and their keys."""
+    s = log.settings
+    surfaces = Surfaces() if s.self_calibrate and s.calibration_surface else None
+    for i, (obs, assocs) in enumerate(zip(observations, associations, strict=True)):
+        for a in assocs:
+            surface = None
+            if surfaces is not None:
+                surface, first = surfaces.key(obs[a.observation].label)
+                if first:
+                    log.entries.append(FactorEntry(0, None, surface_prior(surface, s.calibration_surface_sigma)))
+                    values.insert(surface, np.zeros(1))
+            log.entries.append(FactorEntry(i, a.landmark, landmark_factor(s, i, obs[a.observation], a.landmark, surface)))
+    return surfaces
+
+
 def _marginals(graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, landmarks: dict[int, np.ndarray],
-               s: BackendSettings) -> tuple[dict[int, np.ndarray], dict | None]:
+               s: BackendSettings, surfaces: Surfaces | None = None) -> tuple[dict[int, np.ndarray], dict | None]:
     """The marginal covariances of `landmarks`, and with self-calibration what it solved for (its test
     needs the calibration's marginal): one factorisation for both, none where neither is asked."""
     if not landmarks and not s.self_calibrate:
@@ -94,7 +117,8 @@ def _marginals(graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, landmark
     calibration = None
     if s.self_calibrate:
         calibration = calibration_estimate(result.atPoint2(CALIBRATION), marginals.marginalCovariance(CALIBRATION),
-                                           s.calibration_significance, s.calibration_tolerance)
+                                           s.calibration_significance, s.calibration_tolerance,
+                                           None if surfaces is None else surfaces.offsets(result.atVector))
     return covs, calibration
 
 

@@ -29,7 +29,14 @@ Three things make it trustworthy (chosen on dev seeds 10000-10403, model/results
   Neither wrong clusters nor boxes cut by the image's edge were the cause (taking either out left
   the scales as they were: scripts/self_calibration_bias.py). Chosen on dev seeds 12000-12407 and 13000-13415
   (model/results/self-calibration-dev/tolerance.md): of those tried (0.25-1 %) the smallest; it took the
-  correct wheels' false alarms from 3 of 24 to 1, and left every miscalibrated drive of 96 applied."""
+  correct wheels' false alarms from 3 of 24 to 1, and left every miscalibrated drive of 96 applied.
+
+With `calibration_surface` each object class also has a variable of the graph: how much nearer than
+the landmark the centroid of its visible surface lies (`surface_offset_factor`), held at 0 by a prior
+of `calibration_surface_sigma`. The front-end's centroid is that of the points it sees, the object's
+near side: on paper-room drives a bottle's range is 2.9 cm short of its centre, a monitor's 4-6 cm
+(scripts/cluster_truth.py). Every range short alike pulls on the one distance scale all motions
+share: without the offsets, random drives' distance scales came out 0.65 % low on average."""
 
 from __future__ import annotations
 
@@ -39,7 +46,7 @@ from dataclasses import replace
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import C, X
+from gtsam.symbol_shorthand import C, R, X
 
 from slam.core.errors import InputError
 from slam.core.geometry import between, compose_one
@@ -47,6 +54,7 @@ from slam.core.types import Solution
 
 CALIBRATION = C(0)  # the graph's one calibration variable, a Point2 (k_trans, k_rot)
 NO_CORRECTION = np.array([1.0, 1.0])
+SURFACE0 = R(0)  # R(j) == SURFACE0 + j: the j-th object class's surface offset (a 1-vector, metres)
 # With self-calibration iSAM2 looks for variables to relinearise every 10th frame, not every frame: each
 # relinearised odometry factor is then a call back into Python, and checking every frame made a 600-frame
 # paper-preset solve 4 x slower for the same result (35.7 s against 9.3 s, loaded machine; ATE 0.018684
@@ -119,6 +127,41 @@ def calibrated_odometry_factor(i: int, delta: np.ndarray, noise: gtsam.noiseMode
     return gtsam.CustomFactor(noise, [X(i - 1), X(i), CALIBRATION], error)
 
 
+def surface_offset_factor(pose: int, landmark: int, surface: int, bearing: float, distance: float,
+                          noise: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
+    """The bearing-range factor of an observation whose range is that of its object's visible surface:
+    `distance` short of the landmark (the object's centre) by the surface offset variable `surface` of
+    its class. The error is BearingRangeFactor2D's (bearing, then range: predicted minus measured) with
+    the predicted range less the offset; at offset 0 it is that factor's, to rounding (tested)."""
+
+    def error(factor: gtsam.CustomFactor, values: gtsam.Values, jacobians: list | None) -> np.ndarray:
+        keys = factor.keys()
+        p, (lx, ly), (b,) = values.atPose2(keys[0]), values.atPoint2(keys[1]), values.atVector(keys[2])
+        c, s = math.cos(p.theta()), math.sin(p.theta())
+        wx, wy = lx - p.x(), ly - p.y()
+        qx, qy = c * wx + s * wy, -s * wx + c * wy  # the landmark in the pose's frame
+        r2 = qx * qx + qy * qy
+        r = math.sqrt(r2)
+        e = np.array([math.remainder(math.atan2(qy, qx) - bearing, 2 * math.pi), r - b - distance])
+        if jacobians is not None:
+            # d q / d pose (a perturbation d moves it to pose * Exp(d)) is [[-1, 0, qy], [0, -1, -qx]];
+            # d q / d landmark is the pose's rotation transposed; then bearing = atan2(qy, qx), range = |q|.
+            jacobians[0] = np.array([[qy / r2, -qx / r2, -1.0], [-qx / r, -qy / r, 0.0]])
+            jacobians[1] = np.array([[(-qy * c - qx * s) / r2, (-qy * s + qx * c) / r2],
+                                     [(qx * c - qy * s) / r, (qx * s + qy * c) / r]])
+            jacobians[2] = np.array([[0.0], [-1.0]])
+        return e
+
+    return gtsam.CustomFactor(noise, [pose, landmark, surface], error)
+
+
+def surface_prior(surface: int, sigma: float) -> gtsam.NonlinearFactor:
+    """The prior that holds a class's surface offset at 0 (the centroid at the centre) with `sigma` metres."""
+    if not sigma > 0:
+        raise InputError(f"backend.calibration_surface_sigma must be above 0, found {sigma}")
+    return gtsam.PriorFactorVector(surface, np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, sigma))
+
+
 def calibration_prior(sigma: float, at: np.ndarray = NO_CORRECTION) -> gtsam.NonlinearFactor:
     """The prior that holds the calibration at `at` (no correction) with `sigma` on each scale."""
     if not sigma > 0:
@@ -131,12 +174,37 @@ def chi_square_threshold(significance: float) -> float:
     return -2.0 * math.log1p(-significance)
 
 
+class Surfaces:
+    """The surface offset variables of one solve: a key per object class, handed out in the order the
+    classes are first observed (so that a solve's keys depend on its records only)."""
+
+    def __init__(self) -> None:
+        self.keys: dict[str, int] = {}
+
+    def key(self, label: str) -> tuple[int, bool]:
+        """The class's key, and whether it is new (its variable and prior still to be added)."""
+        if label in self.keys:
+            return self.keys[label], False
+        self.keys[label] = SURFACE0 + len(self.keys)
+        return self.keys[label], True
+
+    def copy(self) -> Surfaces:
+        out = Surfaces()
+        out.keys = dict(self.keys)
+        return out
+
+    def offsets(self, values: Callable[[int], np.ndarray]) -> dict[str, float]:
+        """Each class's offset (metres, sorted by class) from `values` (a key's estimate)."""
+        return {label: round(float(values(key)[0]), 4) for label, key in sorted(self.keys.items())}
+
+
 def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significance: float,
-                         tolerance: float) -> dict:
+                         tolerance: float, surfaces: dict[str, float] | None = None) -> dict:
     """The solved calibration as settings.json records it: the scales of distance and turns, their
     marginal sigmas, the test statistic (the Mahalanobis distance of the estimate from no correction,
     squared, under the marginal covariance plus `tolerance` squared on each scale), the threshold it is
-    held to at `significance`, and whether it is applied (above it)."""
+    held to at `significance`, and whether it is applied (above it); with `surfaces`, each class's
+    surface offset (metres)."""
     k, cov = np.asarray(estimate, float), np.asarray(covariance, float)
     off = k - NO_CORRECTION
     try:
@@ -148,7 +216,7 @@ def calibration_estimate(estimate: np.ndarray, covariance: np.ndarray, significa
             "distance_scale_sigma": round(float(np.sqrt(max(cov[0, 0], 0.0))), 6),
             "turn_scale_sigma": round(float(np.sqrt(max(cov[1, 1], 0.0))), 6),
             "tolerance": tolerance, "statistic": round(statistic, 3), "threshold": round(threshold, 3),
-            "applied": bool(statistic > threshold)}
+            "applied": bool(statistic > threshold), **({} if surfaces is None else {"surface_offsets": surfaces})}
 
 
 def calibration_summary(k: dict, truth: dict | None = None) -> str:
@@ -158,6 +226,9 @@ def calibration_summary(k: dict, truth: dict | None = None) -> str:
              f"turns x {k['turn_scale']:.4f} +- {k['turn_scale_sigma']:.4f}")
     if truth is not None:
         found += f" (the simulator's: x {truth['distance_scale']:.4f}, x {truth['turn_scale']:.4f})"
+    if k.get("surface_offsets"):
+        found += "; visible surfaces nearer than the centres by " + ", ".join(
+            f"{label} {100 * v:.1f} cm" for label, v in k["surface_offsets"].items())
     test = f"test {k['statistic']:.1f} {'>' if k['applied'] else '<='} {k['threshold']:.2f}"
     verdict = f"applied ({test})" if k["applied"] else f"not beyond chance ({test}): not applied, the answer is plain SLAM's"
     return f"self-calibration: {found}; {verdict}"

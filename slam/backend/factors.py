@@ -13,7 +13,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, X
 
-from slam.backend.calibration import calibrated_odometry_factor
+from slam.backend.calibration import calibrated_odometry_factor, surface_offset_factor
 from slam.core.errors import warn
 from slam.core.types import Observation, Repair
 
@@ -50,10 +50,14 @@ class BackendSettings:
     calibration_kernel: str = "cauchy"
     calibration_significance: float = 0.99
     calibration_tolerance: float = 0.0025
+    # With self-calibration, each object class's surface offset as a variable too (calibration.surface_offset_factor):
+    # how much nearer than its landmark the centroid of its visible surface lies, held at 0 by `calibration_surface_sigma`.
+    calibration_surface: bool = True
+    calibration_surface_sigma: float = 0.1  # metres
 
 
 SELF_CALIBRATION = ("self_calibrate", "calibration_sigma", "calibration_kernel", "calibration_significance",
-                    "calibration_tolerance")
+                    "calibration_tolerance", "calibration_surface", "calibration_surface_sigma")
 # Cauchy's kernel at 95 % asymptotic efficiency under Gaussian noise (the textbook constant, not fitted here).
 CAUCHY_K = 2.3849
 
@@ -104,7 +108,12 @@ def motion_factor(s: BackendSettings, i: int, delta: np.ndarray, weak: bool = Fa
     return odometry_factor(s, i, delta, weak)
 
 
-def landmark_factor(s: BackendSettings, i: int, obs: Observation, landmark: int) -> gtsam.NonlinearFactor:
+def landmark_factor(s: BackendSettings, i: int, obs: Observation, landmark: int,
+                    surface: int | None = None) -> gtsam.NonlinearFactor:
+    """The bearing-range factor of an observation; with `surface` (the key of its class's surface offset),
+    its range that of the object's visible surface (calibration.surface_offset_factor)."""
+    if surface is not None:
+        return surface_offset_factor(X(i), L(landmark), surface, obs.bearing, obs.range, measurement_noise(s, obs))
     return gtsam.BearingRangeFactor2D(X(i), L(landmark), gtsam.Rot2.fromAngle(obs.bearing), obs.range,
                                       measurement_noise(s, obs))
 
@@ -158,7 +167,8 @@ class FactorLog:
         something else, names the first pose (which only its prior holds), or there have been
         settings.max_repairs repairs."""
         found = indeterminate_variable(error)
-        if found is None or len(self.repairs) >= self.settings.max_repairs or found == ("x", 0):
+        # (a calibration variable, "c" or "r", has its prior: it is never what a repair could mend)
+        if found is None or len(self.repairs) >= self.settings.max_repairs or found == ("x", 0) or found[0] not in "xl":
             raise error
         kind, k = found
         if kind == "l":

@@ -23,8 +23,11 @@ from slam.backend.calibration import (
     CALIBRATION,
     CALIBRATION_RELINEARIZE_SKIP,
     NO_CORRECTION,
+    Surfaces,
     calibration_estimate,
     calibration_prior,
+    surface_offset_factor,
+    surface_prior,
 )
 from slam.backend.factors import BackendSettings, FactorEntry, FactorLog, measurement_noise, motion_factor, settings_record
 from slam.core.geometry import between, compose_one
@@ -35,7 +38,8 @@ Part = tuple[gtsam.Rot2, float, gtsam.noiseModel.Base]  # an observation's beari
 
 
 def _value(values: gtsam.Values, key: int) -> gtsam.Pose2 | np.ndarray:
-    return values.atPose2(key) if gtsam.Symbol(key).chr() == ord("x") else values.atPoint2(key)
+    kind = chr(gtsam.Symbol(key).chr())
+    return values.atPose2(key) if kind == "x" else values.atVector(key) if kind == "r" else values.atPoint2(key)
 
 
 @dataclass
@@ -96,6 +100,7 @@ class ISAM2State:
     last: np.ndarray
     odometry: np.ndarray | None
     removed: set[int]
+    surfaces: Surfaces | None
 
 
 class ISAM2Backend:
@@ -117,6 +122,7 @@ class ISAM2Backend:
         self.frames = 0
         self.landmark_ids: list[int] = []
         self.log = FactorLog(s)
+        self.surfaces = Surfaces() if s.self_calibrate and s.calibration_surface else None
         self._guesses: list[gtsam.Values] = []  # every frame's initial values, for a rebuild after a repair
         self._last = np.zeros(3)
         self._odometry: np.ndarray | None = None  # the last frame's, for the next one's motion
@@ -134,9 +140,10 @@ class ISAM2Backend:
         """The settings as the run records them, with self-calibration the calibration it solved for."""
         record = {"name": "isam2", **settings_record(self.settings)}
         if self.settings.self_calibrate and self.frames:
+            surfaces = None if self.surfaces is None else self.surfaces.offsets(self.isam.calculateEstimateVector)
             record["calibration_estimate"] = calibration_estimate(
                 self.isam.calculateEstimatePoint2(CALIBRATION), self.isam.marginalCovariance(CALIBRATION),
-                self.settings.calibration_significance, self.settings.calibration_tolerance)
+                self.settings.calibration_significance, self.settings.calibration_tolerance, surfaces)
         return record
 
     def add_frame(self, delta: np.ndarray | None, guess: np.ndarray, observations: list[Observation],
@@ -177,7 +184,11 @@ class ISAM2Backend:
                 values.insert(key, gtsam.Point2(*observations[assoc.observation].point_in(guess)))
                 self.landmark_ids.append(assoc.landmark)
             rotation, distance, noise = parts[assoc.observation]
-            factor = gtsam.BearingRangeFactor2D(xi, key, rotation, distance, noise)
+            if self.surfaces is None:
+                factor = gtsam.BearingRangeFactor2D(xi, key, rotation, distance, noise)
+            else:
+                factor = self._surface_factor(xi, key, observations[assoc.observation].label, parts[assoc.observation],
+                                              graph, values, new)
             graph.add(factor)
             new.append(FactorEntry(i, assoc.landmark, factor))
         self._guesses.append(values)
@@ -190,6 +201,20 @@ class ISAM2Backend:
         p = self.isam.calculateEstimatePose2(xi)
         self._last = np.array([p.x(), p.y(), p.theta()])
         return self._last
+
+    def _surface_factor(self, xi: int, key: int, label: str, part: Part, graph: gtsam.NonlinearFactorGraph,
+                        values: gtsam.Values, new: list[FactorEntry]) -> gtsam.NonlinearFactor:
+        """An observation's factor with its class's surface offset, the offset's variable and prior added
+        to this update where the class is new."""
+        assert self.surfaces is not None
+        surface, first = self.surfaces.key(label)
+        if first:
+            values.insert(surface, np.zeros(1))
+            prior = surface_prior(surface, self.settings.calibration_surface_sigma)
+            graph.add(prior)
+            new.append(FactorEntry(self.frames, None, prior))
+        rotation, distance, noise = part
+        return surface_offset_factor(xi, key, surface, rotation.theta(), distance, noise)
 
     def predict(self, record: FrameRecord) -> np.ndarray:
         """The first frame: its odometry; any other: the last estimate moved by the odometry's motion."""
@@ -222,7 +247,8 @@ class ISAM2Backend:
     def checkpoint(self) -> ISAM2State:
         """This back-end's state between frames, kept apart from it (what it does next changes nothing there)."""
         return ISAM2State(gtsam.ISAM2(self.isam), self.frames, list(self.landmark_ids), list(self.log.entries),
-                          list(self.log.repairs), list(self._guesses), self._last, self._odometry, set(self.removed))
+                          list(self.log.repairs), list(self._guesses), self._last, self._odometry, set(self.removed),
+                          None if self.surfaces is None else self.surfaces.copy())
 
     def restore(self, state: ISAM2State) -> None:
         """Take up a checkpoint's state (which stays as it is, for the next to take up again)."""
@@ -231,6 +257,7 @@ class ISAM2Backend:
         self.log = FactorLog(self.settings, list(state.entries), list(state.repairs))
         self._guesses, self._last, self._odometry = list(state.guesses), state.last, state.odometry
         self.removed, self.dropped, self._parts = set(state.removed), set(), None
+        self.surfaces = None if state.surfaces is None else state.surfaces.copy()
 
     def _repair(self, error: RuntimeError, frame: int, associations: list[Association]) -> None:
         """After a failed update iSAM2's state is unusable (the factors went in, the elimination did
