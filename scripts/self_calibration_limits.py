@@ -1,6 +1,6 @@
 """What limits self-calibration's accuracy on a drive (issue 19 §2)? Three things that could, each tried
-over the same drives, dev seeds only. Each drive is solved as `run --self-calibrate` does (iSAM2), the
-calibration applied always and no tolerance, and then:
+over the same drives, dev seeds only. Each drive is solved as `run --self-calibrate --no-surface-offsets` does
+(iSAM2), the calibration applied always and no tolerance, and then:
 * `--reweight N`: the graph told its data's own noise. The paper preset tells the back-end wrong noise
   by design (odometry sigmas half of the motions' random part; landmark sigmas from the objects' sizes,
   several times the residuals). Over that same association, Helmert's variance component estimation of
@@ -138,7 +138,9 @@ def main(argv: list[str] | None = None) -> None:
         sequence, run_settings, frontend = paper_room_frontend(seed, args.frames, "random" if seed % 2 else "loop", 3,
                                                                args.cache_dir, (wheelbase, radius))
         truth = np.asarray(sequence.ground_truth)
-        always = replace(run_settings.backend, self_calibrate=True, calibration_significance=0.0, calibration_tolerance=0.0)
+        # The base every variant changes one thing of: self-calibration as it was before the surface offsets.
+        always = replace(run_settings.backend, self_calibrate=True, calibration_significance=0.0, calibration_tolerance=0.0,
+                         calibration_surface=False)
         association = run_settings.association
         plain = mean_ate(solve(frontend, association, run_settings.backend).trajectory, truth, 29)
         solved = solve(frontend, association, always)
@@ -147,7 +149,7 @@ def main(argv: list[str] | None = None) -> None:
                  plain: float = plain) -> None:
             print(table_row(seed, label, k, true, mean_ate(poses, truth, 29), plain), flush=True)
 
-        show("as run does it (iSAM2)", solved.settings["backend"]["calibration_estimate"], solved.trajectory)
+        show("without surface offsets (iSAM2)", solved.settings["backend"]["calibration_estimate"], solved.trajectory)
         if args.reweight:
             odometry = np.array([r.odometry for r in solved.records])
             deltas = between(odometry[:-1], odometry[1:])

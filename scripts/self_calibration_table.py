@@ -32,11 +32,15 @@ ROBOTS = (("paper wheels +10 %/+5 %", 0.10, 0.05), ("+5 %/+2 %", 0.05, 0.02), ("
           ("no wheel error 0/0", 0.0, 0.0), ("+10 %/-5 %", 0.10, -0.05))
 # Seeds SEED + 100 k + j for robot k's trajectory j: none used elsewhere (the shipped model's 1000-1071, pioneer's
 # 2000-2023, office's 3000-3007, the new seeds 5000-5011 and 6000-6023, the demo drive 7007, the regimes' 9200-9371).
-SEED = 14000  # the held-out table's (8000, the earlier one's, was looked into for the tolerance: now seen)
+SEED = 16100  # the held-out table's at 900 frames (17100 at 1,800); the earlier ones' are SEEN_SEEDS
 # The self-calibration's kernel and test were chosen on seeds 10000 + 100 k + j (j < 4), its test's tolerance on
-# 12000 (8 a robot) and 13000 (16 a robot).
+# 12000 (8 a robot) and 13000 (16 a robot), its surface offsets on 13000 (8 a robot).
 DEV_SEEDS = {10000, 12000, 13000}
-SEEN_SEEDS = {8000}
+SEEN_SEEDS = {
+    8000: "these seeds were the held-out table's before the tolerance, and were looked into for it: seen, not held out.",
+    **dict.fromkeys((14000, 15000), "these seeds were the held-out tables' before the surface offsets, and their random "
+                    "drives' low distance scales led to trying them: seen, not held out."),
+}
 SLAM, SELF = "SLAM", "self-calibrated SLAM"
 # The plain SLAM of the odometry corrected by the simulator's own wheel scales: what the wheels' exact calibration gives,
 # the reference for self-calibration and any other (read from the simulator's truth: never a result). One drive's
@@ -110,6 +114,8 @@ def score_robot(k: int, selfcal: list, plain: list, true: list, shipped, calibra
         rows.append({"robot": ROBOTS[k][0], "trajectory": s.name, **{m: mean_ate(ate[m], s.ground_truth, start) for m in METHODS},
                      "distance scale": found["distance_scale"], "true distance scale": round(exact["distance_scale"], 6),
                      "turn scale": found["turn_scale"], "true turn scale": round(exact["turn_scale"], 6),
+                     "surface offsets (cm)": ", ".join(f"{label} {100 * v:.1f}" for label, v in
+                                                       found.get("surface_offsets", {}).items()) or "not solved for",
                      "test statistic": found["statistic"], "applied": "yes" if found["applied"] else "no (plain SLAM's)"})
     return rows
 
@@ -233,6 +239,7 @@ def main(argv: list[str] | None = None) -> None:
     from model.dataset import load_dataset
     from model.scoring import _calibration_of_inputs
     from model.shipped import shipped_model
+    from slam.backend.factors import BackendSettings
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("work", type=Path)
@@ -271,7 +278,12 @@ def main(argv: list[str] | None = None) -> None:
                  else ", the true calibration's earlier, time unknown")
         first = args.seed + 100 * k
         timings.append(f"# robot {k} ({ROBOTS[k][0]}): seeds {first}-{first + args.count - 1}, {made}")
-        rows += score_robot(k, load_dataset(selfcal), load_dataset(plain), load_dataset(true), shipped, calibration)
+        made_selfcal = load_dataset(selfcal)
+        surfaces = BackendSettings(self_calibrate=True, **chosen).calibration_surface
+        if any(("surface_offsets" in s.params["backend"]["calibration_estimate"]) != surfaces for s in made_selfcal):
+            raise SystemExit(f"{selfcal}: made {'without' if surfaces else 'with'} the surface offsets, scored "
+                             f"{'with' if surfaces else 'without'} them: give another WORK folder")
+        rows += score_robot(k, made_selfcal, load_dataset(plain), load_dataset(true), shipped, calibration)
         print(timings[-1], flush=True)
     frames = {p.params["simulation"]["frames"] for p in load_dataset(inputs[0])}
     command = [".venv/bin/python " + " ".join(shlex.quote(a) for a in ["scripts/self_calibration_table.py", *sys.argv[1:]]),
@@ -283,10 +295,9 @@ def main(argv: list[str] | None = None) -> None:
                "on the 2-core machine",
                *timings, "# the datasets (WORK_DIR) are not committed: the command makes them again; the scoring takes seconds"]
     notes = [self_calibration_note(chosen) + " The kernel and test were chosen on dev seeds 10000-10403 (4 per robot), "
-             "the tolerance on 12000-12407 and 13000-13415"
+             "the tolerance on 12000-12407 and 13000-13415, the surface offsets and their prior on 13000-13407 (8 per robot)"
              + ("; these are dev seeds." if args.seed in DEV_SEEDS else
-                "; these seeds were the held-out table's before the tolerance, and were looked into for it: seen, "
-                "not held out." if args.seed in SEEN_SEEDS else ", not on these: held out."),
+                "; " + SEEN_SEEDS[args.seed] if args.seed in SEEN_SEEDS else ", not on these: held out."),
              "The shipped model learned the paper wheels (+10 %/+5 %) on plain SLAM; on every other robot it is forced. "
              "Its calibration and its LSTM read the wheel odometry, which is the raw (uncalibrated) wheels' in both datasets.",
              f"'{TRUE}': the same front-end solved plainly from the odometry with every motion corrected by the "
