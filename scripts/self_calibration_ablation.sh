@@ -3,7 +3,8 @@
 # huber, cauchy) x the significance test (always applied, or at 99 %), on the dev seeds 10000-10403
 # (4 trajectories a robot), at render step 3 (the datasets' default) and 1 (the full render). The
 # front-ends are cached per render step, so each variant after the first only solves. Writes
-# OUT/render-step-K/VARIANT/ (table.md, table.csv, command.txt) and OUT/summary.md.
+# OUT/render-step-K/VARIANT/ (table.md, table.csv, command.txt) and OUT/summary.md. Made before the tolerance and
+# the surface offsets: it leaves the surface offsets out (--no-surface), as they were then.
 # Usage: bash scripts/self_calibration_ablation.sh WORK_DIR [OUT_DIR]   (default OUT model/results/self-calibration-dev)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,7 +21,7 @@ for step in 3 1; do
     echo "== render step $step, $name" >&2
     OMP_NUM_THREADS=1 "$python" scripts/self_calibration_table.py "$work/render-step-$step/$name" \
       "$out/render-step-$step/$name" --seed 10000 --count 4 --workers 2 --render-step "$step" \
-      --cache-dir "$work/cache-$step" "${flags[@]}" > /dev/null
+      --cache-dir "$work/cache-$step" --no-surface "${flags[@]}" > /dev/null
   done
 done
 "$python" - "$out" <<'PY'

@@ -117,4 +117,33 @@ def test_the_readmes_self_calibration_figures_are_the_tables() -> None:
     above = [v for v in off if v > 0.5]
     words = {0: "none", 1: "1"}
     assert f"worse than SLAM on {words.get(worse, worse)} of {len(rows)} new ones" in readme
-    assert f"error on {len(above)} of the {len(off)} with miscalibrated wheels, at {max(off):.2f} x" in readme
+    assert f"error on {len(above)} of the {len(off)} with miscalibrated wheels (the largest {max(off):.2f} x" in readme
+
+
+def test_the_readmes_surface_offset_figures_are_the_tables() -> None:
+    """The headline's word on the surface offsets: the held-out table against its --no-surface ablation on the
+    same drives (scripts/self_calibration_compare.py's figures): the paired ATE margin over the miscalibrated
+    drives and the random drives' mean distance scale error, without and with them."""
+    import csv
+
+    from model.paired import paired_margin
+
+    def rows(name: str) -> list[dict]:
+        text = (ROOT / "model" / "results" / name / "table.csv").read_text().split("\n\n")[0]
+        return list(csv.DictReader(text.strip().splitlines()))
+
+    with_, without = rows("self-calibration"), rows("self-calibration-no-surface")
+    assert [r["trajectory"] for r in with_] == [r["trajectory"] for r in without]
+    off = [i for i, r in enumerate(with_) if not r["robot"].startswith("no wheel error")]
+    m = paired_margin([float(with_[i]["self-calibrated SLAM"]) for i in off],
+                      [float(without[i]["self-calibrated SLAM"]) for i in off])
+    lo, hi = m["ci95_m"]
+
+    def bias(table: list[dict]) -> float:
+        return 100 * sum(float(table[i]["distance scale"]) - float(table[i]["true distance scale"]) for i in off
+                         if "-random-" in table[i]["trajectory"]) / sum("-random-" in table[i]["trajectory"] for i in off)
+
+    readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
+    for quoted in (f"({bias(without):+.2f} % -> {bias(with_):+.2f} % at 900 frames",
+                   f"({1000 * m['mean_m']:+.1f} mm [{1000 * lo:+.1f}, {1000 * hi:+.1f}] per drive at 900 frames)"):
+        assert quoted in readme, quoted
