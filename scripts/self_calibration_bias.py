@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> None:
     sequence, run_settings, frontend = paper_room_frontend(args.seed, args.frames, trajectory, args.render_step,
                                                                args.cache_dir)
     truth = np.asarray(sequence.ground_truth)[:, :2]
-    always = replace(run_settings.backend, self_calibrate=True, calibration_significance=0.0, calibration_tolerance=0.0)
+    always = replace(run_settings.backend, self_calibrate=True, calibration_significance=0.0, calibration_tolerance=0.0,
+                     calibration_surface=False)  # as it was studied: before the surface offsets
     w, h = SIMULATED.width, SIMULATED.height
 
     def own(r, o) -> bool:

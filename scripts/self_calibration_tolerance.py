@@ -4,7 +4,7 @@ scripts/self_calibration_table.py makes them (self-calibrated and plain SLAM of 
 the test's covariance widened by that tolerance; printed as markdown: self-calibrated / SLAM (mean
 ATE from pose 29, as `slamscope score`), on how many drives it is worse than SLAM, on how many above
 0.5 x SLAM's, and on how many the calibration is applied. Dev seeds only (12000, 13000): never the
-held-out table's.
+held-out table's. Without the surface offsets, as the tolerance was chosen (before they existed).
 
 Usage: .venv/bin/python scripts/self_calibration_tolerance.py WORK [--seed 13000] [--count 16]
        [--robots 1 3] [--tolerances 0 0.0025 0.005] [--workers 2]
@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> None:
         for k in args.robots:
             work = args.work / f"tolerance-{tolerance:g}"
             selfcal, plain, _ = make_datasets(work, k, 900, args.count, args.workers, args.seed,
-                                              {"calibration_tolerance": tolerance}, args.work / "cache")
+                                              {"calibration_tolerance": tolerance, "calibration_surface": False},
+                                              args.work / "cache")
             lines.append(robot_line(k, tolerance, load_dataset(selfcal), load_dataset(plain), start))
     print("\n".join(lines))
 

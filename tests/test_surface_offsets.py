@@ -45,6 +45,8 @@ def test_the_surface_factor_has_the_derivatives_of_its_error_and_at_zero_is_the_
                     step.insert(other, np.eye(d)[k] * 1e-7 if other == key else np.zeros(d))
                 numeric.append((factor.unwhitenedError(values.retract(step)) - e0) / 1e-7)
         assert np.abs(analytic - np.array(numeric).T).max() < 1e-5
+    values.update(L(0), gtsam.Point2(*values.atPose2(X(0)).translation()))  # a landmark on the pose itself
+    assert np.isfinite(factor.linearize(values).jacobian()[0]).all()
 
 
 OBJECTS = [("bottle", -1.5, 1.0), ("bottle", 1.5, -1.0), ("bottle", 0.5, 2.0), ("bottle", -0.5, -2.0),

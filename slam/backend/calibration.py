@@ -140,7 +140,7 @@ def surface_offset_factor(pose: int, landmark: int, surface: int, bearing: float
         c, s = math.cos(p.theta()), math.sin(p.theta())
         wx, wy = lx - p.x(), ly - p.y()
         qx, qy = c * wx + s * wy, -s * wx + c * wy  # the landmark in the pose's frame
-        r2 = qx * qx + qy * qy
+        r2 = max(qx * qx + qy * qy, 1e-18)  # a landmark on the pose: finite derivatives, not a ZeroDivisionError
         r = math.sqrt(r2)
         e = np.array([math.remainder(math.atan2(qy, qx) - bearing, 2 * math.pi), r - b - distance])
         if jacobians is not None:
