@@ -147,3 +147,15 @@ def test_the_readmes_surface_offset_figures_are_the_tables() -> None:
     for quoted in (f"({bias(without):+.2f} % -> {bias(with_):+.2f} % at 900 frames",
                    f"({1000 * m['mean_m']:+.1f} mm [{1000 * lo:+.1f}, {1000 * hi:+.1f}] per drive at 900 frames)"):
         assert quoted in readme, quoted
+
+
+def test_the_readmes_windowed_margin_is_the_results_file() -> None:
+    """Issue 19 §4: the headline's figure for the windowed LSTM given an hour under turn skid is the paired
+    margin `experiment` wrote (mean and interval, mm, one decimal)."""
+    import csv
+
+    path = ROOT / "model" / "results" / "regime-turn-skid-72-windowed-60" / "paired.csv"
+    row = next(r for r in csv.DictReader(path.open()) if r["network"] == "Stacked LSTM")
+    lo, hi = (float(x) for x in row["95 % interval (mm)"].strip("[]").split(","))
+    quoted = f"({float(row['mean (mm)']):+.1f} mm [{lo:+.1f}, {hi:+.1f}]"
+    assert quoted in re.sub(r"\s+", " ", (ROOT / "README.md").read_text()), quoted
