@@ -116,6 +116,21 @@ def miscalibrated_pairs(seed: int, count: int, poses: int = 300) -> list[Traject
     return out
 
 
+def numerical_jacobian(factor, values, keys: tuple[tuple[int, int], ...], step: float = 1e-7) -> np.ndarray:
+    """A gtsam factor's unwhitened error differentiated by forward differences in each key's tangent space
+    (`keys`: (key, dimension) in the factor's order): what its analytic Jacobian should be."""
+    import gtsam
+
+    e0, columns = factor.unwhitenedError(values), []
+    for key, dim in keys:
+        for k in range(dim):
+            delta = gtsam.VectorValues()
+            for other, d in keys:
+                delta.insert(other, np.eye(d)[k] * step if other == key else np.zeros(d))
+            columns.append((factor.unwhitenedError(values.retract(delta)) - e0) / step)
+    return np.array(columns).T
+
+
 def tum_file(name: str) -> Path:
     path = TUM / name
     if not path.exists():

@@ -10,6 +10,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 import pytest
+from conftest import numerical_jacobian
 from gtsam.symbol_shorthand import X
 
 from slam.backend.calibration import CALIBRATION, calibrated_odometry_factor, calibration_estimate, chi_square_threshold
@@ -38,14 +39,7 @@ def test_the_calibrated_factor_has_the_derivatives_of_its_error() -> None:
         values.insert(X(1), gtsam.Pose2(*(a + rng.normal(0, 0.1, 3))))
         values.insert(CALIBRATION, gtsam.Point2(*rng.uniform(0.9, 1.1, 2)))
         analytic, _ = factor.linearize(values).jacobian()
-        e0, numeric = factor.unwhitenedError(values), []
-        for key, dim in keys:
-            for k in range(dim):
-                step = gtsam.VectorValues()
-                for other, d in keys:
-                    step.insert(other, np.eye(d)[k] * 1e-7 if other == key else np.zeros(d))
-                numeric.append((factor.unwhitenedError(values.retract(step)) - e0) / 1e-7)
-        assert np.abs(analytic - np.array(numeric).T).max() < 1e-6
+        assert np.abs(analytic - numerical_jacobian(factor, values, keys)).max() < 1e-6
 
 
 def test_with_no_correction_it_is_the_between_factor_to_first_order() -> None:

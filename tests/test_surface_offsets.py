@@ -11,6 +11,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 import pytest
+from conftest import numerical_jacobian
 from gtsam.symbol_shorthand import L, R, X
 
 from slam.backend.associate import AssociationSettings
@@ -37,14 +38,7 @@ def test_the_surface_factor_has_the_derivatives_of_its_error_and_at_zero_is_the_
         assert np.allclose(factor.linearize(values).jacobian()[0][:, :5], plain.linearize(values).jacobian()[0])
         values.update(R(0), np.array([rng.uniform(-0.1, 0.1)]))
         analytic, _ = factor.linearize(values).jacobian()
-        e0, numeric = factor.unwhitenedError(values), []
-        for key, dim in keys:
-            for k in range(dim):
-                step = gtsam.VectorValues()
-                for other, d in keys:
-                    step.insert(other, np.eye(d)[k] * 1e-7 if other == key else np.zeros(d))
-                numeric.append((factor.unwhitenedError(values.retract(step)) - e0) / 1e-7)
-        assert np.abs(analytic - np.array(numeric).T).max() < 1e-5
+        assert np.abs(analytic - numerical_jacobian(factor, values, keys)).max() < 1e-5
     values.update(L(0), gtsam.Point2(*values.atPose2(X(0)).translation()))  # a landmark on the pose itself
     assert np.isfinite(factor.linearize(values).jacobian()[0]).all()
 
