@@ -126,8 +126,18 @@ def robot_check(name: str, meta: dict, run: dict | None, where: str, unknown: st
     if isinstance(robot, dict) and robot.get("source") == "simulated" and run is not None and not force:
         found = differences(robot, run)
         if found:
-            raise InputError(f"{where}: {name} was made for another robot ({'; '.join(found)}); {FORCE_HINT}")
+            raise InputError(f"{where}: {name} was made for another robot ({'; '.join(found)}); {_other_model(run)}"
+                             f"{FORCE_HINT}")
     return robot_note(name, meta, run, where, unknown)
+
+
+def _other_model(run: dict) -> str:
+    """The words naming the shipped model made for the run's robot, if one is ("the shipped
+    paper-room-turn-skid was made for it: --model paper-room-turn-skid; or "), else none."""
+    from model.shipped import model_for
+
+    other = model_for(run)
+    return f"the shipped {other} was made for it (--model {other}); or " if other else ""
 
 
 def robot_note(name: str, meta: dict, run: dict | None, where: str, unknown: str) -> str | None:

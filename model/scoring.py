@@ -20,6 +20,7 @@ from model.gain import mean_ate
 from model.paired import margin_row, paired_margin
 from model.robot import pair_robot, robot_check
 from model.settings import Trained
+from model.splits import training_pairs
 from slam.core.errors import warn
 from slam.io.outputs import OutputKind, atomic_directory, check_output, register_output
 
@@ -122,5 +123,5 @@ def _calibration_of_inputs(trained: Trained):
     names = set(meta.get("scores", {}).get("train") or meta.get("train") or [])
     if not folder or not names or not (REPO / folder / "dataset.json").is_file():
         return None
-    fitted = train_calibration([p for p in load_dataset(REPO / folder) if p.name in names], tuple(s.context))
+    fitted = train_calibration(training_pairs(load_dataset(REPO / folder), names), tuple(s.context))
     return lambda p: correct_calibration(fitted, p.slam, p.context)

@@ -43,13 +43,33 @@ def split_named(pairs: list[TrajectoryPair], test_names: list[str], window: int,
     for p in pairs:
         if p.name in test_names:
             continue
-        cut = int(len(p.slam) * (1 - tail))
+        cut = _cut(p, tail)
         lo = max(0, cut - window + 1)
-        train_p.append(p.part(0, cut, f"{p.name}-head"))
+        train_p.append(p.part(0, cut, f"{p.name}{HEAD}"))
         val_p.append(p.part(lo, len(p.slam), f"{p.name}-tail"))
     if not train_p:
         raise ValueError("every trajectory is a test one; nothing is left to train on")
     return train_p, val_p, test_p
+
+
+HEAD = "-head"  # split_named's name of a trajectory's training part
+
+
+def _cut(p: TrajectoryPair, tail: float) -> int:
+    return int(len(p.slam) * (1 - tail))
+
+
+def training_pairs(pairs: list[TrajectoryPair], names: list[str] | set[str], tail: float = 0.2) -> list[TrajectoryPair]:
+    """The training pairs an experiment's results name (its "train" list), cut from the dataset's
+    `pairs`: a whole trajectory by its name, split_named's training part ("NAME-head") as it cut it.
+    What a shipped model's robot record and the calibration of its inputs are made from."""
+    out = []
+    for p in pairs:
+        if p.name in names:
+            out.append(p)
+        elif p.name + HEAD in names:
+            out.append(p.part(0, _cut(p, tail), p.name + HEAD))
+    return out
 
 
 def random_window_split(pairs: list[TrajectoryPair], window: int, seed: int, shares=(0.7, 0.15, 0.15)):

@@ -2,10 +2,11 @@
 checkpoint's JSON (window, normalisation, gain, history) plus the dataset it came from (its
 dataset.json: generator, world, seeds) and the experiment's Table IV scores.
 
-Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME [METHOD]
+Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME [METHOD [MADE_BY]]
 (METHOD: which of the experiment's checkpoints, e.g. stacked-calibrated; default "best": of the
 stacked LSTMs it saved, the one with the lowest mean ATE on the validation trajectories, never the
-test ones.)
+test ones.) MADE_BY, a sixth argument: the command recorded as the one that makes it (default
+scripts/train_shipped.sh's).
 
        .venv/bin/python scripts/ship_model.py --record-robot NAME
 re-records model/shipped/NAME.json's "robot" (model.robot.model_robot: the worlds, preset, odometry,
@@ -39,23 +40,24 @@ def best_on_validation(experiment: Path, results: dict) -> str:
     return min(saved, key=lambda m: validation[method_label(m)])
 
 
-def main(experiment: Path, dataset: Path, name: str, method: str = "best") -> None:
+def main(experiment: Path, dataset: Path, name: str, method: str = "best",
+         made_by: str = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER") -> None:
     results = json.loads((experiment / "results.json").read_text())
     if method == "best":
         method = best_on_validation(experiment, results)
     meta = json.loads((experiment / f"{method}.json").read_text())
     data = json.loads((dataset / "dataset.json").read_text())
     meta["shipped_as"] = name
-    meta["made_by"] = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER"
+    meta["made_by"] = made_by
     folder = dataset.resolve()
     where = folder.relative_to(REPO) if folder.is_relative_to(REPO) else dataset
     meta["training_data"] = {"folder": str(where), **{k: v for k, v in data.items() if k != "trajectories"},
                              "trajectories": [t["name"] for t in data["trajectories"]],
                              "seeds": [t["params"].get("simulation", {}).get("seed") for t in data["trajectories"]]}
     meta["experiment_method"] = method
-    meta["robot"] = training_robot(meta, dataset)
     meta["scores"] = {"split": results["split"], **{k: results[k] for k in ("train", "validation", "test") if k in results},
                       "table4_mean_ate_m": results["table4"], "table3_mean_ate_m": results["table3"]}
+    meta["robot"] = training_robot(meta, dataset)  # from the training trajectories the scores name
     size = (experiment / f"{method}.pt").stat().st_size
     if size > 10 * 2**20:
         raise SystemExit(f"{experiment / f'{method}.pt'}: {size / 2**20:.1f} MiB, over the 10 MiB a shipped model may take")
@@ -71,9 +73,10 @@ def training_robot(meta: dict, dataset: Path) -> dict:
     """model.robot.model_robot of the model's training trajectories (its scores' "train" names) in `dataset`."""
     from model.dataset import load_dataset
     from model.robot import model_robot
+    from model.splits import training_pairs
 
     train = set(meta["scores"]["train"])
-    pairs = [p for p in load_dataset(dataset) if p.name in train]
+    pairs = training_pairs(load_dataset(dataset), train)
     if len(pairs) != len(train):
         raise SystemExit(f"{dataset}: holds {len(pairs)} of the model's {len(train)} training trajectories")
     return {**model_robot(pairs), "recorded_by": "scripts/ship_model.py"}
@@ -91,4 +94,4 @@ if __name__ == "__main__":
     if sys.argv[1] == "--record-robot":
         record_robot(sys.argv[2])
     else:
-        main(Path(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:5])
+        main(Path(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:6])

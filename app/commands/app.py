@@ -235,6 +235,7 @@ def _prepared(args: argparse.Namespace, kind: str, progress: Progress, simulatio
         shipped = model_for(sequence_robot(state.sequence, state.settings.preset))
         if shipped:
             state.set_model(shipped)
+            print(f"slamscope app: correcting with the shipped {shipped}, made for this sequence's robot", flush=True)
     return state, source, session_file, layers, start
 
 
