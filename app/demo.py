@@ -18,32 +18,35 @@ from slam.io.cache import default_cache_dir
 
 
 def demo_settings(frames: int = 900, seed: int = 7, trajectory: str = "loop", world: str = "paper-room",
-                  preset: str | None = None):
-    """The demo's simulation settings (`preset`, slam.presets: its error sources)."""
+                  preset: str | None = None, turn_skid: float = 0.0):
+    """The demo's simulation settings (`preset`, slam.presets: its error sources; `turn_skid`, the
+    odometry's turns over-counted with their rate, slam.sim.odometry)."""
     from slam.sim.simulate import SimulationSettings, apply_simulation_preset
 
     settings = SimulationSettings(world=world, trajectory=trajectory, frames=int(frames), seed=int(seed))
     if preset:
         apply_simulation_preset(settings, preset)
+    settings.odometry_noise.turn_skid = float(turn_skid)
     return settings
 
 
 def demo_path(frames: int = 900, seed: int = 7, trajectory: str = "loop", world: str = "paper-room",
-              preset: str | None = None) -> Path:
+              preset: str | None = None, turn_skid: float = 0.0) -> Path:
     """Where the demo of these settings is cached (made there or not)."""
-    return default_cache_dir() / "demo" / (f"{world}-{trajectory}-seed{seed}-{frames}" + (f"-{preset}" if preset else ""))
+    return default_cache_dir() / "demo" / (f"{world}-{trajectory}-seed{seed}-{frames}" + (f"-{preset}" if preset else "")
+                                           + (f"-skid{float(turn_skid):g}" if turn_skid else ""))
 
 
 def demo_sequence(frames: int = 900, seed: int = 7, trajectory: str = "loop", world: str = "paper-room",
-                  preset: str | None = None, progress: Progress = TERMINAL) -> Path:
-    """The cached demo sequence of these settings; `preset` (slam.presets) its simulation's error sources;
-    `progress` hears the simulation's (slam.sim.simulate)."""
+                  preset: str | None = None, turn_skid: float = 0.0, progress: Progress = TERMINAL) -> Path:
+    """The cached demo sequence of these settings; `preset` (slam.presets) and `turn_skid` its
+    simulation's error sources; `progress` hears the simulation's (slam.sim.simulate)."""
     from slam.sim.simulate import simulate
 
-    sequence = demo_path(frames, seed, trajectory, world, preset)
+    sequence = demo_path(frames, seed, trajectory, world, preset, turn_skid)
     if not (sequence / "simulation.json").exists():
         print(f"simulating the demo sequence into {sequence} (once; later runs reuse it)")
-        simulate(demo_settings(frames, seed, trajectory, world, preset), sequence, progress)
+        simulate(demo_settings(frames, seed, trajectory, world, preset, turn_skid), sequence, progress)
     return sequence
 
 

@@ -139,7 +139,7 @@ def _with_live_values(settings: dict, live: dict[str, float]) -> dict:
     return out
 
 
-DEMO_KEYS = ("frames", "seed", "trajectory", "world", "preset")  # app.demo.demo_sequence's arguments
+DEMO_KEYS = ("frames", "seed", "trajectory", "world", "preset", "turn_skid")  # app.demo.demo_sequence's arguments
 
 
 def _check_sequence(sequence: object, bad: Callable[[str, str, object], InputError]) -> None:
@@ -155,7 +155,9 @@ def _check_sequence(sequence: object, bad: Callable[[str, str, object], InputErr
                               ("seed", lambda v: is_int(v) and v >= 0, "an integer, 0 or more"),
                               ("trajectory", lambda v: isinstance(v, str), "a string"),
                               ("world", lambda v: isinstance(v, str), "a string"),
-                              ("preset", lambda v: v in PRESETS, f"one of {', '.join(PRESETS)}")):
+                              ("preset", lambda v: v in PRESETS, f"one of {', '.join(PRESETS)}"),
+                              ("turn_skid", lambda v: isinstance(v, int | float) and not isinstance(v, bool)
+                               and 0 <= v < float("inf"), "a finite number, 0 or more")):
         if key in demo and not ok(demo[key]):
             raise bad(f"sequence.demo.{key}", expected, demo[key])
 

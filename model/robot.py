@@ -144,7 +144,7 @@ def robot_note(name: str, meta: dict, run: dict | None, where: str, unknown: str
     """The line to say before a model corrects a run, if any: that the run's robot is another than the
     model learned (what differs), that the model is a calibration of a simulated robot where the run's
     robot is unknown (`unknown` says why), that the model records no robot (made before models
-    recorded theirs), or that the run's world is new to it."""
+    recorded theirs), that the run's world is new to it, or, on its own robot, its caveat."""
     robot = meta.get("robot")
     if not isinstance(robot, dict):
         return f"note: {name} records no robot (made before models recorded theirs), so nothing checks that it fits {where}"
@@ -160,7 +160,8 @@ def robot_note(name: str, meta: dict, run: dict | None, where: str, unknown: str
     if new_world:
         return (f"note: {name} learned this robot in {', '.join(robot.get('worlds', []))}; {where} is in "
                 f"{', '.join(str(w) for w in new_world)}, a world it never saw")
-    return None
+    caveat = meta.get("caveat")  # what its own scores say of where it helps (scripts/ship_model.py --caveat)
+    return f"note: {name}: {caveat}" if isinstance(caveat, str) and caveat else None
 
 
 def sequence_robot(sequence, preset: str | None) -> dict | None:

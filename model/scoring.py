@@ -49,7 +49,7 @@ def score_models(pairs: list[TrajectoryPair], checkpoints: dict[str, Path], out:
     notes = [n for name, t in loaded.items() if (n := _robot_notes(name, t, pairs, force))]
     seen = _trained_on(loaded, checkpoints, pairs)
     start = max(t.settings.window for t in loaded.values()) - 1  # as experiment's tables: from the window's end
-    calibrations = {name: _calibration_of_inputs(t) for name, t in loaded.items()}
+    calibrations = {name: calibration_of_inputs(t) for name, t in loaded.items()}
     rows = []
     for p in pairs:
         row = {"trajectory": p.name, "SLAM input": mean_ate(p.slam, p.ground_truth, start)}
@@ -111,7 +111,7 @@ def _robot_notes(name: str, trained: Trained, pairs: list[TrajectoryPair], force
     return notes[0] + (f" (and alike for {len(notes) - 1} more of the {len(pairs)} trajectories)" if len(notes) > 1 else "")
 
 
-def _calibration_of_inputs(trained: Trained):
+def calibration_of_inputs(trained: Trained):
     """The linear motion calibration of a model's inputs fitted on its own training trajectories, as a
     correction of a pair: on a calibration base, the model's base itself (gain 0); otherwise fitted on
     the training trajectories its JSON names in a dataset it names (a shipped model's), else None."""

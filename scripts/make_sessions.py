@@ -8,9 +8,11 @@
 - association-threshold.json: a too-tight (0.1 m) and a too-loose (4 m) threshold scored against the
   simulator's truth: bookmarks on the first splits it opens with, and on the frames where 4 m merges;
 - lstm-correction.json: a paper-preset demo drive (seed 7007, none the shipped model trained or
-  validated on) with the shipped paper-room model, bookmarking where the correction helps most.
+  validated on) with the shipped paper-room model, bookmarking where the correction helps most;
+- turn-skid-correction.json: a paper-preset drive whose turns skid (seed 7008) with the shipped
+  paper-room-turn-skid model.
 
-Usage: .venv/bin/python scripts/make_sessions.py
+Usage: .venv/bin/python scripts/make_sessions.py [turn-skid-correction.json]
 """
 
 from __future__ import annotations
@@ -84,6 +86,7 @@ def main() -> None:
 
     _write(association_threshold(), "association-threshold.json")
     _write(lstm_correction(), "lstm-correction.json")
+    _write(turn_skid_correction(), "turn-skid-correction.json")
 
 
 def _scored(state: AppState, threshold: float) -> tuple[str, list]:
@@ -153,6 +156,35 @@ def lstm_correction() -> Session:
                                   "on this CPU; see model/shipped/paper-room.json for its data, seeds and scores.")
 
 
+SKID_DEMO = {"frames": 900, "seed": 7008, "trajectory": "random", "preset": "paper", "turn_skid": 0.5}
+
+
+def turn_skid_correction() -> Session:
+    """The shipped turn-skid model on a drive of its robot that no model saw, beside the linear
+    calibration it beat (issue 19 §4)."""
+    from slam.pipeline import RunSettings, apply_run_preset
+
+    state = AppState.open(demo_sequence(**SKID_DEMO), apply_run_preset(RunSettings(), "paper"))
+    state.set_model("paper-room-turn-skid")
+    corrected = state.correct()
+    slam_err, fixed_err = state.errors(state.solution.trajectory), state.errors(corrected)
+    picks = sorted({len(slam_err) // 4, len(slam_err) // 2, 3 * len(slam_err) // 4, len(slam_err) - 1})
+    state.bookmarks = [Bookmark(int(i), f"SLAM {slam_err[i]:.2f} m from the truth here, corrected {fixed_err[i]:.2f} m")
+                       for i in picks]
+    state.frame = picks[-1]
+    return session_of(state, {"demo": SKID_DEMO}, layers={"corrected": True, "ground_truth": True},
+                      title="The windowed LSTM where turns skid",
+                      description=f"A {SKID_DEMO['frames']}-frame drive simulated with --preset paper --turn-skid 0.5 "
+                                  f"(seed {SKID_DEMO['seed']}; the shipped model saw seeds 9200-9271 only): the "
+                                  "odometry over-counts each turn in proportion to its rate, which a linear "
+                                  "calibration of the motions cannot take out. Mean ATE: iSAM2 "
+                                  f"{np.nanmean(slam_err):.3f} m, corrected by the shipped paper-room-turn-skid model "
+                                  f"({state.model.describe()}, gain {state.model.settings.gain:g}) "
+                                  f"{np.nanmean(fixed_err):.3f} m. Green: corrected, blue: iSAM2, black: ground truth. "
+                                  "On whole drives it beats the calibration; over the first few hundred poses the "
+                                  "calibration alone is better (model/results/paper-room-turn-skid/).")
+
+
 def _write(session: Session, name: str) -> None:
     path = SESSIONS / name
     if path.exists():
@@ -162,4 +194,9 @@ def _write(session: Session, name: str) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if sys.argv[1:] == ["turn-skid-correction.json"]:  # that one alone (the others as they are)
+        _write(turn_skid_correction(), "turn-skid-correction.json")
+    else:
+        main()

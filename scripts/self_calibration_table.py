@@ -237,7 +237,7 @@ def self_calibration_note(chosen: dict) -> str:
 def main(argv: list[str] | None = None) -> None:
     from model.checkpoint import load_checkpoint
     from model.dataset import load_dataset
-    from model.scoring import _calibration_of_inputs
+    from model.scoring import calibration_of_inputs
     from model.shipped import shipped_model
     from slam.backend.factors import BackendSettings
 
@@ -261,7 +261,7 @@ def main(argv: list[str] | None = None) -> None:
                     "run's: 0.0025; 0: the marginal covariance alone), for the ablation")
     args = ap.parse_args(argv)
     shipped = load_checkpoint(shipped_model("paper-room"))
-    calibration = _calibration_of_inputs(shipped)  # as `slamscope score` computes it
+    calibration = calibration_of_inputs(shipped)  # as `slamscope score` computes it
     # The self-calibration's settings other than run's, for the ablation.
     chosen = {key: v for key, v in (("calibration_kernel", args.kernel), ("calibration_significance", args.significance),
                                     ("calibration_tolerance", args.tolerance), ("calibration_surface", args.surface))

@@ -2,11 +2,11 @@
 checkpoint's JSON (window, normalisation, gain, history) plus the dataset it came from (its
 dataset.json: generator, world, seeds) and the experiment's Table IV scores.
 
-Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME [METHOD [MADE_BY]]
+Usage: .venv/bin/python scripts/ship_model.py EXPERIMENT_DIR DATASET_DIR NAME [METHOD] [--made-by CMD] [--caveat TEXT]
 (METHOD: which of the experiment's checkpoints, e.g. stacked-calibrated; default "best": of the
 stacked LSTMs it saved, the one with the lowest mean ATE on the validation trajectories, never the
-test ones.) MADE_BY, a sixth argument: the command recorded as the one that makes it (default
-scripts/train_shipped.sh's).
+test ones.) --made-by CMD: the command recorded as the one that makes it (default
+scripts/train_shipped.sh's); --caveat TEXT: a sentence every correction of its robot's runs says.
 
        .venv/bin/python scripts/ship_model.py --record-robot NAME
 re-records model/shipped/NAME.json's "robot" (model.robot.model_robot: the worlds, preset, odometry,
@@ -16,6 +16,7 @@ every other key as it was: how the models shipped before models recorded their r
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import sys
@@ -41,7 +42,7 @@ def best_on_validation(experiment: Path, results: dict) -> str:
 
 
 def main(experiment: Path, dataset: Path, name: str, method: str = "best",
-         made_by: str = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER") -> None:
+         made_by: str = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER", caveat: str | None = None) -> None:
     results = json.loads((experiment / "results.json").read_text())
     if method == "best":
         method = best_on_validation(experiment, results)
@@ -49,6 +50,8 @@ def main(experiment: Path, dataset: Path, name: str, method: str = "best",
     data = json.loads((dataset / "dataset.json").read_text())
     meta["shipped_as"] = name
     meta["made_by"] = made_by
+    if caveat:  # said with every correction of its robot's runs (model.robot.robot_note)
+        meta["caveat"] = caveat
     folder = dataset.resolve()
     where = folder.relative_to(REPO) if folder.is_relative_to(REPO) else dataset
     meta["training_data"] = {"folder": str(where), **{k: v for k, v in data.items() if k != "trajectories"},
@@ -90,8 +93,21 @@ def record_robot(name: str) -> None:
     print(f"{path}: robot recorded: {json.dumps(meta['robot'])}")
 
 
+def parse(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="scripts/ship_model.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("experiment", type=Path)
+    p.add_argument("dataset", type=Path)
+    p.add_argument("name")
+    p.add_argument("method", nargs="?", default="best")
+    p.add_argument("--made-by", default="bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER",
+                   help="the command recorded as the one that makes it")
+    p.add_argument("--caveat", help="a sentence said with every correction of its own robot's runs")
+    return p.parse_args(argv)
+
+
 if __name__ == "__main__":
     if sys.argv[1] == "--record-robot":
         record_robot(sys.argv[2])
     else:
-        main(Path(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:6])
+        args = parse(sys.argv[1:])
+        main(args.experiment, args.dataset, args.name, args.method, args.made_by, args.caveat)
