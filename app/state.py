@@ -108,7 +108,6 @@ class AppState:
     corrected: np.ndarray | None = field(init=False, default=None)
     last_change: Change | None = field(init=False, default=None)
     model: Trained | None = field(init=False, default=None)
-    model_note: str | None = field(init=False, default=None)  # model.robot.robot_note: the model's robot against the sequence's
     live: LiveFrontEnd | None = field(init=False, default=None)  # what front-end changes re-run from
     pinned: Pinned | None = field(init=False, default=None)  # B, compared with the current solution (A)
     ground_truth: np.ndarray | None = field(init=False, default=None)
@@ -340,12 +339,23 @@ class AppState:
         model = load_model(name)
         self.model_name, self.model = name, model
         self.corrected = None
-        self.model_note = None
-        if model is not None:
-            from model.robot import robot_note, sequence_robot
 
-            robot = sequence_robot(self.sequence, self.settings.preset)
-            self.model_note = robot_note(name, model.metadata, robot, "this sequence", "a recording, whose robot is unknown")
+    @property
+    def model_note(self) -> str | None:
+        """model.robot.robot_note: the model's robot against the sequence's at the current settings (the
+        page's self-calibration toggle changes what SLAM the model corrects)."""
+        if self.model is None:
+            return None
+        from model.robot import robot_note
+
+        return robot_note(self.model_name, self.model.metadata, self.robot(), "this sequence",
+                          "a recording, whose robot is unknown")
+
+    def robot(self) -> dict | None:
+        """The sequence's robot at the current settings (model.robot.sequence_robot)."""
+        from model.robot import sequence_robot
+
+        return sequence_robot(self.sequence, self.settings.preset, self.settings.backend.self_calibrate)
 
     def correct(self) -> np.ndarray | None:
         """The LSTM-corrected poses of the current solution (computed once per solution and model); none

@@ -34,14 +34,17 @@ PERCENT = {"wheelbase_error": "wheelbase error", "wheel_radius_error": "wheel ra
 FORCE_HINT = "pass --force to apply it anyway"
 
 
-def simulation_robot(simulation: dict, preset: str | None, camera: dict | None = None) -> dict:
+def simulation_robot(simulation: dict, preset: str | None, camera: dict | None = None,
+                     self_calibrated: bool = False) -> dict:
     """The robot of one simulated run: its world, the back-end preset it ran at (slam.presets: the
-    SLAM error regime), its wheel odometry's parameters and its camera (`camera`, else the
-    simulation's own record of it, else the simulator's camera, which `slamscope dataset` renders with)."""
+    SLAM error regime) and whether its SLAM self-calibrated the wheels, its wheel odometry's parameters
+    and its camera (`camera`, else the simulation's own record of it, else the simulator's camera,
+    which `slamscope dataset` renders with)."""
     recorded = _odometry(simulation.get("odometry_noise") or {})
     odometry = OdometryNoise(**{k: recorded[k] for k in ODOMETRY_KEYS}).as_dict()  # the error sources that are on
     camera = camera or simulation.get("camera") or SIMULATED.as_dict()
     return {"source": "simulated", "worlds": [simulation.get("world")], "preset": preset,
+            "self_calibrated": bool(self_calibrated),
             "odometry": [{"source": "wheel", **{k: odometry[k] for k in ODOMETRY_KEYS if k in odometry}}],
             "camera": {k: camera[k] for k in CAMERA_KEYS}}
 
@@ -52,7 +55,8 @@ def pair_robot(pair) -> dict | None:
     simulation = pair.params.get("simulation")
     if not isinstance(simulation, dict):
         return None
-    return simulation_robot(simulation, simulation.get("preset"))
+    return simulation_robot(simulation, simulation.get("preset"),
+                            self_calibrated=bool((pair.params.get("backend") or {}).get("self_calibrate", False)))
 
 
 def model_robot(pairs) -> dict:
@@ -70,8 +74,10 @@ def model_robot(pairs) -> dict:
         if r["odometry"][0] not in odometries:
             odometries.append(r["odometry"][0])
     presets = {r["preset"] for r in robots}
+    calibrated = {r["self_calibrated"] for r in robots}
     return {"source": "simulated", "worlds": sorted({r["worlds"][0] for r in robots}),
             "preset": presets.pop() if len(presets) == 1 else sorted(presets, key=str),
+            "self_calibrated": calibrated.pop() if len(calibrated) == 1 else sorted(calibrated),
             "odometry": odometries, "camera": robots[0]["camera"], "slam_error_m": seen}
 
 
@@ -85,7 +91,8 @@ def run_folder_robot(settings: dict, sequence: Path | None = None) -> tuple[dict
         return None, f"its sequence {where!r} is not there, so its robot is unknown"
     if not (folder / "simulation.json").is_file():
         return None, "it is a recording, whose robot is unknown"
-    return simulation_robot(read_json(folder / "simulation.json"), settings.get("preset")), ""
+    calibrated = bool((settings.get("backend") or {}).get("self_calibrate", False))
+    return simulation_robot(read_json(folder / "simulation.json"), settings.get("preset"), self_calibrated=calibrated), ""
 
 
 def differences(model: dict, run: dict) -> list[str]:
@@ -94,6 +101,12 @@ def differences(model: dict, run: dict) -> list[str]:
     found = []
     if model.get("preset") != run.get("preset"):
         found.append(f"back-end preset {_preset(run.get('preset'))} here, {_preset(model.get('preset'))} in its training")
+    # Its SLAM self-calibrated or not (run --self-calibrate): a correction learnt on the one is not the other's
+    # (the turn-skid model on self-calibrated SLAM: 0.084 -> 1.07 m, model/results/paper-room-turn-skid). A record
+    # from before this was recorded learnt plain SLAM: every model shipped then did.
+    mine, theirs = bool(run.get("self_calibrated", False)), model.get("self_calibrated", False)
+    if isinstance(theirs, bool) and mine != theirs:
+        found.append(f"SLAM {_calibrated(mine)} here, {_calibrated(theirs)} in its training")
     known = [_odometry(o) for o in model.get("odometry") or []]
     mine = _odometry(run["odometry"][0])
     if known and not any(_same(o, mine, ODOMETRY_KEYS) for o in known):
@@ -164,16 +177,16 @@ def robot_note(name: str, meta: dict, run: dict | None, where: str, unknown: str
     return f"note: {name}: {caveat}" if isinstance(caveat, str) and caveat else None
 
 
-def sequence_robot(sequence, preset: str | None) -> dict | None:
+def sequence_robot(sequence, preset: str | None, self_calibrated: bool = False) -> dict | None:
     """The robot of a sequence the app opened (slam.core.sequence.Sequence) run at the back-end
     `preset`: a simulation's, from its settings (in memory) or its simulation.json; None for a
     recording (or a simulated one that kept no simulation.json)."""
     from slam.sim.simulate import SimulatedSequence
 
     if isinstance(sequence, SimulatedSequence):
-        return simulation_robot(sequence.settings.as_dict(), preset, sequence.camera.as_dict())
+        return simulation_robot(sequence.settings.as_dict(), preset, sequence.camera.as_dict(), self_calibrated)
     if sequence.path is not None and (sequence.path / "simulation.json").is_file():
-        return simulation_robot(read_json(sequence.path / "simulation.json"), preset)
+        return simulation_robot(read_json(sequence.path / "simulation.json"), preset, self_calibrated=self_calibrated)
     return None
 
 
@@ -210,6 +223,10 @@ def _value(key: str, value: object) -> str:
     if key in PERCENT and isinstance(value, int | float):
         return f"{100 * value:+g} %"
     return str(value)
+
+
+def _calibrated(on: bool) -> str:
+    return "self-calibrated (run --self-calibrate)" if on else "not self-calibrated"
 
 
 def _preset(preset: object) -> str:

@@ -228,11 +228,10 @@ def _prepared(args: argparse.Namespace, kind: str, progress: Progress, simulatio
     if args.model:
         state.set_model(args.model)
     elif session_file is None:
-        from model.robot import sequence_robot
         from model.shipped import model_for
 
         # The shipped model made for the sequence's robot (world, preset, wheels, camera), if any.
-        shipped = model_for(sequence_robot(state.sequence, state.settings.preset))
+        shipped = model_for(state.robot())
         if shipped:
             state.set_model(shipped)
             print(f"slamscope app: correcting with the shipped {shipped}, made for this sequence's robot", flush=True)
