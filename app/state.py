@@ -341,21 +341,10 @@ class AppState:
         self.corrected = None
 
     @property
-    def model_note(self) -> str | None:
-        """model.robot.robot_note: the model's robot against the sequence's at the current settings (the
-        page's self-calibration toggle changes what SLAM the model corrects)."""
-        if self.model is None:
-            return None
-        from model.robot import robot_note
+    def model_note(self) -> str | None:  # model.robot's line at the current settings (self-calibration changes it)
+        from model.robot import sequence_note
 
-        return robot_note(self.model_name, self.model.metadata, self.robot(), "this sequence",
-                          "a recording, whose robot is unknown")
-
-    def robot(self) -> dict | None:
-        """The sequence's robot at the current settings (model.robot.sequence_robot)."""
-        from model.robot import sequence_robot
-
-        return sequence_robot(self.sequence, self.settings.preset, self.settings.backend.self_calibrate)
+        return None if self.model is None else sequence_note(self.model_name, self.model.metadata, self.sequence, self.settings)
 
     def correct(self) -> np.ndarray | None:
         """The LSTM-corrected poses of the current solution (computed once per solution and model); none

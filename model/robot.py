@@ -122,11 +122,13 @@ def differences(model: dict, run: dict) -> list[str]:
 
 
 def describe(robot: dict) -> str:
-    """A model's robot in a few words: its worlds, preset and wheel errors."""
+    """A model's robot in a few words: its worlds, preset, wheel errors and the error sources that are on."""
     if robot.get("source") != "simulated":
         return "a recorded system's"
     odometry = [_odometry(o) for o in robot.get("odometry") or [{}]]
-    wheels = "; ".join(", ".join(f"{PERCENT[k]} {_value(k, o.get(k))}" for k in PERCENT) for o in odometry)
+    wheels = "; ".join(", ".join([*(f"{PERCENT[k]} {_value(k, o.get(k))}" for k in PERCENT),
+                                  *(f"{_name(k)} {o[k]:g}" for k in OdometryNoise.SOURCES if o.get(k))])
+                       for o in odometry)
     worlds = ", ".join(str(w) for w in robot.get("worlds", []))
     return f"{worlds} at back-end preset {_preset(robot.get('preset'))}, {wheels}"
 
@@ -147,8 +149,6 @@ def robot_check(name: str, meta: dict, run: dict | None, where: str, unknown: st
 def _other_model(run: dict) -> str:
     """The words naming the shipped model made for the run's robot, if one is ("the shipped
     paper-room-turn-skid was made for it: --model paper-room-turn-skid; or "), else none."""
-    from model.shipped import model_for
-
     other = model_for(run)
     return f"the shipped {other} was made for it (--model {other}); or " if other else ""
 
@@ -197,6 +197,38 @@ def same_robot(meta: dict, run: dict | None) -> bool:
     if run is None or not isinstance(robot, dict) or robot.get("source") != "simulated":
         return False
     return not differences(robot, run) and all(w in robot.get("worlds", []) for w in run["worlds"])
+
+
+def model_for(robot: dict | None) -> str | None:
+    """The shipped model made for exactly this robot (model.robot: its world, back-end preset, wheel
+    odometry and camera; `robot` from model.robot.sequence_robot), if any. A correction learns one
+    robot's errors (the paper-room model, made at --preset paper, is mostly its wheels'
+    miscalibration), and on another robot it adds them: on the default demo, made without the
+    preset, it takes iSAM2's 0.040 m to 0.288 m. So a model is picked for a sequence only where the
+    robot is the one it learned, in a world it learned it in."""
+    import json
+
+    from model.shipped import shipped_model, shipped_models
+
+    for name in shipped_models():
+        try:
+            meta = json.loads(shipped_model(name).with_suffix(".json").read_text())
+        except (OSError, ValueError):
+            continue
+        if same_robot(meta, robot):
+            return name
+    return None
+
+
+def settings_robot(sequence, settings) -> dict | None:
+    """The robot of a sequence opened at these run settings (slam.pipeline.RunSettings): sequence_robot
+    at their back-end preset, self-calibrated or not."""
+    return sequence_robot(sequence, settings.preset, settings.backend.self_calibrate)
+
+
+def sequence_note(name: str, meta: dict, sequence, settings) -> str | None:
+    """robot_note of a model (its JSON) on a sequence the app opened at these run settings."""
+    return robot_note(name, meta, settings_robot(sequence, settings), "this sequence", "a recording, whose robot is unknown")
 
 
 def _odometry(record: dict) -> dict:

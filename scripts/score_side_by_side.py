@@ -39,7 +39,7 @@ def main(a: Path, b: Path, out: Path, pairs: list[tuple[str, str]]) -> None:
     tables = {"A": score_rows(a), "B": score_rows(b)}
     if set(tables["A"]) != set(tables["B"]):
         raise SystemExit(f"{a} and {b} score different drives")
-    names = sorted(tables["A"])
+    names = list(tables["A"])  # the order of A's table: the same bootstrap draws as `score`'s
 
     def column(spec: str) -> list[float]:
         side, _, name = spec.partition(":")

@@ -149,13 +149,25 @@ def test_the_readmes_surface_offset_figures_are_the_tables() -> None:
         assert quoted in readme, quoted
 
 
-def test_the_readmes_windowed_margin_is_the_results_file() -> None:
-    """Issue 19 §4: the headline's figure for the windowed LSTM given an hour under turn skid is the paired
-    margin `experiment` wrote (mean and interval, mm, one decimal)."""
+def test_the_readmes_turn_skid_figures_are_the_results_files() -> None:
+    """Issue 19 §4: the headline's figures for the shipped turn-skid model are what `score` wrote on the 24
+    new drives (the network's and its calibration's mean ATE, the paired margin and its interval, mm, one
+    decimal) and what scripts/score_side_by_side.py wrote of self-calibration beside it."""
     import csv
 
-    path = ROOT / "model" / "results" / "regime-turn-skid-72-windowed-60" / "paired.csv"
-    row = next(r for r in csv.DictReader(path.open()) if r["network"] == "Stacked LSTM")
+    folder = ROOT / "model" / "results" / "paper-room-turn-skid"
+    readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
+    row = next(csv.DictReader((folder / "heldout" / "paired.csv").open()))
     lo, hi = (float(x) for x in row["95 % interval (mm)"].strip("[]").split(","))
-    quoted = f"({float(row['mean (mm)']):+.1f} mm [{lo:+.1f}, {hi:+.1f}]"
-    assert quoted in re.sub(r"\s+", " ", (ROOT / "README.md").read_text()), quoted
+    quoted = f"({float(row['mean (mm)']):+.1f} mm [{lo:+.1f}, {hi:+.1f}] per drive, better on {row['better on']})"
+    assert quoted in readme, quoted
+    scores = (folder / "heldout" / "scores.csv").read_text().split("\n\n")[0].strip().splitlines()
+    mean = next(r for r in csv.DictReader(scores) if r["trajectory"] == "mean")
+    network, calibration = (float(mean[f"paper-room-turn-skid{k}"]) for k in (" (gain 1)", ": calibration of its inputs"))
+    assert f"{network:.3f} against {calibration:.3f} m" in readme
+    side = (folder / "side-by-side.md").read_text()
+    self_calibrated = re.search(r"\| B:SLAM input \| ([0-9.]+) \|", side).group(1)
+    margin = re.search(r"\| A:paper-room-turn-skid \(gain 1\) \| B:SLAM input \| 24 \| ([-0-9.]+) \| \[([^,]+), ([^\]]+)\]",
+                       side)
+    m, lo, hi = (float(x) for x in margin.groups())
+    assert f"({self_calibrated} m; {m:+.1f} mm [{lo:+.1f}, {hi:+.1f}]: nothing measurable" in readme

@@ -528,8 +528,7 @@ def test_a_context_model_corrects_a_run_folder_and_a_tum_estimate_with_its_odome
 
 
 def test_a_shipped_model_is_picked_only_for_the_world_and_preset_it_was_made_at() -> None:
-    from model.robot import simulation_robot
-    from model.shipped import model_for
+    from model.robot import model_for, simulation_robot
     from slam.sim.simulate import SimulationSettings, apply_simulation_preset
 
     preset = apply_simulation_preset(SimulationSettings(world="paper-room"), "paper").as_dict()

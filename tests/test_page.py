@@ -193,7 +193,8 @@ def _kept(shipped: object, saved: object) -> bool:
     return shipped == saved
 
 
-@pytest.mark.parametrize("name", ["occlusion-demo.json", "threshold-tuning.json", "lstm-correction.json"])
+@pytest.mark.parametrize("name", ["occlusion-demo.json", "threshold-tuning.json", "lstm-correction.json",
+                                  "turn-skid-correction.json"])
 def test_saving_a_shipped_session_from_the_page_keeps_every_field(name: str, tmp_path: Path) -> None:
     """Issue 18 §4: opened and saved from the page, a shipped session keeps its title, description,
     bookmarks (with their detections), settings, model, frame, layers and pin (before, saving blanked

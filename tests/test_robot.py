@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import assert_clean_error, miscalibrated_pairs, slamscope
 
-from model.robot import differences, model_robot, robot_check, same_robot, sequence_robot, simulation_robot
-from model.shipped import model_for, shipped_model
+from model.robot import differences, model_for, model_robot, robot_check, same_robot, sequence_robot, simulation_robot
+from model.shipped import shipped_model
 from slam.core.errors import InputError
 from slam.sim.simulate import SimulatedSequence, SimulationSettings, apply_simulation_preset
 

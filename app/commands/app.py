@@ -228,10 +228,10 @@ def _prepared(args: argparse.Namespace, kind: str, progress: Progress, simulatio
     if args.model:
         state.set_model(args.model)
     elif session_file is None:
-        from model.shipped import model_for
+        from model.robot import model_for, settings_robot
 
         # The shipped model made for the sequence's robot (world, preset, wheels, camera), if any.
-        shipped = model_for(state.robot())
+        shipped = model_for(settings_robot(state.sequence, state.settings))
         if shipped:
             state.set_model(shipped)
             print(f"slamscope app: correcting with the shipped {shipped}, made for this sequence's robot", flush=True)

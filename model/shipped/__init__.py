@@ -1,6 +1,7 @@
 """Trained models shipped with slamscope: each `NAME.pt` (a state dict) with `NAME.json` beside it
 (window, normalisation, training data and seeds, validation and test ATE). They are made by
-`scripts/train_shipped.sh`."""
+`scripts/train_shipped.sh` (paper-room, pioneer) and `scripts/train_turn_skid.sh` (paper-room-turn-skid).
+model.robot.model_for picks one for a robot."""
 
 from __future__ import annotations
 
@@ -30,24 +31,3 @@ def shipped_model(name: str) -> Path:
         found = ", ".join(shipped_models()) or "none yet"
         raise InputError(f"no shipped model {name!r} (shipped: {found}); pass --model CKPT")
     return path
-
-
-def model_for(robot: dict | None) -> str | None:
-    """The shipped model made for exactly this robot (model.robot: its world, back-end preset, wheel
-    odometry and camera; `robot` from model.robot.sequence_robot), if any. A correction learns one
-    robot's errors (the paper-room model, made at --preset paper, is mostly its wheels'
-    miscalibration), and on another robot it adds them: on the default demo, made without the
-    preset, it takes iSAM2's 0.040 m to 0.288 m. So a model is picked for a sequence only where the
-    robot is the one it learned, in a world it learned it in."""
-    import json
-
-    from model.robot import same_robot
-
-    for name in shipped_models():
-        try:
-            meta = json.loads(shipped_model(name).with_suffix(".json").read_text())
-        except (OSError, ValueError):
-            continue
-        if same_robot(meta, robot):
-            return name
-    return None
