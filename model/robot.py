@@ -102,7 +102,7 @@ def differences(model: dict, run: dict) -> list[str]:
     if model.get("preset") != run.get("preset"):
         found.append(f"back-end preset {_preset(run.get('preset'))} here, {_preset(model.get('preset'))} in its training")
     # Its SLAM self-calibrated or not (run --self-calibrate): a correction learnt on the one is not the other's
-    # (the turn-skid model on self-calibrated SLAM: 0.084 -> 1.07 m, model/results/paper-room-turn-skid). A record
+    # (the turn-skid model on self-calibrated SLAM: 0.084 -> 1.221 m, model/results/paper-room-turn-skid). A record
     # from before this was recorded learnt plain SLAM: every model shipped then did.
     mine, theirs = bool(run.get("self_calibrated", False)), model.get("self_calibrated", False)
     if isinstance(theirs, bool) and mine != theirs:
@@ -148,7 +148,7 @@ def robot_check(name: str, meta: dict, run: dict | None, where: str, unknown: st
 
 def _other_model(run: dict) -> str:
     """The words naming the shipped model made for the run's robot, if one is ("the shipped
-    paper-room-turn-skid was made for it: --model paper-room-turn-skid; or "), else none."""
+    paper-room-turn-skid was made for it (--model paper-room-turn-skid); or "), else none."""
     other = model_for(run)
     return f"the shipped {other} was made for it (--model {other}); or " if other else ""
 

@@ -486,7 +486,7 @@ def test_the_corrected_map_layer_toggles_on_and_shows_its_error_summary(browser,
         page.get_by_text("No corrected map: no correction model").wait_for()
         # The shipped paper-room model, chosen in the page's dropdown.
         page.get_by_role("combobox", name="model").click()
-        page.get_by_role("option", name="paper-room").click()
+        page.get_by_role("option", name="paper-room", exact=True).click()  # not paper-room-turn-skid
         summary = page.get_by_text(re.compile(r"landmark error, \d+ landmarks vs true objects: SLAM map [\d.]+ m, "
                                               r"corrected map [\d.]+ m"))
         summary.wait_for()
