@@ -131,19 +131,30 @@ def association_threshold(keep: int = 4) -> Session:
 CORRECTION_DEMO = {"frames": 900, "seed": 7007, "trajectory": "random", "preset": "paper"}
 
 
-def lstm_correction() -> Session:
-    """The shipped paper-room model on a drive in the paper's error regime that no model saw."""
+def _corrected(demo: dict, model: str) -> tuple[AppState, np.ndarray, np.ndarray]:
+    """The demo drive solved at --preset paper and corrected by `model`: the state, and each pose's
+    error from the truth before and after the correction."""
     from slam.pipeline import RunSettings, apply_run_preset
 
-    state = AppState.open(demo_sequence(**CORRECTION_DEMO), apply_run_preset(RunSettings(), "paper"))
-    state.set_model("paper-room")
+    state = AppState.open(demo_sequence(**demo), apply_run_preset(RunSettings(), "paper"))
+    state.set_model(model)
     corrected = state.correct()
-    slam_err, fixed_err = state.errors(state.solution.trajectory), state.errors(corrected)
-    gained = slam_err - fixed_err
-    picks = sorted(np.argsort(gained)[::-1][:1].tolist() + [len(gained) // 3, 2 * len(gained) // 3, len(gained) - 1])
+    return state, state.errors(state.solution.trajectory), state.errors(corrected)
+
+
+def _bookmark_errors(state: AppState, picks: list[int], slam_err: np.ndarray, fixed_err: np.ndarray) -> None:
+    """Bookmarks at `picks` saying both errors there; the session opens at the last."""
     state.bookmarks = [Bookmark(int(i), f"SLAM {slam_err[i]:.2f} m from the truth here, corrected {fixed_err[i]:.2f} m")
                        for i in picks]
     state.frame = picks[-1]
+
+
+def lstm_correction() -> Session:
+    """The shipped paper-room model on a drive in the paper's error regime that no model saw."""
+    state, slam_err, fixed_err = _corrected(CORRECTION_DEMO, "paper-room")
+    gained = slam_err - fixed_err
+    _bookmark_errors(state, sorted(np.argsort(gained)[::-1][:1].tolist()
+                                   + [len(gained) // 3, 2 * len(gained) // 3, len(gained) - 1]), slam_err, fixed_err)
     meta = state.model.metadata
     return session_of(state, {"demo": CORRECTION_DEMO}, layers={"corrected": True, "ground_truth": True},
                       title="The LSTM correction in the paper's error regime",
@@ -160,18 +171,10 @@ SKID_DEMO = {"frames": 900, "seed": 7008, "trajectory": "random", "preset": "pap
 
 
 def turn_skid_correction() -> Session:
-    """The shipped turn-skid model on a drive of its robot that no model saw, beside the linear
-    calibration it beat (issue 19 §4)."""
-    from slam.pipeline import RunSettings, apply_run_preset
-
-    state = AppState.open(demo_sequence(**SKID_DEMO), apply_run_preset(RunSettings(), "paper"))
-    state.set_model("paper-room-turn-skid")
-    corrected = state.correct()
-    slam_err, fixed_err = state.errors(state.solution.trajectory), state.errors(corrected)
-    picks = sorted({len(slam_err) // 4, len(slam_err) // 2, 3 * len(slam_err) // 4, len(slam_err) - 1})
-    state.bookmarks = [Bookmark(int(i), f"SLAM {slam_err[i]:.2f} m from the truth here, corrected {fixed_err[i]:.2f} m")
-                       for i in picks]
-    state.frame = picks[-1]
+    """The shipped turn-skid model on a drive of its robot that no model saw (issue 19 §4)."""
+    state, slam_err, fixed_err = _corrected(SKID_DEMO, "paper-room-turn-skid")
+    n = len(slam_err)
+    _bookmark_errors(state, sorted({n // 4, n // 2, 3 * n // 4, n - 1}), slam_err, fixed_err)
     return session_of(state, {"demo": SKID_DEMO}, layers={"corrected": True, "ground_truth": True},
                       title="The windowed LSTM where turns skid",
                       description=f"A {SKID_DEMO['frames']}-frame drive simulated with --preset paper --turn-skid 0.5 "
