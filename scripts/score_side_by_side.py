@@ -23,7 +23,7 @@ def score_rows(folder: Path) -> dict[str, dict]:
     path = folder / "scores.csv"
     if not path.is_file():
         raise SystemExit(f"{folder}: no scores.csv (expected a folder made by slamscope score)")
-    rows = list(csv.DictReader(path.read_text().split("\n\n")[0].strip().splitlines()))
+    rows = list(csv.DictReader(path.open()))  # one table (model.experiment.write_table)
     return {r["trajectory"]: r for r in rows if r["trajectory"] != "mean"}
 
 

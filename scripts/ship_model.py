@@ -29,6 +29,7 @@ SHIPPED = Path(__file__).resolve().parent.parent / "model" / "shipped"
 
 
 REPO = SHIPPED.parent.parent
+TRAIN_SHIPPED = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER"  # what makes paper-room and pioneer
 
 
 def best_on_validation(experiment: Path, results: dict) -> str:
@@ -42,7 +43,7 @@ def best_on_validation(experiment: Path, results: dict) -> str:
 
 
 def main(experiment: Path, dataset: Path, name: str, method: str = "best",
-         made_by: str = "bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER", caveat: str | None = None) -> None:
+         made_by: str = TRAIN_SHIPPED, caveat: str | None = None) -> None:
     results = json.loads((experiment / "results.json").read_text())
     if method == "best":
         method = best_on_validation(experiment, results)
@@ -99,8 +100,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("dataset", type=Path)
     p.add_argument("name")
     p.add_argument("method", nargs="?", default="best")
-    p.add_argument("--made-by", default="bash scripts/train_shipped.sh TUM_GROUND_TRUTH_FOLDER",
-                   help="the command recorded as the one that makes it")
+    p.add_argument("--made-by", default=TRAIN_SHIPPED, help="the command recorded as the one that makes it")
     p.add_argument("--caveat", help="a sentence said with every correction of its own robot's runs")
     return p.parse_args(argv)
 

@@ -161,8 +161,7 @@ def test_the_readmes_turn_skid_figures_are_the_results_files() -> None:
     lo, hi = (float(x) for x in row["95 % interval (mm)"].strip("[]").split(","))
     quoted = f"({float(row['mean (mm)']):+.1f} mm [{lo:+.1f}, {hi:+.1f}] per drive, better on {row['better on']})"
     assert quoted in readme, quoted
-    scores = (folder / "heldout" / "scores.csv").read_text().split("\n\n")[0].strip().splitlines()
-    mean = next(r for r in csv.DictReader(scores) if r["trajectory"] == "mean")
+    mean = next(r for r in csv.DictReader((folder / "heldout" / "scores.csv").open()) if r["trajectory"] == "mean")
     network, calibration = (float(mean[f"paper-room-turn-skid{k}"]) for k in (" (gain 1)", ": calibration of its inputs"))
     assert f"{network:.3f} against {calibration:.3f} m" in readme
     side = (folder / "side-by-side.md").read_text()
